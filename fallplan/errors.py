@@ -1,0 +1,35 @@
+"""The one exception family of fallplan.
+
+Every error a user can cause is a :class:`FallplanError`; its message names the file, the field
+and the offending value, so the CLI can print it as a single line.
+"""
+
+from __future__ import annotations
+
+
+class FallplanError(Exception):
+    """Base class of every error fallplan raises on bad input or an unsolvable problem."""
+
+
+class RoomSpecError(FallplanError):
+    """A room file is missing, unreadable, or does not describe a valid room.
+
+    Parameters
+    ----------
+    source : str
+        The file (or ``"<memory>"``) the room came from.
+    field : str
+        Dotted path of the offending field, e.g. ``objects[3].polygon``.
+    message : str
+        What is wrong, including the offending value.
+    """
+
+    def __init__(self, source: str, field: str, message: str):
+        self.source = source
+        self.field = field
+        location = f"{source}: {field}" if field else source
+        super().__init__(f"{location}: {message}")
+
+
+class InfeasibleError(FallplanError):
+    """An optimisation problem has no acceptable solution."""
