@@ -1,0 +1,5 @@
+import sys
+
+from fallplan.cli import main
+
+sys.exit(main())

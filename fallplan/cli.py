@@ -1,0 +1,119 @@
+"""The ``fallplan`` command. Each sub-command is a thin layer over the library.
+
+Errors a user can cause print one line ``error: ...`` on stderr and exit with code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from fallplan.errors import FallplanError
+
+EXIT_USAGE = 2
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
+    return value
+
+
+def _cmd_room_check(args) -> int:
+    from fallplan.room import load_room
+
+    room = load_room(args.room)
+    lower, upper = room.bounds
+    print(f"room {room.name!r} ({args.room}) is valid")
+    print(f"  areas: {', '.join(f'{a.name} (floor {a.floor_risk:g})' for a in room.areas)}")
+    print(f"  extent: x {lower[0]:.2f}..{upper[0]:.2f} m, y {lower[1]:.2f}..{upper[1]:.2f} m")
+    print(f"  furniture: {len(room.furniture)}; walls: {len(room.walls)}; doors: {len(room.doors)}; lights: {len(room.lights)}")
+    print(f"  places: {', '.join(p.name for p in room.places)}")
+    for start, goals in room.goal_sets.items():
+        print(f"  goals from {start}: {', '.join(f'{g} {p:.2f}' for g, p in goals.items())}")
+    origin, size = room.fall_map.origin, room.fall_map.size
+    print(f"  fall map: origin ({origin[0]:g}, {origin[1]:g}) m, size {size[0]:g} x {size[1]:g} m")
+    print(f"  sha256: {room.sha256}")
+    return 0
+
+
+def _cmd_riskmap(args) -> int:
+    from fallplan.fallrisk import FallRiskModel
+    from fallplan.io import write_grid_csv
+    from fallplan.room import load_room
+
+    room = load_room(args.room)
+    model = FallRiskModel(room, resolution=args.resolution)
+    write_grid_csv(args.out, model.baseline_grid())
+    print(f"wrote {args.out} ({model.grid.shape[0]} x {model.grid.shape[1]} cells at {args.resolution:g} m)")
+    if args.png:
+        from fallplan.viz.riskmap import plot_risk_map
+
+        plot_risk_map(model, args.png)
+        print(f"wrote {args.png}")
+    return 0
+
+
+def _cmd_demo(args) -> int:
+    from fallplan import room_path
+    from fallplan.fallrisk import FallRiskModel
+    from fallplan.io import write_grid_csv
+    from fallplan.room import load_room
+    from fallplan.viz.riskmap import plot_risk_map
+
+    out = Path(args.out)
+    room = load_room(room_path("room2"))
+    model = FallRiskModel(room, resolution=0.2)
+    baseline = model.baseline_grid()
+    write_grid_csv(out / "riskmap.csv", baseline)
+    plot_risk_map(model, out / "riskmap.png")
+    on_floor = baseline > 0
+    free = baseline[on_floor & ~model.grid_layers().occupied]
+    print(f"fallplan demo on {room.name}: {on_floor.sum()} floor cells at 0.2 m, baseline fall score "
+          f"{free.min():.3f}..{free.max():.3f} (mean {free.mean():.3f}) off the furniture")
+    print(f"wrote {out / 'riskmap.csv'} and {out / 'riskmap.png'}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="fallplan", description="Risk-aware walker delivery to prevent patient falls.")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    room = commands.add_parser("room", help="inspect room files")
+    room_commands = room.add_subparsers(dest="room_command", required=True, metavar="ACTION")
+    check = room_commands.add_parser("check", help="validate a room file and print a summary")
+    check.add_argument("room", help="room YAML file")
+    check.set_defaults(handler=_cmd_room_check)
+
+    riskmap = commands.add_parser("riskmap", help="compute a room's baseline fall-score grid")
+    riskmap.add_argument("room", help="room YAML file")
+    riskmap.add_argument("--resolution", type=_positive_float, default=0.2, help="grid spacing in metres (default 0.2)")
+    riskmap.add_argument("--out", required=True, help="CSV file: row i, column j = value at origin + (i, j) * resolution")
+    riskmap.add_argument("--png", help="also save a heat map as PNG")
+    riskmap.set_defaults(handler=_cmd_riskmap)
+
+    demo = commands.add_parser("demo", help="run the main pipeline on the bundled room")
+    demo.add_argument("--out", default="demo-out", help="output folder (default demo-out)")
+    demo.set_defaults(handler=_cmd_demo)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.handler(args)
+    except FallplanError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

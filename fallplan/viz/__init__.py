@@ -1,0 +1,1 @@
+"""Drawing: matplotlib figures and (later) Meshcat scenes. The core never imports this package."""

@@ -1,0 +1,92 @@
+"""The analytic 2-D signed distance against SceneGraph, and its AutoDiff gradient."""
+
+import numpy as np
+import pytest
+from pydrake.autodiffutils import InitializeAutoDiff, ExtractGradient, ExtractValue
+
+from fallplan.room import RoomGeometry
+from fallplan.room.scene import build_scene, proximity_geometry_names
+
+QUERY_HEIGHT_M = 0.2
+
+
+def _scenegraph_distances(room, points):
+    scene = build_scene(room, with_robot=False, walker=None)
+    diagram = scene.builder.Build()
+    context = diagram.CreateDefaultContext()
+    query = scene.scene_graph.get_query_output_port().Eval(scene.scene_graph.GetMyContextFromRoot(context))
+    names = proximity_geometry_names(scene)
+    per_point = []
+    for x, y in points:
+        results = query.ComputeSignedDistanceToPoint([x, y, QUERY_HEIGHT_M], 100.0)
+        per_point.append({names[r.id_G]: r.distance for r in results})
+    return per_point
+
+
+def _expected_3d(distance_2d, height):
+    """A box's 3-D signed distance at z = QUERY_HEIGHT_M when its footprint distance is known."""
+    below_top = height - QUERY_HEIGHT_M
+    return np.where(distance_2d > 0, distance_2d, np.maximum(distance_2d, -min(QUERY_HEIGHT_M, below_top)))
+
+
+@pytest.mark.parametrize("room_name", ["room2", "room_outboard"])
+def test_signed_distance_matches_scenegraph(room_name, request):
+    room = request.getfixturevalue(room_name)
+    geometry = RoomGeometry(room)
+    lower, upper = room.bounds
+    rng = np.random.default_rng(7)
+    points = rng.uniform(lower - 0.3, upper + 0.3, size=(1000, 2))
+    distance_2d, _ = geometry.signed_distances(points)
+    heights = [f.height for f in room.furniture] + [w.height for w in room.walls]
+    scenegraph = _scenegraph_distances(room, points)
+    worst = 0.0
+    for k, name in enumerate(geometry.obstacles.names):
+        expected = _expected_3d(distance_2d[:, k], heights[k])
+        actual = np.array([d[name] for d in scenegraph])
+        worst = max(worst, np.max(np.abs(actual - expected)))
+    assert worst <= 1e-9
+    inside = (distance_2d < 0).any(axis=1)
+    assert 0 < inside.sum() < len(points)  # the sample covers both sides of the boundaries
+
+
+def test_gradient_matches_finite_differences(room2):
+    geometry = RoomGeometry(room2)
+    rng = np.random.default_rng(3)
+    points = rng.uniform([3.5, 2.0], [6.3, 6.5], size=(300, 2))
+    _, gradient = geometry.signed_distances(points)
+    h = 1e-7
+    for axis in range(2):
+        step = np.zeros(2)
+        step[axis] = h
+        plus, _ = geometry.signed_distances(points + step)
+        minus, _ = geometry.signed_distances(points - step)
+        numeric = (plus - minus) / (2 * h)
+        smooth = np.abs(numeric - gradient[..., axis]) < 1e-4
+        assert smooth.mean() > 0.99  # kinks (medial axes, corners) are measure zero
+
+
+def test_autodiff_min_distance(room2):
+    geometry = RoomGeometry(room2)
+    points = np.array([[4.75, 2.7], [5.5, 4.5], [3.6, 4.5], [5.9, 6.0]])
+    flat = points.ravel()
+    ad = InitializeAutoDiff(flat).reshape(-1)
+    result = geometry.min_signed_distance(ad.reshape(-1, 2))
+    values = ExtractValue(result).ravel()
+    np.testing.assert_allclose(values, geometry.min_signed_distance(points), atol=1e-15)
+    jacobian = ExtractGradient(result)
+    _, gradient = geometry.signed_distances(points)
+    distance, _ = geometry.signed_distances(points)
+    nearest = distance.argmin(axis=1)
+    for k in range(len(points)):
+        expected = np.zeros(len(flat))
+        expected[2 * k : 2 * k + 2] = gradient[k, nearest[k]]
+        np.testing.assert_allclose(jacobian[k], expected, atol=1e-12)
+
+
+def test_free_space_queries(room2):
+    geometry = RoomGeometry(room2)
+    bed = next(f for f in room2.furniture if f.name == "bed")
+    center = bed.polygon.mean(axis=0)
+    assert not geometry.in_free_space(center[None])[0]
+    assert geometry.in_free_space(np.array([[5.5, 4.2]]), clearance=0.1)[0]
+    assert not geometry.on_floor(np.array([[1.0, 1.0]]))[0]
