@@ -31,5 +31,9 @@ class RoomSpecError(FallplanError):
         super().__init__(f"{location}: {message}")
 
 
+class ConfigError(FallplanError, ValueError):
+    """A parameter or option has an invalid value (the message names it and the value)."""
+
+
 class InfeasibleError(FallplanError):
     """An optimisation problem has no acceptable solution."""

@@ -16,12 +16,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fallplan.errors import ConfigError
 from fallplan.room import polygons
 from fallplan.room.spec import Room
 
 #: Activity codes used in every trajectory array.
 WALKING, SIT_TO_STAND, STAND_TO_SIT, STANDING = 0, 1, 2, 3
 ACTIVITY_NAMES = ("walking", "sit_to_stand", "stand_to_sit", "standing")
+
+#: Largest fall-score grid a model builds (a 10 m room at 2.5 mm).
+MAX_GRID_CELLS = 16_000_000
 
 _NEIGHBOUR_STEPS = np.array([[1, 0], [-1, 0], [0, 1], [0, -1]])
 
@@ -105,17 +109,19 @@ class FallRiskModel:
 
     def __init__(self, room: Room, resolution: float = 0.2, parameters: FallRiskParameters | None = None):
         if not resolution > 0:
-            raise ValueError(f"resolution must be > 0, got {resolution!r}")
+            raise ConfigError(f"resolution must be > 0, got {resolution!r}")
+        size = room.fall_map.size
+        shape = (int(round(size[0] / resolution)), int(round(size[1] / resolution)))
+        if shape[0] * shape[1] > MAX_GRID_CELLS:
+            raise ConfigError(
+                f"{room.source}: fall_map: a {size[0]:g} x {size[1]:g} m map at {resolution:g} m has "
+                f"{shape[0] * shape[1]:,} cells (at most {MAX_GRID_CELLS:,})"
+            )
         self.room = room
         self.resolution = float(resolution)
         self.parameters = parameters or FallRiskParameters()
-        size = room.fall_map.size
-        self.grid = FallGrid(
-            origin=np.asarray(room.fall_map.origin, dtype=float),
-            resolution=self.resolution,
-            shape=(int(round(size[0] / resolution)), int(round(size[1] / resolution))),
-        )
-        self.support_points, self.support_levels = self._external_support_points()
+        self.grid = FallGrid(np.asarray(room.fall_map.origin, dtype=float), self.resolution, shape)
+        self.support_points, self.support_levels, self._grid_occupied = self._external_support_points()
         self.support_point_areas = self.area_index(self.support_points)
         self._wall_starts = np.array([w.start for w in room.walls]).reshape(-1, 2)
         self._wall_ends = np.array([w.end for w in room.walls]).reshape(-1, 2)
@@ -126,13 +132,19 @@ class FallRiskModel:
 
     # -- geometry on the model's grid ---------------------------------------------------------
 
-    def _external_support_points(self) -> tuple[np.ndarray, np.ndarray]:
-        """Grid neighbours just outside each piece of furniture, with its support level."""
+    def _external_support_points(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Grid neighbours just outside each piece of furniture, with its support level.
+
+        Also returns which grid points (flattened) lie on furniture.
+        """
         grid_points = self.grid.points()
         index = np.indices(self.grid.shape).reshape(2, -1).T
         points, levels = [], []
+        grid_occupied = np.zeros(len(grid_points), dtype=bool)
         for item in self.room.furniture:
-            occupied = index[polygons.contains(item.polygon, grid_points)]
+            inside = polygons.contains(item.polygon, grid_points)
+            grid_occupied |= inside
+            occupied = index[inside]
             if len(occupied) == 0:
                 continue
             neighbours = (occupied[:, None, :] + _NEIGHBOUR_STEPS[None]).reshape(-1, 2)
@@ -141,8 +153,8 @@ class FallRiskModel:
             points.append(neighbour_xy[outside])
             levels.append(np.full(outside.sum(), item.support))
         if not points:
-            return np.zeros((0, 2)), np.zeros(0)
-        return np.vstack(points), np.concatenate(levels)
+            return np.zeros((0, 2)), np.zeros(0), grid_occupied
+        return np.vstack(points), np.concatenate(levels), grid_occupied
 
     def area_index(self, points: np.ndarray) -> np.ndarray:
         """Index of the floor area of each point: the last listed area containing it, else -1."""
@@ -167,22 +179,28 @@ class FallRiskModel:
         p = self.parameters
         distance = np.full(len(points), p.support_search_radius_m)
         level = np.ones(len(points))
-        if len(self.support_points):
-            chunk = max(1, 4_000_000 // len(self.support_points))
-            for lo in range(0, len(points), chunk):
-                sl = slice(lo, lo + chunk)
-                d = np.linalg.norm(points[sl, None, :] - self.support_points[None], axis=-1)
-                d[areas[sl, None] != self.support_point_areas[None]] = np.inf
-                nearest = np.argmin(d, axis=1)
-                d_min = d[np.arange(len(nearest)), nearest]
-                closer = d_min < distance[sl]
-                distance[sl] = np.where(closer, d_min, distance[sl])
-                level[sl] = np.where(closer, self.support_levels[nearest], level[sl])
+        for area in np.unique(areas):
+            in_area = np.flatnonzero(areas == area)
+            candidates = self.support_point_areas == area
+            if not candidates.any():
+                continue
+            support_xy, support_level = self.support_points[candidates], self.support_levels[candidates]
+            chunk = max(1, 2_000_000 // len(support_xy))
+            for lo in range(0, len(in_area), chunk):
+                rows = in_area[lo : lo + chunk]
+                dx = points[rows, 0, None] - support_xy[None, :, 0]
+                dy = points[rows, 1, None] - support_xy[None, :, 1]
+                d2 = dx * dx + dy * dy
+                nearest = np.argmin(d2, axis=1)  # first of equals, as in a sequential scan
+                d_min = np.sqrt(d2[np.arange(len(rows)), nearest])
+                closer = d_min < distance[rows]
+                distance[rows] = np.where(closer, d_min, distance[rows])
+                level[rows] = np.where(closer, support_level[nearest], level[rows])
         for start, end in zip(self._wall_starts, self._wall_ends):
             direction = end - start
             t = ((points - start) @ direction) / (direction @ direction)
-            foot = start + t[:, None] * direction
-            d = np.linalg.norm(points - foot, axis=1)
+            offset = points - (start + t[:, None] * direction)
+            d = np.sqrt(offset[:, 0] ** 2 + offset[:, 1] ** 2)
             closer = (t >= p.wall_projection_min) & (t <= 1.0) & (d < distance)
             distance = np.where(closer, d, distance)
             level = np.where(closer, p.wall_support, level)
@@ -207,10 +225,9 @@ class FallRiskModel:
     def floor_factor(self, points: np.ndarray, areas: np.ndarray) -> np.ndarray:
         p = self.parameters
         value = self._floor_values(areas)
-        changes = np.zeros(len(points))
-        for step in _NEIGHBOUR_STEPS:
-            neighbour = self._floor_values(self.area_index(points + self.resolution * step))
-            changes += (neighbour != 0) & (neighbour != value)
+        neighbours = (points[None] + self.resolution * _NEIGHBOUR_STEPS[:, None, :]).reshape(-1, 2)
+        neighbour_value = self._floor_values(self.area_index(neighbours)).reshape(len(_NEIGHBOUR_STEPS), -1)
+        changes = np.count_nonzero((neighbour_value != 0) & (neighbour_value != value[None]), axis=0)
         return value * p.floor_transition_factor**changes
 
     def door_factor(self, points: np.ndarray) -> np.ndarray:
@@ -235,12 +252,15 @@ class FallRiskModel:
 
     # -- baseline and scores ----------------------------------------------------------------
 
-    def factor_layers(self, points: np.ndarray) -> FactorLayers:
-        """The baseline score and its factors at each point (P, 2); see :class:`FactorLayers`."""
+    def factor_layers(self, points: np.ndarray, occupied: np.ndarray | None = None) -> FactorLayers:
+        """The baseline score and its factors at each point (P, 2); see :class:`FactorLayers`.
+
+        ``occupied`` may pass :meth:`occupied` of these points when it is already known.
+        """
         points = np.asarray(points, dtype=float).reshape(-1, 2)
         areas = self.area_index(points)
         on_floor = areas >= 0
-        occupied = self.occupied(points)
+        occupied = self.occupied(points) if occupied is None else occupied
         support = np.zeros(len(points))
         floor = np.zeros(len(points))
         door = np.zeros(len(points))
@@ -263,7 +283,7 @@ class FallRiskModel:
     def grid_layers(self) -> FactorLayers:
         """Factor layers on the model's grid, each reshaped to ``grid.shape`` (cached)."""
         if self._grid_layers is None:
-            flat = self.factor_layers(self.grid.points())
+            flat = self.factor_layers(self.grid.points(), occupied=self._grid_occupied)
             self._grid_layers = FactorLayers(
                 *(getattr(flat, name).reshape(self.grid.shape) for name in ("baseline", "support", "floor", "door", "light", "occupied"))
             )

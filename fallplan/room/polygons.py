@@ -53,25 +53,34 @@ def point_segment_distance(points: np.ndarray, start: np.ndarray, end: np.ndarra
     """Euclidean distance from each point (P, 2) to the segment start-end."""
     direction = end - start
     t = np.clip(((points - start) @ direction) / (direction @ direction), 0.0, 1.0)
-    return np.linalg.norm(points - (start + t[:, None] * direction), axis=1)
+    offset = points - (start + t[:, None] * direction)
+    return np.sqrt(offset[:, 0] ** 2 + offset[:, 1] ** 2)
 
 
 def contains(polygon: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Whether each point (P, 2) lies strictly inside the polygon (boundary points do not)."""
-    points = np.asarray(points, dtype=float)
-    x, y = points[:, 0][:, None], points[:, 1][:, None]
-    ax, ay = polygon[:, 0][None], polygon[:, 1][None]
-    bx, by = np.roll(polygon[:, 0], -1)[None], np.roll(polygon[:, 1], -1)[None]
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    inside = np.zeros(len(points), dtype=bool)
+    lower, upper = polygon.min(axis=0), polygon.max(axis=0)
+    candidates = np.flatnonzero(np.all((points > lower) & (points < upper), axis=1))
+    if len(candidates) == 0:
+        return inside
+    x, y = points[candidates, 0][:, None], points[candidates, 1][:, None]
+    a = polygon[None]
+    b = np.concatenate([polygon[1:], polygon[:1]])[None]
+    ax, ay, bx, by = a[..., 0], a[..., 1], b[..., 0], b[..., 1]
     straddles = (ay > y) != (by > y)
     with np.errstate(divide="ignore", invalid="ignore"):
         x_cross = ax + (y - ay) * (bx - ax) / (by - ay)
-    inside = np.count_nonzero(straddles & (x < x_cross), axis=1) % 2 == 1
-    if inside.any():
-        n = len(polygon)
-        on_edge = np.zeros(len(points), dtype=bool)
-        for k in range(n):
-            on_edge |= point_segment_distance(points, polygon[k], polygon[(k + 1) % n]) <= BOUNDARY_TOLERANCE_M
-        inside &= ~on_edge
+    odd = np.count_nonzero(straddles & (x < x_cross), axis=1) % 2 == 1
+    hits = candidates[odd]
+    if len(hits):
+        edge = b - a
+        relative = points[hits][:, None, :] - a
+        t = np.clip(np.sum(relative * edge, axis=-1) / np.sum(edge * edge, axis=-1), 0.0, 1.0)
+        offset = relative - t[..., None] * edge
+        on_edge = np.any(np.sqrt(np.sum(offset * offset, axis=-1)) <= BOUNDARY_TOLERANCE_M, axis=1)
+        inside[hits[~on_edge]] = True
     return inside
 
 

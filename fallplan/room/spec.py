@@ -332,13 +332,13 @@ class _Reader:
         if not np.array_equal(vertices[0], vertices[-1]):
             raise self.fail(path, f"polygon is not closed: first vertex {vertices[0].tolist()} != last {vertices[-1].tolist()}")
         vertices = vertices[:-1]
-        area = polygons.signed_area(vertices)
-        if abs(area) < 1e-9:
-            raise self.fail(path, f"polygon has zero area ({area:.3g} m^2)")
         crossing = polygons.first_self_intersection(vertices)
         if crossing is not None:
             i, j = crossing
             raise self.fail(path, f"polygon self-intersects (edge {i} crosses edge {j})")
+        area = polygons.signed_area(vertices)
+        if abs(area) < 1e-9:
+            raise self.fail(path, f"polygon has zero area ({area:.3g} m^2)")
         return _frozen_array(vertices if area > 0 else vertices[::-1])
 
 

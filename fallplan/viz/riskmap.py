@@ -21,7 +21,8 @@ def plot_risk_map(model: FallRiskModel, path: str | Path, title: str | None = No
     """Save the baseline fall-score map of ``model`` as a PNG (atomically)."""
     room = model.room
     grid = model.grid
-    baseline = np.ma.masked_equal(model.baseline_grid(), 0.0)
+    layers = model.grid_layers()
+    baseline = np.ma.masked_where((layers.baseline == 0) | layers.occupied, layers.baseline)
     figure, axes = plt.subplots(figsize=(6.4, 6.4))
     half = 0.5 * grid.resolution
     extent = (grid.xs[0] - half, grid.xs[-1] + half, grid.ys[0] - half, grid.ys[-1] + half)

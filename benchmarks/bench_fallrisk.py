@@ -1,0 +1,46 @@
+"""Benchmark: the room2 baseline grid at 0.2 m and 0.05 m, vectorised vs a per-cell Python loop.
+
+Run: ``python benchmarks/bench_fallrisk.py`` (or ``make bench``). Prints a table of best-of-N
+wall times and the speed-up; the targets are >= 20x and < 1 s at 0.05 m.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from loop_fallrisk import baseline_grid_loop  # noqa: E402
+
+from fallplan import room_path  # noqa: E402
+from fallplan.fallrisk import FallRiskModel  # noqa: E402
+from fallplan.room import load_room  # noqa: E402
+
+
+def best_time(function, repeats):
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        result = function()
+        times.append(time.perf_counter() - start)
+    return min(times), result
+
+
+def main():
+    room = load_room(room_path("room2"))
+    print(f"{'resolution':>10} {'cells':>8} {'vectorised (s)':>15} {'loop (s)':>10} {'speed-up':>9} {'max |diff|':>11}")
+    for resolution in (0.2, 0.05):
+        fast_time, fast = best_time(lambda: FallRiskModel(room, resolution).baseline_grid(), repeats=5)
+        loop_time, slow = best_time(lambda: np.array(baseline_grid_loop(room, resolution)), repeats=1)
+        print(
+            f"{resolution:>10g} {fast.size:>8d} {fast_time:>15.4f} {loop_time:>10.2f} "
+            f"{loop_time / fast_time:>8.0f}x {np.abs(fast - slow).max():>11.2e}"
+        )
+
+
+if __name__ == "__main__":
+    main()

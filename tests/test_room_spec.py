@@ -1,0 +1,157 @@
+"""Room files: loading, and a clear RoomSpecError (file, field, value) for every kind of bad input."""
+
+import copy
+import dataclasses
+
+import numpy as np
+import pytest
+import yaml
+
+from fallplan import room_path
+from fallplan.errors import RoomSpecError
+from fallplan.room import load_room, room_from_dict
+
+
+@pytest.fixture(scope="module")
+def room2_data():
+    return yaml.safe_load(room_path("room2").read_text())
+
+
+def test_room2_loads(room2):
+    assert room2.name == "room2"
+    assert [a.name for a in room2.areas] == ["main_room", "bathroom"]
+    assert len(room2.furniture) == 15 and len(room2.walls) == 7 and len(room2.doors) == 2 and len(room2.lights) == 3
+    assert room2.goals_of("Bed_R") == {"Toilet": 0.3, "Main Door": 0.7}
+    assert room2.place("Toilet").is_sitting_start
+    np.testing.assert_allclose(room2.fall_map.size, [10, 10])
+    assert room2.robot_starts[0].robot.x == pytest.approx(6.1)
+
+
+def test_room_is_frozen(room2):
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        room2.name = "other"
+    with pytest.raises(ValueError):
+        room2.furniture[0].polygon[0, 0] = 0.0
+
+
+def test_polygons_are_counter_clockwise(room2):
+    from fallplan.room.polygons import signed_area
+
+    assert all(signed_area(f.polygon) > 0 for f in room2.furniture)
+    assert all(signed_area(a.polygon) > 0 for a in room2.areas)
+
+
+def _broken(data, edit):
+    data = copy.deepcopy(data)
+    edit(data)
+    return data
+
+
+def _set(path, value):
+    def edit(data):
+        target = data
+        for key in path[:-1]:
+            target = target[key]
+        target[path[-1]] = value
+
+    return edit
+
+
+def _delete(path):
+    def edit(data):
+        target = data
+        for key in path[:-1]:
+            target = target[key]
+        del target[path[-1]]
+
+    return edit
+
+
+CASES = [
+    ("unknown top key", _set(["colour"], "red"), "colour", "unknown key"),
+    ("unknown nested key", _set(["furniture", 0, "weight"], 3), "furniture[0].weight", "unknown key"),
+    ("missing key", _delete(["furniture", 2, "support"]), "furniture[2].support", "missing"),
+    ("wrong type", _set(["furniture", 1, "height"], "tall"), "furniture[1].height", "finite number"),
+    ("list not mapping", _set(["areas", 0], [1, 2]), "areas[0]", "mapping"),
+    ("not closed", _set(["doors", 0, "polygon"], [[0, 0], [1, 0], [1, 1], [0, 1]]), "doors[0].polygon", "not closed"),
+    ("self-intersecting", _set(["doors", 1, "polygon"], [[0, 0], [1, 1], [1, 0], [0, 1], [0, 0]]), "doors[1].polygon", "self-intersects"),
+    ("zero area", _set(["doors", 1, "polygon"], [[0, 0], [1, 1], [2, 2], [0, 0]]), "doors[1].polygon", "zero area"),
+    ("support zero", _set(["furniture", 4, "support"], 0), "furniture[4].support", "> 0"),
+    ("intensity negative", _set(["lights", 2, "intensity"], -5), "lights[2].intensity", "> 0"),
+    ("priors", _set(["goal_sets", "Bed_R", "Toilet"], 0.4), "goal_sets.Bed_R", "sum to 1"),
+    ("unknown goal", _set(["goal_sets", "Bed_R"], {"Kitchen": 1.0}), "goal_sets.Bed_R.Kitchen", "not a place"),
+    ("unknown start", _set(["goal_sets", "Kitchen"], {"Toilet": 1.0}), "goal_sets.Kitchen", "not a place"),
+    ("place in furniture", _set(["places", 2, "start", "pose"], [5.5, 5.0, 0.0]), "places[2].start.pose", "inside furniture"),
+    ("place outside", _set(["places", 0, "goal", "pose"], [1.0, 1.0, 0.0]), "places[0].goal.pose", "outside every area"),
+    ("unknown furniture", _set(["places", 0, "furniture"], "throne"), "places[0].furniture", "unknown furniture"),
+    ("not a rectangle", _set(["furniture", 0, "polygon"], [[0, 0], [1, 0], [1.5, 1], [0, 1], [0, 0]]), "furniture[0].polygon", "rectangle"),
+    ("bool as number", _set(["lights", 0, "intensity"], True), "lights[0].intensity", "finite number"),
+    ("duplicate place", lambda d: d["places"].append(copy.deepcopy(d["places"][0])), "places[7].name", "duplicate"),
+    ("floor both", _set(["areas", 0, "floor_type"], "tile"), "areas[0]", "exactly one"),
+    ("floor type", lambda d: (d["areas"][1].pop("floor_risk"), d["areas"][1].update(floor_type="lava")), "areas[1].floor_type", "unknown floor type"),
+]
+
+
+@pytest.mark.parametrize("name, edit, field, words", CASES, ids=[c[0] for c in CASES])
+def test_invalid_fields(room2_data, name, edit, field, words):
+    with pytest.raises(RoomSpecError) as caught:
+        room_from_dict(_broken(room2_data, edit), source="room2.yaml")
+    message = str(caught.value)
+    assert message.startswith(f"room2.yaml: {field}:"), message
+    assert words in message
+    assert "\n" not in message
+
+
+def test_sitting_point_may_lie_on_its_own_furniture(room2_data):
+    data = _broken(room2_data, _set(["places", 0, "start", "sitting_point"], [4.7, 2.2]))
+    room_from_dict(data)  # on the toilet, the Toilet place's own furniture
+    data = _broken(room2_data, _set(["places", 0, "start", "sitting_point"], [5.5, 5.0]))
+    with pytest.raises(RoomSpecError, match="not this place's furniture"):
+        room_from_dict(data)
+
+
+@pytest.mark.parametrize(
+    "content, words",
+    [
+        (b"", "empty"),
+        (b"# only a comment\n", "empty"),
+        (b"- 1\n- 2\n", "mapping"),
+        (b"name: [unclosed\n", "invalid YAML at line"),
+        (b"\x89PNG\r\n\x1a\n\x00\x00\xff\xfe", "not UTF-8"),
+        (b"just a string", "mapping"),
+    ],
+)
+def test_bad_files(tmp_path, content, words):
+    path = tmp_path / "bad.yaml"
+    path.write_bytes(content)
+    with pytest.raises(RoomSpecError) as caught:
+        load_room(path)
+    assert str(path) in str(caught.value) and words in str(caught.value)
+
+
+def test_truncated_file(tmp_path):
+    text = room_path("room2").read_text()
+    path = tmp_path / "truncated.yaml"
+    path.write_text(text[: len(text) // 3])
+    with pytest.raises(RoomSpecError) as caught:
+        load_room(path)
+    assert str(caught.value).startswith(str(path))
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(RoomSpecError, match="cannot read"):
+        load_room(tmp_path / "nowhere.yaml")
+
+
+def test_yaml_line_is_reported(tmp_path):
+    path = tmp_path / "bad.yaml"
+    path.write_text("name: x\nareas:\n  - name: a\n    polygon: [[0, 0], [1, 0]\n")
+    with pytest.raises(RoomSpecError, match=r"line \d+"):
+        load_room(path)
+
+
+def test_unknown_place_lookup(room2):
+    with pytest.raises(RoomSpecError, match="no place named 'Kitchen'"):
+        room2.place("Kitchen")
+    with pytest.raises(RoomSpecError, match="no goal set"):
+        room2.goals_of("Kitchen")
