@@ -90,3 +90,24 @@ def test_free_space_queries(room2):
     assert not geometry.in_free_space(center[None])[0]
     assert geometry.in_free_space(np.array([[5.5, 4.2]]), clearance=0.1)[0]
     assert not geometry.on_floor(np.array([[1.0, 1.0]]))[0]
+
+
+def test_clearance_constraint_in_a_mathematical_program(room2):
+    """The signed distance works as a MathematicalProgram constraint (AutoDiff through SNOPT)."""
+    from pydrake.solvers import MathematicalProgram, SnoptSolver
+
+    geometry = RoomGeometry(room2)
+    bed_center = next(f for f in room2.furniture if f.name == "bed").polygon.mean(axis=0)
+    program = MathematicalProgram()
+    point = program.NewContinuousVariables(2, "point")
+    program.AddQuadraticErrorCost(np.eye(2), bed_center, point)
+    clearance = 0.1
+    constraint = program.AddConstraint(
+        lambda p: geometry.min_signed_distance(p.reshape(1, 2)), [clearance], [np.inf], point
+    )
+    constraint.evaluator().set_description("clearance")
+    program.SetInitialGuess(point, [5.5, 4.2])
+    result = SnoptSolver().Solve(program)
+    assert result.is_success(), result.GetInfeasibleConstraintNames(program)
+    solution = result.GetSolution(point)
+    assert geometry.min_signed_distance(solution[None])[0] == pytest.approx(clearance, abs=1e-6)
