@@ -36,4 +36,19 @@ class ConfigError(FallplanError, ValueError):
 
 
 class InfeasibleError(FallplanError):
-    """An optimisation problem has no acceptable solution."""
+    """An optimisation problem has no acceptable solution.
+
+    Attributes
+    ----------
+    solver : str or None
+    status : str or None
+        The solver's result code, e.g. ``kInfeasibleConstraints``.
+    infeasible_constraints : list of str
+        Names (descriptions) of the constraints the solver left violated.
+    """
+
+    def __init__(self, message: str, solver: str | None = None, status: str | None = None, infeasible_constraints=()):
+        super().__init__(message)
+        self.solver = solver
+        self.status = status
+        self.infeasible_constraints = list(infeasible_constraints)

@@ -321,6 +321,15 @@ class FallRiskModel:
         s = self.score_product(self.baseline(points), aided, activity, turn_rate)
         return s if raw else self.to_score(s)
 
+    def score_trajectory(self, trajectory, raw: bool = False) -> np.ndarray:
+        """Fall score at every sample of a :class:`fallplan.trajectory.Trajectory`.
+
+        Uses its positions, activities, turn rates and aided flag (a bool, or a per-sample array
+        in ``trajectory.metadata["aided_mask"]`` for a trajectory that takes the walker midway).
+        """
+        aided = trajectory.metadata.get("aided_mask", trajectory.aided)
+        return self.score_points(trajectory.xy, aided, trajectory.activity, trajectory.turn_rate, raw=raw)
+
     def to_score(self, product) -> np.ndarray:
         """Map the raw product s to the reported fall score ``10 s - 5``."""
         p = self.parameters

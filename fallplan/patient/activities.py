@@ -1,0 +1,86 @@
+"""From walking waypoints to a full trajectory: rising, turning, walking, turning, sitting down."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fallplan.fallrisk import SIT_TO_STAND, STAND_TO_SIT, STANDING, WALKING
+from fallplan.trajectory import Trajectory, wrap_angle
+
+MIN_STEP_M = 1e-4
+
+
+def motion_headings(waypoints: np.ndarray, initial_heading: float) -> np.ndarray:
+    """Heading of each waypoint: the direction of its next step (the last one keeps the previous)."""
+    steps = np.diff(waypoints, axis=0)
+    headings = np.empty(len(waypoints))
+    current = initial_heading
+    for k in range(len(waypoints)):
+        if k < len(steps) and np.linalg.norm(steps[k]) > MIN_STEP_M:
+            current = float(np.arctan2(steps[k, 1], steps[k, 0]))
+        headings[k] = current
+    return headings
+
+
+def _turn(from_heading: float, to_heading: float, rate: float, dt: float) -> np.ndarray:
+    """Headings of a turn on the spot at ``rate`` rad/s, excluding the starting heading."""
+    delta = float(wrap_angle(to_heading - from_heading))
+    n = int(np.ceil(abs(delta) / (rate * dt) - 1e-9))
+    return from_heading + delta * np.arange(1, n + 1) / max(n, 1)
+
+
+def assemble_trajectory(
+    waypoints: np.ndarray,
+    dt: float,
+    start_heading: float,
+    goal_heading: float | None,
+    sit_at_start: bool,
+    sit_at_goal: bool,
+    sit_to_stand_duration: float,
+    stand_to_sit_duration: float,
+    turn_rate: float,
+    turn_at_start: bool = True,
+    t0: float = 0.0,
+) -> dict:
+    """Arrays of a full trajectory at step ``dt`` around the walking ``waypoints``.
+
+    Returns a dict with ``t, xy, heading, speed, turn_rate, activity`` (see
+    :class:`fallplan.trajectory.Trajectory`).
+    """
+    xy, heading, activity = [], [], []
+
+    def hold(position, headings, code):
+        for value in headings:
+            xy.append(position)
+            heading.append(value)
+            activity.append(code)
+
+    start, goal = waypoints[0], waypoints[-1]
+    walk_headings = motion_headings(waypoints, start_heading)
+    if sit_at_start:
+        hold(start, [start_heading] * (1 + int(round(sit_to_stand_duration / dt))), SIT_TO_STAND)
+    if turn_at_start:
+        if not sit_at_start:
+            hold(start, [start_heading], STANDING)
+        hold(start, _turn(start_heading, walk_headings[0], turn_rate, dt), STANDING)
+    first_walking = 1 if xy else 0  # the start sample is already there
+    for k in range(first_walking, len(waypoints)):
+        hold(waypoints[k], [walk_headings[k]], WALKING)
+    final_heading = heading[-1]
+    if sit_at_goal and goal_heading is not None:
+        hold(goal, _turn(final_heading, goal_heading, turn_rate, dt), STANDING)
+        hold(goal, [heading[-1]] * int(round(stand_to_sit_duration / dt)), STAND_TO_SIT)
+    else:
+        hold(goal, [final_heading], STANDING)
+
+    xy = np.array(xy, dtype=float)
+    heading = wrap_angle(np.array(heading, dtype=float))
+    t = t0 + dt * np.arange(len(xy))
+    step = np.linalg.norm(np.diff(xy, axis=0), axis=1) / dt
+    speed = np.append(step, 0.0)
+    rate = np.append(0.0, wrap_angle(np.diff(heading)) / dt)
+    return {"t": t, "xy": xy, "heading": heading, "speed": speed, "turn_rate": rate, "activity": np.array(activity, dtype=np.int8)}
+
+
+def make_trajectory(arrays: dict, start: str, goal: str, aided: bool, metadata: dict) -> Trajectory:
+    return Trajectory(**arrays, start=start, goal=goal, aided=aided, metadata=metadata)

@@ -1,0 +1,79 @@
+"""A patient trajectory as arrays (no object per point), shared by every layer.
+
+``t (T,)`` seconds, ``xy (T, 2)`` metres, ``heading (T,)`` radians, ``speed (T,)`` m/s,
+``turn_rate (T,)`` rad/s and ``activity (T,)`` integer codes (see :mod:`fallplan.fallrisk`),
+plus the start and goal place names and whether the patient holds the walker.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+
+def wrap_angle(angle):
+    """Wrap angles to (-pi, pi]."""
+    return -((-np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi)
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """A sampled patient trajectory."""
+
+    t: np.ndarray
+    xy: np.ndarray
+    heading: np.ndarray
+    speed: np.ndarray
+    turn_rate: np.ndarray
+    activity: np.ndarray
+    start: str = ""
+    goal: str = ""
+    aided: bool = False
+    metadata: dict = field(default_factory=dict, compare=False)
+
+    def __post_init__(self):
+        n = len(self.t)
+        for name in ("xy", "heading", "speed", "turn_rate", "activity"):
+            if len(getattr(self, name)) != n:
+                raise ValueError(f"trajectory field {name} has {len(getattr(self, name))} samples, t has {n}")
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1] - self.t[0]) if len(self.t) else 0.0
+
+    def path_length(self) -> float:
+        return float(np.sum(np.linalg.norm(np.diff(self.xy, axis=0), axis=1)))
+
+    def resample(self, dt: float) -> Trajectory:
+        """Linear resampling of positions and headings at step ``dt``; activities hold."""
+        times = np.arange(self.t[0], self.t[-1] + 1e-9, dt)
+        xy = np.column_stack([np.interp(times, self.t, self.xy[:, k]) for k in range(2)])
+        unwrapped = np.unwrap(self.heading)
+        heading = wrap_angle(np.interp(times, self.t, unwrapped))
+        index = np.clip(np.searchsorted(self.t, times, side="right") - 1, 0, len(self.t) - 1)
+        return replace(
+            self,
+            t=times,
+            xy=xy,
+            heading=heading,
+            speed=np.interp(times, self.t, self.speed),
+            turn_rate=self.turn_rate[index],
+            activity=self.activity[index],
+        )
+
+    def slice(self, start: int, stop: int | None = None) -> Trajectory:
+        """Samples ``start:stop`` as a new trajectory."""
+        part = np.s_[start:stop]
+        return replace(
+            self,
+            t=self.t[part],
+            xy=self.xy[part],
+            heading=self.heading[part],
+            speed=self.speed[part],
+            turn_rate=self.turn_rate[part],
+            activity=self.activity[part],
+        )
