@@ -80,6 +80,62 @@ def _cmd_demo(args) -> int:
     return 0
 
 
+def _cmd_generate(args) -> int:
+    from fallplan.patient.config import GeneratorConfig
+    from fallplan.patient.generate import generate_dataset
+
+    config = GeneratorConfig.from_dict(_read_yaml_mapping(args.config, "--config")) if args.config else GeneratorConfig()
+    if args.solver:
+        from dataclasses import replace
+
+        config = replace(config, solver=args.solver)
+    manifest = generate_dataset(
+        args.room, args.out, pairs=args.pairs, per_pair=args.per_pair, mode=args.mode, seed=args.seed,
+        workers=args.workers, scheduler=args.scheduler, resume=args.resume, config=config,
+        test_fraction=args.test_fraction, progress=not args.no_progress,
+    )
+    counts = manifest["counts"]
+    print(f"{counts['solved']} of {counts['requested']} trajectories solved ({counts['failed']} failed), "
+          f"{manifest['split']['train']} train / {manifest['split']['test']} test")
+    print(f"wrote {Path(args.out) / 'trajectories.npz'} and {Path(args.out) / 'manifest.yaml'}")
+    return 0
+
+
+def _cmd_export_csv(args) -> int:
+    from fallplan.patient.dataset import load_dataset
+    from fallplan.patient.export import export_csv
+
+    rows = export_csv(load_dataset(args.dataset), args.out, fmt=args.format, split=args.split)
+    print(f"wrote {rows} rows to {args.out}")
+    return 0
+
+
+def _read_yaml_mapping(path: str, option: str) -> dict:
+    import yaml
+
+    from fallplan.errors import ConfigError
+
+    try:
+        data = yaml.safe_load(Path(path).read_text())
+    except OSError as error:
+        raise ConfigError(f"{option} {path}: cannot read ({error.strerror})") from None
+    except yaml.YAMLError as error:
+        raise ConfigError(f"{option} {path}: invalid YAML ({error})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{option} {path}: expected a mapping, got {type(data).__name__}")
+    return data
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {text!r}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="fallplan", description="Risk-aware walker delivery to prevent patient falls.")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -96,6 +152,29 @@ def build_parser() -> argparse.ArgumentParser:
     riskmap.add_argument("--out", required=True, help="CSV file: row i, column j = value at origin + (i, j) * resolution")
     riskmap.add_argument("--png", help="also save a heat map as PNG")
     riskmap.set_defaults(handler=_cmd_riskmap)
+
+    generate = commands.add_parser("generate", help="generate a synthetic patient dataset")
+    generate.add_argument("--room", required=True, help="room YAML file")
+    generate.add_argument("--pairs", default="all", help='"all" or "START:GOAL,START:GOAL" (default all)')
+    generate.add_argument("--per-pair", type=_positive_int, default=20, help="trajectories per pair and mode (default 20)")
+    generate.add_argument("--mode", choices=("unaided", "aided", "both"), default="both")
+    generate.add_argument("--seed", type=int, default=0)
+    generate.add_argument("--workers", type=_positive_int, default=1, help="local worker processes (default 1)")
+    generate.add_argument("--scheduler", help="Dask scheduler address (runs on the cluster instead)")
+    generate.add_argument("--resume", action="store_true", help="finish an interrupted run in --out")
+    generate.add_argument("--config", help="YAML file of generator settings (see fallplan.patient.GeneratorConfig)")
+    generate.add_argument("--solver", choices=("snopt", "ipopt"), help="override the solver")
+    generate.add_argument("--test-fraction", type=float, default=0.2, help="share of each pair held out as test (default 0.2)")
+    generate.add_argument("--no-progress", action="store_true", help="no progress bar")
+    generate.add_argument("--out", required=True, help="output folder (must be empty unless --resume)")
+    generate.set_defaults(handler=_cmd_generate)
+
+    export = commands.add_parser("export-csv", help="export a dataset as text")
+    export.add_argument("dataset", help="dataset folder")
+    export.add_argument("--format", choices=("ethucy", "points"), default="ethucy")
+    export.add_argument("--split", choices=("train", "test"), help="only this split")
+    export.add_argument("--out", required=True, help="output file")
+    export.set_defaults(handler=_cmd_export_csv)
 
     demo = commands.add_parser("demo", help="run the main pipeline on the bundled room")
     demo.add_argument("--out", default="demo-out", help="output folder (default demo-out)")

@@ -177,7 +177,7 @@ class PatientMotionGenerator:
 
     def _horizon_for(self, length: float, max_speed: float) -> int:
         config = self.config
-        cruise_steps = length / (0.8 * max_speed * config.dt)
+        cruise_steps = length / (0.7 * max_speed * config.dt)
         ramp_steps = max_speed / (config.max_acceleration * config.dt)
         horizon = int(np.ceil(cruise_steps + 2 * ramp_steps)) + 3
         if horizon > config.max_horizon:

@@ -31,6 +31,9 @@ from fallplan.room.geometry import Rectangles
 #: The optimisation enforces this fraction of the turn-rate limit, so that solver tolerances
 #: never show as a violation in the post-check.
 TURN_RATE_MARGIN = 0.98
+#: SNOPT's major-iteration cap: a solve that needs more is stuck, and a retry with a longer
+#: horizon (see PatientMotionGenerator) is cheaper than waiting.
+SNOPT_MAJOR_ITERATIONS = 150
 
 
 @dataclass(frozen=True)
@@ -283,7 +286,7 @@ def solve_walk(problem: WalkProblem, start_clearance: float, goal_clearance: flo
     options = SolverOptions()
     if problem.solver == "snopt":
         solver = SnoptSolver()
-        options.SetOption(solver.id(), "Major iterations limit", 500)
+        options.SetOption(solver.id(), "Major iterations limit", SNOPT_MAJOR_ITERATIONS)
     else:
         solver = IpoptSolver()
         options.SetOption(solver.id(), "print_level", 0)

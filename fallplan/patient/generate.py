@@ -1,0 +1,313 @@
+"""Generate a synthetic patient dataset: tasks, seeds, parallel chunks, resume, manifest.
+
+Every trajectory is a task with its own child seed ``SeedSequence(seed, spawn_key=(task,))``, so
+the arrays are byte-identical for any number of workers and either engine. Tasks run in chunks;
+each finished chunk is written atomically under ``DIR/chunks/``, and the final
+``trajectories.npz`` and ``manifest.yaml`` are merged from the chunks in task order. An
+interrupted run resumes by skipping the chunks already on disk.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import platform
+from concurrent.futures import as_completed
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from fallplan.errors import ConfigError, InfeasibleError
+from fallplan.io import atomic_path
+from fallplan.parallel import make_executor
+from fallplan.patient.config import GeneratorConfig
+from fallplan.patient.dataset import TEST, TRAIN, pack, read_arrays, write_arrays
+from fallplan.room.spec import Room, room_from_dict
+
+RUN_FILE = "run.yaml"
+CHUNK_DIR = "chunks"
+MODES = {"unaided": (False,), "aided": (True,), "both": (False, True)}
+
+
+@dataclass(frozen=True)
+class Task:
+    """One trajectory to generate."""
+
+    index: int
+    start: str
+    goal: str
+    aided: bool
+    sample: int
+    split: int
+
+
+def parse_pairs(room: Room, text: str) -> list[tuple[str, str]]:
+    """``"all"`` (every start-goal pair of the room's goal sets) or ``"A:B,C:D"``."""
+    if text.strip() == "all":
+        pairs = [(start, goal) for start, goals in room.goal_sets.items() for goal in goals]
+        if not pairs:
+            raise ConfigError(f"{room.source}: the room has no goal sets, so --pairs all is empty")
+        return pairs
+    pairs = []
+    for item in text.split(","):
+        if item.count(":") != 1:
+            raise ConfigError(f"--pairs: expected START:GOAL, got {item.strip()!r}")
+        start, goal = (part.strip() for part in item.split(":"))
+        start_place, goal_place = room.place(start), room.place(goal)
+        if start == goal:
+            raise ConfigError(f"--pairs: start and goal are the same place {start!r}")
+        if start_place.start is None:
+            raise ConfigError(f"--pairs: place {start!r} has no start pose")
+        if goal_place.goal is None:
+            raise ConfigError(f"--pairs: place {goal!r} has no goal pose")
+        pairs.append((start, goal))
+    return pairs
+
+
+def plan_tasks(pairs, per_pair: int, mode: str, seed: int, test_fraction: float) -> list[Task]:
+    """Tasks in a fixed order (pair, mode, sample); a seeded, stratified train/test split."""
+    if per_pair < 1:
+        raise ConfigError(f"--per-pair must be >= 1, got {per_pair}")
+    if mode not in MODES:
+        raise ConfigError(f"--mode must be one of {', '.join(MODES)}, got {mode!r}")
+    if not 0 <= test_fraction < 1:
+        raise ConfigError(f"test fraction must be in [0, 1), got {test_fraction}")
+    tasks = []
+    n_test = int(round(test_fraction * per_pair))
+    for group, ((start, goal), aided) in enumerate((pair, aided) for pair in pairs for aided in MODES[mode]):
+        rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(2**31, group)))
+        test_samples = set(rng.permutation(per_pair)[:n_test].tolist())
+        for sample in range(per_pair):
+            split = TEST if sample in test_samples else TRAIN
+            tasks.append(Task(len(tasks), start, goal, aided, sample, split))
+    return tasks
+
+
+def task_seed(seed: int, task: Task) -> np.random.SeedSequence:
+    return np.random.SeedSequence(seed, spawn_key=(task.index,))
+
+
+# -- the worker side ------------------------------------------------------------------------------
+
+_GENERATORS: dict[str, object] = {}
+
+
+def _generator_for(room_text: str, room_source: str, config: dict):
+    from fallplan.patient.generator import PatientMotionGenerator
+
+    key = hashlib.sha256((room_text + json.dumps(config, sort_keys=True)).encode()).hexdigest()
+    if key not in _GENERATORS:
+        room = room_from_dict(yaml.safe_load(room_text), source=room_source)
+        _GENERATORS[key] = PatientMotionGenerator(room, GeneratorConfig.from_dict(config))
+    return _GENERATORS[key]
+
+
+def run_chunk(room_text: str, room_source: str, config: dict, seed: int, tasks: list[dict]) -> dict:
+    """Generate the trajectories of one chunk (runs in a worker); plain data in, plain data out."""
+    generator = _generator_for(room_text, room_source, config)
+    records, failures = [], []
+    for fields in tasks:
+        task = Task(**fields)
+        try:
+            trajectory = generator.generate(task.start, task.goal, aided=task.aided, seed=task_seed(seed, task))
+            records.append({"task": task.index, "trajectory": trajectory, "split": task.split})
+        except InfeasibleError as error:
+            failures.append({"task": task.index, "reason": str(error)})
+    arrays = pack(records, [place.name for place in generator.room.places])
+    arrays["failed_task"] = np.array([f["task"] for f in failures], dtype=np.int64)
+    arrays["failed_reason"] = np.array([f["reason"][:500] for f in failures], dtype="U500")
+    return arrays
+
+
+# -- the driver side ------------------------------------------------------------------------------
+
+
+def _run_description(room: Room, room_file: Path, pairs, per_pair, mode, seed, test_fraction, chunk_size, config) -> dict:
+    return {
+        "room_file": str(room_file),
+        "room_sha256": room.sha256,
+        "pairs": [f"{s}:{g}" for s, g in pairs],
+        "per_pair": per_pair,
+        "mode": mode,
+        "seed": seed,
+        "test_fraction": test_fraction,
+        "chunk_size": chunk_size,
+        "generator": config.to_dict(),
+    }
+
+
+def _prepare_output(out: Path, description: dict, resume: bool) -> None:
+    run_file = out / RUN_FILE
+    if resume:
+        if not run_file.is_file():
+            raise ConfigError(f"{out}: --resume needs a run started in this folder ({RUN_FILE} is missing)")
+        previous = yaml.safe_load(run_file.read_text())
+        changed = sorted(k for k in description if previous.get(k) != description[k] and k != "room_file")
+        if changed:
+            raise ConfigError(f"{out}: --resume with different settings than the interrupted run: {', '.join(changed)}")
+        return
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise ConfigError(f"{out}: the output folder is not empty (use --resume to finish an interrupted run)")
+    with atomic_path(run_file) as temporary:
+        temporary.write_text(yaml.safe_dump(description, sort_keys=False))
+
+
+def _preflight(room: Room, config: GeneratorConfig, pairs) -> None:
+    """Fail before writing anything when a pair has no collision-free path at all."""
+    from fallplan.patient.grid_path import OccupancyGrid
+    from fallplan.room.geometry import RoomGeometry
+
+    grid = OccupancyGrid(RoomGeometry(room), min(config.unaided.clearance, 0.1))
+    for start, goal in pairs:
+        try:
+            grid.shortest_path(room.place(start).start.pose.xy, room.place(goal).goal.pose.xy)
+        except InfeasibleError as error:
+            raise ConfigError(f"pair {start}:{goal}: {error}") from None
+
+
+def generate_dataset(
+    room_file: str | Path,
+    out: str | Path,
+    pairs: str = "all",
+    per_pair: int = 20,
+    mode: str = "both",
+    seed: int = 0,
+    workers: int = 1,
+    scheduler: str | None = None,
+    resume: bool = False,
+    config: GeneratorConfig | None = None,
+    test_fraction: float = 0.2,
+    chunk_size: int = 4,
+    progress: bool = True,
+    stop_after_chunks: int | None = None,
+) -> dict:
+    """Generate a dataset into ``out`` and return its manifest.
+
+    ``stop_after_chunks`` stops the run after that many new chunks (as an interruption would);
+    call again with ``resume=True`` to finish it.
+    """
+    from fallplan.room import load_room
+
+    room_file = Path(room_file)
+    out = Path(out)
+    room = load_room(room_file)
+    config = config or GeneratorConfig()
+    pair_list = parse_pairs(room, pairs)
+    tasks = plan_tasks(pair_list, per_pair, mode, seed, test_fraction)
+    if chunk_size < 1:
+        raise ConfigError(f"chunk size must be >= 1, got {chunk_size}")
+    description = _run_description(room, room_file, pair_list, per_pair, mode, seed, test_fraction, chunk_size, config)
+    _preflight(room, config, pair_list)
+    _prepare_output(out, description, resume)
+
+    chunks = [tasks[i : i + chunk_size] for i in range(0, len(tasks), chunk_size)]
+    chunk_dir = out / CHUNK_DIR
+    chunk_dir.mkdir(parents=True, exist_ok=True)
+    pending = [k for k in range(len(chunks)) if not (chunk_dir / f"chunk_{k:05d}.npz").is_file()]
+    if stop_after_chunks is not None:
+        pending = pending[:stop_after_chunks]
+    room_text = room_file.read_text()
+    done_before = sum(len(chunks[k]) for k in range(len(chunks)) if k not in pending)
+
+    bar = _progress_bar(len(tasks), done_before, progress)
+    failures = 0
+    with make_executor(workers, scheduler) as executor:
+        futures = {
+            executor.submit(run_chunk, room_text, str(room_file), config.to_dict(), seed, [asdict(t) for t in chunks[k]]): k
+            for k in pending
+        }
+        for future in as_completed(futures):
+            k = futures[future]
+            arrays = future.result()
+            write_arrays(chunk_dir / f"chunk_{k:05d}.npz", arrays)
+            failures += len(arrays["failed_task"])
+            bar.update(len(chunks[k]))
+            bar.set_postfix(failed=failures)
+    bar.close()
+    if any(not (chunk_dir / f"chunk_{k:05d}.npz").is_file() for k in range(len(chunks))):
+        return {"complete": False, "chunks_done": sum((chunk_dir / f"chunk_{k:05d}.npz").is_file() for k in range(len(chunks)))}
+    return _merge(out, room, description, tasks, len(chunks))
+
+
+def _progress_bar(total: int, initial: int, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, unit="traj", desc="trajectories", disable=not enabled, dynamic_ncols=True)
+
+
+def _merge(out: Path, room: Room, description: dict, tasks: list[Task], n_chunks: int) -> dict:
+    parts = [read_arrays(out / CHUNK_DIR / f"chunk_{k:05d}.npz") for k in range(n_chunks)]
+    place_names = [str(n) for n in parts[0]["place_names"]]
+    merged = _concatenate(parts)
+    merged["place_names"] = np.array(place_names, dtype="U64")
+    write_arrays(out / "trajectories.npz", merged)
+    failed = {int(t): str(r) for part in parts for t, r in zip(part["failed_task"], part["failed_reason"])}
+    manifest = _manifest(room, description, tasks, merged, failed)
+    with atomic_path(out / "manifest.yaml") as temporary:
+        temporary.write_text(yaml.safe_dump(manifest, sort_keys=False, width=120))
+    return manifest
+
+
+def _concatenate(parts: list[dict]) -> dict:
+    offsets, shift = [np.zeros(1, dtype=np.int64)], 0
+    for part in parts:
+        offsets.append(part["offsets"][1:] + shift)
+        shift += int(part["offsets"][-1])
+    merged = {"offsets": np.concatenate(offsets)}
+    for key in ("t", "x", "y", "heading", "speed", "turn_rate", "activity", "task", "start", "goal", "aided", "split", "max_speed", "support_weight"):
+        merged[key] = np.concatenate([part[key] for part in parts])
+    return merged
+
+
+def _manifest(room: Room, description: dict, tasks: list[Task], merged: dict, failed: dict) -> dict:
+    import fallplan
+
+    solved = len(merged["task"])
+    by_mode = {}
+    for aided, name in ((False, "unaided"), (True, "aided")):
+        requested = sum(t.aided == aided for t in tasks)
+        if requested:
+            ok = int(np.sum(merged["aided"] == aided))
+            by_mode[name] = {"requested": requested, "solved": ok, "failed": requested - ok}
+    return {
+        "fallplan_version": fallplan.__version__,
+        "drake_version": _distribution_version("drake"),
+        "numpy_version": np.__version__,
+        "python_version": platform.python_version(),
+        "room_file": description["room_file"],
+        "room_sha256": room.sha256,
+        "room_name": room.name,
+        "seed": description["seed"],
+        "pairs": description["pairs"],
+        "per_pair": description["per_pair"],
+        "mode": description["mode"],
+        "generator": description["generator"],
+        "counts": {
+            "requested": len(tasks),
+            "solved": solved,
+            "failed": len(failed),
+            "samples": int(merged["offsets"][-1]),
+            **by_mode,
+        },
+        "split": {
+            "test_fraction": description["test_fraction"],
+            "train": int(np.sum(merged["split"] == TRAIN)),
+            "test": int(np.sum(merged["split"] == TEST)),
+        },
+        "failures": [
+            {"task": t, "start": tasks[t].start, "goal": tasks[t].goal, "aided": tasks[t].aided, "sample": tasks[t].sample, "reason": failed[t]}
+            for t in sorted(failed)
+        ],
+    }
+
+
+def _distribution_version(name: str) -> str | None:
+    from importlib import metadata
+
+    try:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
+        return None
+

@@ -1,0 +1,180 @@
+"""Patient motion generation: the trajectory optimisation, its checks, activities and modes."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from fallplan.errors import ConfigError, InfeasibleError, RoomSpecError
+from fallplan.fallrisk import SIT_TO_STAND, STAND_TO_SIT, WALKING, FallRiskModel
+from fallplan.patient import GeneratorConfig, PatientMotionGenerator
+from fallplan.patient.generator import SceneGraphClearance
+from fallplan.room.spec import room_from_dict
+
+
+@pytest.fixture(scope="module")
+def generator(room2):
+    return PatientMotionGenerator(room2)
+
+
+@pytest.fixture(scope="module")
+def clearance_checker(room2):
+    return SceneGraphClearance(room2)
+
+
+@pytest.fixture(scope="module")
+def bed_to_toilet(generator):
+    return generator.generate("Bed_R", "Toilet", seed=3)
+
+
+def dense(xy, per_segment=10):
+    fraction = np.arange(per_segment) / per_segment
+    steps = np.diff(xy, axis=0)
+    return np.vstack([(xy[:-1, None, :] + fraction[None, :, None] * steps[:, None, :]).reshape(-1, 2), xy[-1:]])
+
+
+def test_trajectory_from_bed_to_toilet(room2, bed_to_toilet, clearance_checker):
+    trajectory = bed_to_toilet
+    start, goal = room2.place("Bed_R").start.pose.xy, room2.place("Toilet").goal.pose.xy
+    assert np.linalg.norm(trajectory.xy[0] - start) <= 0.05 + 1e-12  # jittered within the radius
+    assert np.linalg.norm(trajectory.xy[-1] - goal) <= 0.05 + 1e-12
+    np.testing.assert_allclose(np.diff(trajectory.t), 0.5)
+    assert trajectory.activity[0] == SIT_TO_STAND and trajectory.activity[-1] == STAND_TO_SIT
+    assert (trajectory.activity == WALKING).sum() >= 6
+    assert trajectory.speed.max() <= trajectory.metadata["max_speed"] * (1 + 1e-4)
+    assert clearance_checker.min_distance(dense(trajectory.xy)).min() > 0
+    assert not trajectory.aided and trajectory.start == "Bed_R" and trajectory.goal == "Toilet"
+
+
+def test_walking_part_keeps_clearance_away_from_the_ends(generator, clearance_checker):
+    xy = generator.generate("Bed_L", "Toilet", seed=4).xy
+    start, goal = xy[0], xy[-1]
+    points = dense(xy)
+    away = (np.linalg.norm(points - start, axis=1) > 0.6) & (np.linalg.norm(points - goal, axis=1) > 0.6)
+    assert away.sum() > 30
+    assert clearance_checker.min_distance(points[away]).min() >= 0.1 - 2e-3
+
+
+def test_same_seed_same_trajectory(generator):
+    a = generator.generate("Bed_L", "Main Door", seed=11)
+    b = generator.generate("Bed_L", "Main Door", seed=11)
+    c = generator.generate("Bed_L", "Main Door", seed=12)
+    np.testing.assert_array_equal(a.xy, b.xy)
+    assert a.metadata["max_speed"] == b.metadata["max_speed"]
+    assert a.metadata["max_speed"] != c.metadata["max_speed"]
+
+
+def test_support_seeking_pulls_paths_toward_supports(room2):
+    model = FallRiskModel(room2)
+    distances = {}
+    for weight in (0.0, 6.0):
+        config = GeneratorConfig(jitter=0.0, unaided=replace(GeneratorConfig().unaided, support_weight=(weight, weight), speed_std=0.0))
+        generator = PatientMotionGenerator(room2, config, check_with_scenegraph=False)
+        per_point = []
+        for start, goal in (("Bed_R", "Main Door"), ("Bed_L", "Toilet"), ("Chair-Visitor", "Main Door")):
+            trajectory = generator.generate(start, goal, seed=0)
+            walking = trajectory.xy[trajectory.activity == WALKING]
+            d = np.linalg.norm(walking[:, None, :] - model.support_points[None], axis=-1).min(axis=1)
+            per_point.append(d)
+        distances[weight] = np.concatenate(per_point).mean()
+    assert distances[6.0] < distances[0.0] - 0.01, distances
+
+
+def test_aided_mode(generator):
+    trajectory = generator.generate("Bed_R", "Main Door", aided=True, seed=5)
+    assert trajectory.aided
+    assert trajectory.metadata["support_weight"] == 0.0
+    assert trajectory.metadata["max_speed"] <= generator.config.aided.speed_max
+
+
+def test_aided_continuation_from_mid_path(room2, generator, bed_to_toilet, clearance_checker):
+    k = int(np.flatnonzero(bed_to_toilet.activity == WALKING)[3])
+    xy, heading = bed_to_toilet.xy[k], bed_to_toilet.heading[k]
+    velocity = (bed_to_toilet.xy[k + 1] - bed_to_toilet.xy[k]) / 0.5
+    continuation = generator.continue_aided(xy, velocity, heading, "Toilet", seed=1, t0=bed_to_toilet.t[k])
+    np.testing.assert_allclose(continuation.xy[0], xy)
+    assert continuation.t[0] == bed_to_toilet.t[k]
+    assert continuation.aided and SIT_TO_STAND not in continuation.activity
+    first_velocity = (continuation.xy[1] - continuation.xy[0]) / 0.5
+    assert np.linalg.norm(first_velocity - velocity) / 0.5 <= generator.config.max_acceleration * (1 + 1e-4)
+    assert clearance_checker.min_distance(dense(continuation.xy)).min() > 0
+
+
+def test_ipopt_is_selectable(room2):
+    generator = PatientMotionGenerator(room2, GeneratorConfig(solver="ipopt"), check_with_scenegraph=False)
+    trajectory = generator.generate("Bed_R", "Main Door", seed=2)
+    assert trajectory.metadata["solver"] == "ipopt"
+
+
+def test_failed_solve_reports_solver_status_and_constraints(room2):
+    generator = PatientMotionGenerator(room2, GeneratorConfig(horizon=3, max_horizon=3), check_with_scenegraph=False)
+    with pytest.raises(InfeasibleError) as caught:
+        generator.generate("Bed_L", "Toilet", seed=0)
+    error = caught.value
+    assert error.solver in ("snopt", "ipopt") and error.status
+    assert error.infeasible_constraints
+    assert "infeasible constraints" in str(error)
+
+
+def test_too_slow_for_the_horizon_is_reported(room2):
+    generator = PatientMotionGenerator(room2, GeneratorConfig(max_horizon=6), check_with_scenegraph=False)
+    with pytest.raises(InfeasibleError, match="max_horizon"):
+        generator.generate("Bed_L", "Toilet", seed=0)
+
+
+def test_bad_requests(room2, generator):
+    with pytest.raises(RoomSpecError, match="Kitchen"):
+        generator.generate("Bed_R", "Kitchen")
+    with pytest.raises(ConfigError, match="same place"):
+        generator.generate("Toilet", "Toilet")
+    with pytest.raises(ConfigError, match="no goal pose"):
+        generator.generate("Bed_R", "Chair-Patient")
+    with pytest.raises(ConfigError, match="max_acceleration"):
+        GeneratorConfig(max_acceleration=0.0)
+    with pytest.raises(ConfigError, match="speed_min"):
+        GeneratorConfig(unaided=replace(GeneratorConfig().unaided, speed_min=-1.0))
+    with pytest.raises(ConfigError, match="unknown keys"):
+        GeneratorConfig.from_dict({"speed": 3})
+
+
+def enclosed_goal_room():
+    """A room whose goal sits in a pocket closed by furniture on every side."""
+    box = lambda name, center, size: {"name": name, "kind": "cabinet", "height": 1.0, "support": 1.1, "box": {"center": center, "size": size}}
+    return room_from_dict({
+        "name": "pocket",
+        "areas": [{"name": "room", "floor_risk": 1.0, "polygon": [[0, 0], [4, 0], [4, 4], [0, 4], [0, 0]]}],
+        "furniture": [
+            box("left", [2.55, 3.0], [0.1, 1.2]), box("right", [3.45, 3.0], [0.1, 1.2]),
+            box("bottom", [3.0, 2.45], [1.0, 0.1]), box("top", [3.0, 3.55], [1.0, 0.1]),
+        ],
+        "walls": [],
+        "places": [
+            {"name": "A", "start": {"pose": [0.5, 0.5, 0.0]}},
+            {"name": "B", "goal": {"pose": [3.0, 3.0, 0.0]}},
+        ],
+        "goal_sets": {"A": {"B": 1.0}},
+    }, source="pocket.yaml")
+
+
+def test_enclosed_goal_is_reported():
+    generator = PatientMotionGenerator(enclosed_goal_room(), check_with_scenegraph=False)
+    with pytest.raises(InfeasibleError, match="no collision-free path"):
+        generator.generate("A", "B", seed=0)
+
+
+def test_fall_scores_along_a_trajectory(room2, bed_to_toilet):
+    model = FallRiskModel(room2)
+    scores = model.score_trajectory(bed_to_toilet)
+    assert scores.shape == (len(bed_to_toilet),)
+    aided = model.score_trajectory(replace(bed_to_toilet, aided=True))
+    assert np.all(aided <= scores + 1e-12) and np.any(aided < scores)
+    sitting = bed_to_toilet.activity == SIT_TO_STAND
+    expected = model.score_points(bed_to_toilet.xy[sitting], activity=SIT_TO_STAND, turn_rate=bed_to_toilet.turn_rate[sitting])
+    np.testing.assert_allclose(scores[sitting], expected)
+
+
+def test_dense_resampling(bed_to_toilet):
+    fine = bed_to_toilet.resample(0.1)
+    assert len(fine) == 5 * (len(bed_to_toilet) - 1) + 1
+    np.testing.assert_allclose(fine.xy[::5], bed_to_toilet.xy, atol=1e-12)
+    np.testing.assert_array_equal(fine.activity[::5], bed_to_toilet.activity)
