@@ -10,3 +10,4 @@ test:
 
 bench:
 	$(PYTHON) benchmarks/bench_fallrisk.py
+	$(PYTHON) benchmarks/bench_patient.py

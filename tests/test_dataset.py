@@ -94,7 +94,10 @@ def test_cli_generate_and_bad_input(tmp_path, capsys):
     code = main(["generate", "--room", room, "--pairs", "Bed_R:Main Door", "--per-pair", "1", "--mode", "unaided", "--no-progress", "--out", str(out)])
     assert code == 0 and (out / "trajectories.npz").is_file()
     capsys.readouterr()
+    negative = tmp_path / "negative.yaml"
+    negative.write_text("max_acceleration: -1.0\n")
     for args, words in [
+        (["--config", str(negative), "--out", str(tmp_path / "d")], "max_acceleration must be > 0"),
         (["--pairs", "Bed_R:Main Door", "--out", str(out)], "not empty"),
         (["--pairs", "Bed_R:Kitchen", "--out", str(tmp_path / "a")], "Kitchen"),
         (["--pairs", "Bed_R:Bed_R", "--out", str(tmp_path / "b")], "same place"),
@@ -104,7 +107,7 @@ def test_cli_generate_and_bad_input(tmp_path, capsys):
         code = main(["generate", "--room", room, "--no-progress", *args])
         err = capsys.readouterr().err
         assert code == 2 and err.startswith("error: ") and err.count("\n") == 1 and words in err, err
-    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists() and not (tmp_path / "c").exists()
+    assert not any((tmp_path / name).exists() for name in "abcd")
 
 
 def test_cli_rejects_an_enclosed_goal(tmp_path, capsys):
@@ -142,3 +145,29 @@ def test_exports(reference_run, tmp_path, capsys):
     assert lines[0].startswith("trajectory,task,start,goal,aided,split,t,x,y")
     assert all(",train," in line for line in lines[1:])
     assert len(lines) - 1 == sum(len(dataset.trajectory(k)) for k in dataset.select(split="train"))
+
+
+def test_killed_cli_run_resumes_to_the_same_result(tmp_path):
+    """A real interruption: SIGKILL the command after its first chunk, then --resume."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    common = ["--room", str(room_path("room2")), "--pairs", "Bed_R:Main Door,Bed_R:Toilet,Main Door:Toilet",
+              "--per-pair", "3", "--mode", "unaided", "--seed", "3", "--no-progress"]
+    killed, whole = tmp_path / "killed", tmp_path / "whole"
+    process = subprocess.Popen([sys.executable, "-m", "fallplan", "generate", *common, "--out", str(killed)],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while not list((killed / "chunks").glob("chunk_*.npz")) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    assert process.returncode == -signal.SIGKILL
+    assert not (killed / "trajectories.npz").exists()
+    done = len(list((killed / "chunks").glob("chunk_*.npz")))
+    assert 1 <= done < 3
+    assert main(["generate", *common, "--resume", "--out", str(killed)]) == 0
+    assert main(["generate", *common, "--out", str(whole)]) == 0
+    assert sha256(killed / "trajectories.npz") == sha256(whole / "trajectories.npz")

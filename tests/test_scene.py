@@ -17,7 +17,6 @@ from fallplan.room.scene import (
     set_robot_pose,
     set_walker_pose,
 )
-from fallplan.room.spec import Pose2
 
 
 def _contexts(scene):

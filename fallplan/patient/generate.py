@@ -12,7 +12,7 @@ from __future__ import annotations
 import hashlib
 import json
 import platform
-from concurrent.futures import as_completed
+from concurrent.futures import FIRST_COMPLETED, wait
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -213,18 +213,31 @@ def generate_dataset(
 
     bar = _progress_bar(len(tasks), done_before, progress)
     failures = 0
+    # Local runs keep only a few chunks in flight, so that each is written as soon as it is done
+    # (an interruption loses at most those); a cluster gets them all at once.
+    max_in_flight = len(pending) if scheduler else 2 * workers
+    queue = iter(pending)
     with make_executor(workers, scheduler) as executor:
-        futures = {
-            executor.submit(run_chunk, room_text, str(room_file), config.to_dict(), seed, [asdict(t) for t in chunks[k]]): k
-            for k in pending
-        }
-        for future in as_completed(futures):
-            k = futures[future]
-            arrays = future.result()
-            write_arrays(chunk_dir / f"chunk_{k:05d}.npz", arrays)
-            failures += len(arrays["failed_task"])
-            bar.update(len(chunks[k]))
-            bar.set_postfix(failed=failures)
+        in_flight = {}
+
+        def submit_next() -> None:
+            k = next(queue, None)
+            if k is not None:
+                tasks_of_chunk = [asdict(t) for t in chunks[k]]
+                in_flight[executor.submit(run_chunk, room_text, str(room_file), config.to_dict(), seed, tasks_of_chunk)] = k
+
+        for _ in range(max_in_flight):
+            submit_next()
+        while in_flight:
+            done, _ = wait(in_flight, return_when=FIRST_COMPLETED)
+            for future in done:
+                k = in_flight.pop(future)
+                arrays = future.result()
+                write_arrays(chunk_dir / f"chunk_{k:05d}.npz", arrays)
+                failures += len(arrays["failed_task"])
+                bar.update(len(chunks[k]))
+                bar.set_postfix(failed=failures)
+                submit_next()
     bar.close()
     if any(not (chunk_dir / f"chunk_{k:05d}.npz").is_file() for k in range(len(chunks))):
         return {"complete": False, "chunks_done": sum((chunk_dir / f"chunk_{k:05d}.npz").is_file() for k in range(len(chunks)))}

@@ -218,7 +218,8 @@ class PatientMotionGenerator:
         )
         clearance = self._checker.min_distance(dense) if self._checker else self.geometry.min_signed_distance(dense)
         worst = int(np.argmin(clearance - required))
-        if clearance[worst] < required[worst] - CLEARANCE_TOLERANCE_M:
+        if clearance.min() <= 0 or clearance[worst] < required[worst] - CLEARANCE_TOLERANCE_M:
+            worst = int(np.argmin(clearance)) if clearance.min() <= 0 else worst
             raise InfeasibleError(
                 f"post-check: {clearance[worst]:.4f} m from an obstacle at {np.round(dense[worst], 3).tolist()} "
                 f"(needs {required[worst]:.3f} m)"

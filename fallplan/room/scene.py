@@ -19,6 +19,7 @@ from pydrake.multibody.tree import ModelInstanceIndex
 from pydrake.systems.framework import DiagramBuilder
 
 from fallplan.paths import models_dir
+from fallplan.room import polygons
 from fallplan.room.spec import Pose2, Room
 
 ROBOT_URL = "package://fallplan/robot/mobile_manipulator.sdf"
@@ -66,8 +67,6 @@ def _register_box(plant: MultibodyPlant, name: str, pose: RigidTransform, size, 
 
 def add_room(plant: MultibodyPlant, room: Room) -> list[str]:
     """Weld the room's floor, furniture and walls to the world; returns the geometry names."""
-    from fallplan.room import polygons
-
     names = []
     lower, upper = room.bounds
     floor_center = 0.5 * (lower + upper)
@@ -150,8 +149,7 @@ def build_scene(
     plant.Finalize()
     if with_robot:
         _filter_robot_self_collisions(plant, scene_graph, [m for m in (robot, walker_instance) if m is not None])
-    scene = RoomScene(room, builder, plant, scene_graph, robot, walker_instance, walker == "welded")
-    return scene
+    return RoomScene(room, builder, plant, scene_graph, robot, walker_instance, walker == "welded")
 
 
 def _filter_robot_self_collisions(plant, scene_graph, instances) -> None:
