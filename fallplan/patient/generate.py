@@ -205,11 +205,10 @@ def generate_dataset(
     chunks = [tasks[i : i + chunk_size] for i in range(0, len(tasks), chunk_size)]
     chunk_dir = out / CHUNK_DIR
     chunk_dir.mkdir(parents=True, exist_ok=True)
-    pending = [k for k in range(len(chunks)) if not (chunk_dir / f"chunk_{k:05d}.npz").is_file()]
-    if stop_after_chunks is not None:
-        pending = pending[:stop_after_chunks]
+    missing = [k for k in range(len(chunks)) if not (chunk_dir / f"chunk_{k:05d}.npz").is_file()]
+    pending = missing if stop_after_chunks is None else missing[:stop_after_chunks]
     room_text = room_file.read_text()
-    done_before = sum(len(chunks[k]) for k in range(len(chunks)) if k not in pending)
+    done_before = len(tasks) - sum(len(chunks[k]) for k in missing)
 
     bar = _progress_bar(len(tasks), done_before, progress)
     failures = 0
