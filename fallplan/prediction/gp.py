@@ -11,7 +11,7 @@ attributes end with ``_``.
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import cho_solve, cholesky, solve_triangular
+from scipy.linalg import cho_solve, cholesky, lapack, solve_triangular
 from scipy.optimize import minimize
 
 from fallplan.errors import ConfigError, FallplanError
@@ -102,24 +102,36 @@ class ExactGP:
                 continue
         raise FallplanError("ExactGP: the kernel matrix is not positive definite even with 1e-2 relative jitter")
 
-    def _lml_and_gradient(self, theta: np.ndarray, X: np.ndarray, y: np.ndarray, gradient: bool):
+    @staticmethod
+    def _squared_differences(X: np.ndarray) -> np.ndarray:
+        """(d, n, n) squared coordinate differences, computed once per fit."""
+        return np.stack([(X[:, d][:, None] - X[:, d][None]) ** 2 for d in range(X.shape[1])])
+
+    def _lml_and_gradient(self, theta: np.ndarray, X: np.ndarray, y: np.ndarray, gradient: bool, D=None):
         lengthscale, signal, noise = self._unpack(theta)
         n = len(X)
-        K_f = signal * np.exp(-0.5 * self._scaled_sq_distances(X, X, lengthscale))
+        if D is None:
+            D = self._squared_differences(X)
+        K_f = signal * np.exp(-0.5 * np.tensordot(1.0 / lengthscale**2, D, axes=1))
         K = K_f + noise * np.eye(n)
         L = self._cholesky(K)
         alpha = cho_solve((L, True), y, check_finite=False)
         lml = -0.5 * y @ alpha - np.sum(np.log(np.diag(L))) - 0.5 * n * _LOG_2PI
         if not gradient:
             return lml, None
-        W = np.outer(alpha, alpha) - cho_solve((L, True), np.eye(n), check_finite=False)
-        WK = W * K_f
+        K_inverse, info = lapack.dpotri(L, lower=1)
+        if info != 0:
+            raise FallplanError(f"ExactGP: could not invert the kernel matrix (LAPACK info {info})")
+        # dpotri fills only the lower triangle of K^-1 (the upper one keeps L's zeros). With
+        # W = alpha alpha^T - K^-1, every gradient is 1/2 sum(W * K_f * dK): the full sum of the
+        # symmetric K^-1 terms is twice the lower-triangle sum less the diagonal, so the
+        # inverse is never symmetrised.
+        lower_inverse_K = K_inverse * K_f
+        WK = np.outer(alpha, alpha) * K_f - 2.0 * lower_inverse_K
         grad = np.empty(len(theta))
-        for d in range(len(lengthscale)):
-            diff = (X[:, d][:, None] - X[:, d][None]) / lengthscale[d]
-            grad[d] = 0.5 * np.sum(WK * diff * diff)
-        grad[-2] = 0.5 * np.sum(WK)
-        grad[-1] = 0.5 * noise * np.trace(W)
+        grad[:-2] = 0.5 * np.tensordot(D, WK, axes=([1, 2], [0, 1])) / lengthscale**2  # D is 0 on the diagonal
+        grad[-2] = 0.5 * (np.sum(WK) + np.trace(lower_inverse_K))
+        grad[-1] = 0.5 * noise * (alpha @ alpha - np.trace(K_inverse))
         return lml, grad
 
     def log_marginal_likelihood(self, theta=None, eval_gradient: bool = False):
@@ -157,9 +169,11 @@ class ExactGP:
         starts = [np.clip(theta0, bounds[:, 0], bounds[:, 1])]
         starts += [rng.uniform(bounds[:, 0], bounds[:, 1]) for _ in range(self.n_restarts)]
 
+        D = self._squared_differences(X)
+
         def negative(theta):
             try:
-                lml, grad = self._lml_and_gradient(theta, X, y, True)
+                lml, grad = self._lml_and_gradient(theta, X, y, True, D)
             except FallplanError:
                 return np.inf, np.zeros_like(theta)
             return -lml, -grad

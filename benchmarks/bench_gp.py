@@ -1,0 +1,47 @@
+"""Benchmark: ExactGP fit time against scikit-learn at n = 500, 1000, 2000 (same data, same start).
+
+Both fit C * RBF(ARD, 2 inputs) + White from the same initial hyperparameters with L-BFGS-B and
+no restarts; the table gives wall times and the log marginal likelihood each reached.
+Run: ``python benchmarks/bench_gp.py [--sizes 500 1000]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+from sklearn.gaussian_process import GaussianProcessRegressor
+from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
+
+from fallplan.prediction import ExactGP
+
+
+def step_data(n, seed=0):
+    """Synthetic step data in room coordinates: a smooth field plus noise."""
+    rng = np.random.default_rng(seed)
+    X = rng.uniform([3.5, 2.0], [6.3, 6.5], size=(n, 2))
+    y = 0.25 * np.sin(1.1 * X[:, 0] + 0.4) * np.cos(0.8 * X[:, 1]) + 0.03 * rng.normal(size=n)
+    return X, y
+
+
+def main():
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--sizes", type=int, nargs="+", default=[500, 1000, 2000])
+    args = parser.parse_args()
+    print(f"{'n':>6} {'ExactGP (s)':>12} {'sklearn (s)':>12} {'ratio':>6} {'LML ours':>12} {'LML sklearn':>12}")
+    for n in args.sizes:
+        X, y = step_data(n)
+        began = time.perf_counter()
+        ours = ExactGP(lengthscale=[1.0, 1.0], signal_variance=0.1, noise_variance=1e-2, n_restarts=0).fit(X, y)
+        ours_time = time.perf_counter() - began
+        kernel = ConstantKernel(0.1, (1e-6, 1e3)) * RBF([1.0, 1.0], (0.05, 50.0)) + WhiteKernel(1e-2, (1e-6, 1e1))
+        began = time.perf_counter()
+        theirs = GaussianProcessRegressor(kernel, alpha=0.0, n_restarts_optimizer=0).fit(X, y)
+        their_time = time.perf_counter() - began
+        print(f"{n:>6} {ours_time:>12.2f} {their_time:>12.2f} {ours_time / their_time:>6.2f} "
+              f"{ours.log_marginal_likelihood_value_:>12.3f} {theirs.log_marginal_likelihood_value_:>12.3f}")
+
+
+if __name__ == "__main__":
+    main()

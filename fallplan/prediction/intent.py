@@ -1,0 +1,55 @@
+"""Intent inference with a forgetting factor (paper Eq. 10), in log space.
+
+p(g | zeta_1:t+1)  proportional to  p(zeta_t+1 | zeta_t, g) * p(g | zeta_1:t)^(1 - lambda)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.special import logsumexp
+
+from fallplan.errors import ConfigError
+
+
+class IntentEstimator:
+    """Posterior over goals from observed steps.
+
+    Parameters
+    ----------
+    priors : dict goal -> prior probability (normalised here)
+    forgetting : float in [0, 1), the paper's lambda (0.1)
+    obs_cov : float, variance (m^2) added to the GP's step variance per axis (0.01)
+    """
+
+    def __init__(self, priors: dict, forgetting: float = 0.1, obs_cov: float = 0.01):
+        values = np.array(list(priors.values()), dtype=float)
+        if len(values) == 0 or np.any(~np.isfinite(values)) or np.any(values <= 0):
+            raise ConfigError(f"intent priors must be positive and finite, got {priors}")
+        if not 0 <= forgetting < 1:
+            raise ConfigError(f"forgetting must be in [0, 1), got {forgetting}")
+        if not obs_cov > 0:
+            raise ConfigError(f"obs_cov must be > 0, got {obs_cov}")
+        self.goals = list(priors)
+        self.forgetting = forgetting
+        self.obs_cov = obs_cov
+        self.log_prior = np.log(values / values.sum())
+        self.reset()
+
+    def reset(self) -> None:
+        self.log_posterior = self.log_prior.copy()
+
+    @property
+    def probabilities(self) -> np.ndarray:
+        return np.exp(self.log_posterior - logsumexp(self.log_posterior))
+
+    def update(self, previous_xy, current_xy, step_mean: np.ndarray, step_variance: np.ndarray) -> np.ndarray:
+        """One observed step; ``step_mean`` and ``step_variance`` are (G, 2) per goal at previous_xy."""
+        previous_xy, current_xy = np.asarray(previous_xy, float), np.asarray(current_xy, float)
+        if not (np.all(np.isfinite(previous_xy)) and np.all(np.isfinite(current_xy))):
+            raise ConfigError(f"observation must be finite, got {previous_xy.tolist()} -> {current_xy.tolist()}")
+        variance = np.asarray(step_variance) + self.obs_cov
+        residual = (current_xy - previous_xy)[None] - np.asarray(step_mean)
+        log_likelihood = -0.5 * np.sum(residual**2 / variance + np.log(2 * np.pi * variance), axis=1)
+        log_posterior = log_likelihood + (1 - self.forgetting) * self.log_posterior
+        self.log_posterior = log_posterior - logsumexp(log_posterior)
+        return self.probabilities
