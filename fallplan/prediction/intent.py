@@ -53,3 +53,16 @@ class IntentEstimator:
         log_posterior = log_likelihood + (1 - self.forgetting) * self.log_posterior
         self.log_posterior = log_posterior - logsumexp(log_posterior)
         return self.probabilities
+
+    def update_from_field(self, field, previous_xy, current_xy) -> np.ndarray:
+        """One observed step, with each goal's step distribution looked up in a CachedField."""
+        missing = [g for g in self.goals if g not in field.goals]
+        if missing:
+            raise ConfigError(f"intent: the motion model has no goals {missing}")
+        index = np.array([field.goals.index(g) for g in self.goals])
+        previous = np.repeat(np.asarray(previous_xy, float).reshape(1, 2), len(index), axis=0)
+        mean, variance = field.lookup(index, previous)
+        return self.update(previous_xy, current_xy, mean, variance)
+
+    def as_dict(self) -> dict:
+        return dict(zip(self.goals, self.probabilities.tolist()))

@@ -19,6 +19,8 @@ from fallplan.io import atomic_path
 from fallplan.prediction.gp import ExactGP
 
 PRIOR_MEANS = ("zero", "goal_directed")
+#: Consecutive waypoints lie ~0.3 m apart along a path; shorter length scales only memorise them.
+LENGTHSCALE_BOUNDS_M = (0.25, 20.0)
 
 
 def walking_transitions(trajectories) -> tuple[np.ndarray, np.ndarray]:
@@ -80,7 +82,8 @@ class MotionModel:
             residual = Y - self._prior(goal, X)
             self.gps_[goal] = tuple(
                 ExactGP(lengthscale=[0.5, 0.5], signal_variance=max(np.var(residual[:, k]), 1e-4), noise_variance=1e-3,
-                        n_restarts=self.n_restarts, seed=int(rng.integers(2**31))).fit(X, residual[:, k])
+                        n_restarts=self.n_restarts, seed=int(rng.integers(2**31)),
+                        lengthscale_bounds=LENGTHSCALE_BOUNDS_M).fit(X, residual[:, k])
                 for k in range(2)
             )
         return self

@@ -1,0 +1,136 @@
+"""Motion models, the cached field, intent estimation and trajectory sampling on generated data."""
+
+import numpy as np
+import pytest
+
+from fallplan import room_path
+from fallplan.errors import ConfigError, FallplanError
+from fallplan.patient.dataset import load_dataset
+from fallplan.patient.generate import generate_dataset
+from fallplan.prediction import CachedField, IntentEstimator, MotionModel, TrajectorySampler
+
+GOALS = ("Toilet", "Main Door")
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("prediction") / "data"
+    generate_dataset(room_path("room2"), out, pairs="Bed_R:Toilet,Bed_R:Main Door", per_pair=8, mode="unaided",
+                     seed=1, workers=2, progress=False)
+    return load_dataset(out)
+
+
+@pytest.fixture(scope="module")
+def goal_xy(room2):
+    return {g: room2.place(g).goal.pose.xy for g in GOALS}
+
+
+@pytest.fixture(scope="module", params=["zero", "goal_directed"])
+def model(request, dataset, goal_xy):
+    by_goal = {g: dataset.trajectories(split="train", goal=g) for g in GOALS}
+    return MotionModel(prior_mean=request.param, seed=0).fit(by_goal, goal_xy)
+
+
+@pytest.fixture(scope="module")
+def field(model, room2):
+    lower, upper = room2.bounds
+    return CachedField(model, lower, upper, resolution=0.05)
+
+
+def test_motion_model_predicts_steps_toward_the_goal(model, goal_xy, dataset):
+    trajectory = dataset.trajectories(split="train", goal="Main Door")[0]
+    walking = trajectory.xy[trajectory.activity == 0]
+    middle = slice(len(walking) // 2 - 2, len(walking) // 2 + 2)
+    mean, std = model.predict_step("Main Door", walking[middle])
+    true_steps = np.diff(walking, axis=0)[middle]
+    cosine = np.sum(mean * true_steps, axis=1) / (np.linalg.norm(mean, axis=1) * np.linalg.norm(true_steps, axis=1))
+    assert cosine.mean() > 0.8, cosine  # a training trajectory: the model follows it
+    assert np.all(std > 0)
+    assert model.gps_["Toilet"][0].lengthscale_.min() >= 0.25 - 1e-9
+
+
+def test_save_and_load(model, tmp_path):
+    model.save(tmp_path, "unaided", extra={"room_sha256": "abc"})
+    loaded = MotionModel.load(tmp_path, "unaided")
+    xy = np.array([[5.0, 4.0], [4.6, 3.0]])
+    for goal in GOALS:
+        np.testing.assert_allclose(loaded.predict_step(goal, xy)[0], model.predict_step(goal, xy)[0], rtol=1e-9, atol=1e-12)
+    assert not list(tmp_path.glob(".*"))
+
+
+def test_cached_field_error(model, field, room2, dataset):
+    rng = np.random.default_rng(0)
+    lower, upper = room2.bounds
+    points = rng.uniform(lower, upper, size=(10_000, 2))
+    goal_index = rng.integers(0, len(GOALS), size=len(points))
+    mean, variance = field.lookup(goal_index, points)
+    exact_mean, exact_var = np.empty_like(mean), np.empty_like(variance)
+    for g, goal in enumerate(field.goals):
+        rows = goal_index == g
+        m, s = model.predict_step(goal, points[rows])
+        exact_mean[rows], exact_var[rows] = m, s**2
+    steps = np.concatenate([np.linalg.norm(np.diff(t.xy[t.activity == 0], axis=0), axis=1) for t in dataset.trajectories()])
+    median_step = np.median(steps[steps > 0.01])
+    assert np.mean(np.abs(mean - exact_mean)) <= 0.01 * median_step
+    assert np.mean(np.abs(variance - exact_var) / exact_var) <= 0.05
+
+
+def test_intent_starts_at_the_priors_and_learns(field, dataset, room2):
+    priors = room2.goals_of("Bed_R")
+    estimator = IntentEstimator(priors)
+    np.testing.assert_allclose(estimator.probabilities, [priors[g] for g in estimator.goals], rtol=1e-12)
+    correct = 0
+    tests = dataset.trajectories(split="test")
+    for trajectory in tests:
+        estimator.reset()
+        walking = trajectory.xy[trajectory.activity == 0]
+        for k in range(len(walking) // 2):
+            estimator.update_from_field(field, walking[k], walking[k + 1])
+        correct += estimator.goals[int(np.argmax(estimator.probabilities))] == trajectory.goal
+    assert correct / len(tests) >= 0.75
+
+
+def test_intent_is_stable_over_thousands_of_steps(field):
+    estimator = IntentEstimator({"Toilet": 0.3, "Main Door": 0.7})
+    for k in range(5000):
+        p = estimator.update_from_field(field, [5.0, 3.0], [5.0 + 0.01 * (k % 3), 3.05])
+        assert np.all(np.isfinite(p)) and abs(p.sum() - 1) < 1e-12
+    far = estimator.update_from_field(field, [50.0, 50.0], [51.0, 51.0])  # far from any data
+    assert np.all(np.isfinite(far))
+    with pytest.raises(ConfigError, match="finite"):
+        estimator.update([np.nan, 1.0], [1.0, 1.0], np.zeros((2, 2)), np.ones((2, 2)))
+
+
+def test_forgetting_factor(field):
+    stubborn = IntentEstimator({"Toilet": 0.5, "Main Door": 0.5}, forgetting=0.0)
+    forgetful = IntentEstimator({"Toilet": 0.5, "Main Door": 0.5}, forgetting=0.5)
+    for estimator in (stubborn, forgetful):
+        for _ in range(3):
+            estimator.update(np.zeros(2), np.array([0.3, 0.0]), np.array([[0.3, 0.0], [0.0, 0.3]]), np.full((2, 2), 0.01))
+    assert stubborn.probabilities[0] > forgetful.probabilities[0] > 0.5
+
+
+def test_sampler(field, goal_xy):
+    sampler = TrajectorySampler(field, goal_xy, samples_per_goal=20, horizon=20)
+    prediction = sampler.sample(np.array([5.4, 4.3]), {"Toilet": 0.3, "Main Door": 0.7}, seed=4)
+    assert prediction.positions.shape == (40, 21, 2)
+    assert prediction.weights.sum() == pytest.approx(1.0)
+    np.testing.assert_allclose(prediction.weights[prediction.goal_index == field.goals.index("Main Door")], 0.7 / 20)
+    np.testing.assert_allclose(np.diff(prediction.times), 0.5)
+    again = sampler.sample(np.array([5.4, 4.3]), {"Toilet": 0.3, "Main Door": 0.7}, seed=4)
+    np.testing.assert_array_equal(prediction.positions, again.positions)
+    final = prediction.positions[:, -1]
+    targets = np.array([goal_xy[prediction.goals[g]] for g in prediction.goal_index])
+    assert np.median(np.linalg.norm(final - targets, axis=1)) < 0.6
+    arrived = prediction.activities[:, -1] == 3
+    assert np.all(prediction.speeds[arrived, -1] == 0)
+
+
+def test_sampler_rejects_bad_input(field, goal_xy):
+    sampler = TrajectorySampler(field, goal_xy)
+    with pytest.raises(ConfigError, match="finite"):
+        sampler.sample(np.array([np.nan, 1.0]), {"Toilet": 1.0})
+    with pytest.raises(ConfigError, match="no motion model"):
+        sampler.sample(np.array([5.0, 4.0]), {"Kitchen": 1.0})
+    with pytest.raises(FallplanError):
+        MotionModel().predict_step("Toilet", np.zeros((1, 2)))
