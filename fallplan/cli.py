@@ -110,6 +110,26 @@ def _cmd_export_csv(args) -> int:
     return 0
 
 
+def _cmd_train(args) -> int:
+    from fallplan.patient.dataset import load_dataset
+    from fallplan.prediction.training import train_models
+    from fallplan.room import load_room
+
+    dataset = load_dataset(args.dataset)
+    room = load_room(args.room or dataset.manifest["room_file"])
+    if room.sha256 != dataset.manifest.get("room_sha256"):
+        from fallplan.errors import ConfigError
+
+        raise ConfigError(f"{room.source}: not the room the dataset {args.dataset} was generated in (SHA-256 differs)")
+    goal_positions = {p.name: p.goal.pose.xy for p in room.places if p.goal is not None}
+    description = train_models(dataset, goal_positions, args.out, max_points=args.max_points,
+                               prior_mean=args.prior_mean, seed=args.seed)
+    for mode, goals in description["modes"].items():
+        print(f"{mode}: one GP pair per goal for {', '.join(goals)}")
+    print(f"wrote {args.out}")
+    return 0
+
+
 def _read_yaml_mapping(path: str, option: str) -> dict:
     import yaml
 
@@ -175,6 +195,15 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--split", choices=("train", "test"), help="only this split")
     export.add_argument("--out", required=True, help="output file")
     export.set_defaults(handler=_cmd_export_csv)
+
+    train = commands.add_parser("train", help="fit the GP motion models of a dataset")
+    train.add_argument("dataset", help="dataset folder (from fallplan generate)")
+    train.add_argument("--room", help="room YAML file (default: the one named in the dataset's manifest)")
+    train.add_argument("--max-points", type=_positive_int, default=600, help="training points per GP (default 600)")
+    train.add_argument("--prior-mean", choices=("zero", "goal_directed"), default="zero")
+    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--out", required=True, help="model folder")
+    train.set_defaults(handler=_cmd_train)
 
     demo = commands.add_parser("demo", help="run the main pipeline on the bundled room")
     demo.add_argument("--out", default="demo-out", help="output folder (default demo-out)")

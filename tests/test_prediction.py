@@ -134,3 +134,18 @@ def test_sampler_rejects_bad_input(field, goal_xy):
         sampler.sample(np.array([5.0, 4.0]), {"Kitchen": 1.0})
     with pytest.raises(FallplanError):
         MotionModel().predict_step("Toilet", np.zeros((1, 2)))
+
+
+def test_train_command(dataset, tmp_path, capsys):
+    from fallplan.cli import main
+    from fallplan.prediction.training import load_models
+
+    out = tmp_path / "models"
+    assert main(["train", str(dataset.path), "--out", str(out)]) == 0
+    description, models = load_models(out)
+    assert description["room_sha256"] == dataset.manifest["room_sha256"]
+    assert set(models) == {"unaided"} and models["unaided"].goals_ == sorted(GOALS)
+    capsys.readouterr()
+    code = main(["train", str(dataset.path), "--room", str(room_path("outboard")), "--out", str(tmp_path / "other")])
+    err = capsys.readouterr().err
+    assert code == 2 and "not the room" in err and not (tmp_path / "other").exists()
