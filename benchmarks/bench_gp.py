@@ -1,7 +1,8 @@
 """Benchmark: ExactGP fit time against scikit-learn at n = 500, 1000, 2000 (same data, same start).
 
 Both fit C * RBF(ARD, 2 inputs) + White from the same initial hyperparameters with L-BFGS-B and
-no restarts; the table gives wall times and the log marginal likelihood each reached.
+no restarts; the table gives best-of-3 wall times (one run at n = 2000) and the log marginal
+likelihood each reached.
 Run: ``python benchmarks/bench_gp.py [--sizes 500 1000]``.
 """
 
@@ -25,20 +26,28 @@ def step_data(n, seed=0):
     return X, y
 
 
+def best_of(repeats, fit):
+    best, model = float("inf"), None
+    for _ in range(repeats):
+        began = time.perf_counter()
+        model = fit()
+        best = min(best, time.perf_counter() - began)
+    return best, model
+
+
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--sizes", type=int, nargs="+", default=[500, 1000, 2000])
     args = parser.parse_args()
     print(f"{'n':>6} {'ExactGP (s)':>12} {'sklearn (s)':>12} {'ratio':>6} {'LML ours':>12} {'LML sklearn':>12}")
+    step_data(10)
+    ExactGP().fit(*step_data(50))  # warm up BLAS and imports
     for n in args.sizes:
         X, y = step_data(n)
-        began = time.perf_counter()
-        ours = ExactGP(lengthscale=[1.0, 1.0], signal_variance=0.1, noise_variance=1e-2, n_restarts=0).fit(X, y)
-        ours_time = time.perf_counter() - began
+        repeats = 3 if n <= 1000 else 1
+        ours_time, ours = best_of(repeats, lambda: ExactGP(lengthscale=[1.0, 1.0], signal_variance=0.1, noise_variance=1e-2, n_restarts=0).fit(X, y))
         kernel = ConstantKernel(0.1, (1e-6, 1e3)) * RBF([1.0, 1.0], (0.05, 50.0)) + WhiteKernel(1e-2, (1e-6, 1e1))
-        began = time.perf_counter()
-        theirs = GaussianProcessRegressor(kernel, alpha=0.0, n_restarts_optimizer=0).fit(X, y)
-        their_time = time.perf_counter() - began
+        their_time, theirs = best_of(repeats, lambda: GaussianProcessRegressor(kernel, alpha=0.0, n_restarts_optimizer=0).fit(X, y))
         print(f"{n:>6} {ours_time:>12.2f} {their_time:>12.2f} {ours_time / their_time:>6.2f} "
               f"{ours.log_marginal_likelihood_value_:>12.3f} {theirs.log_marginal_likelihood_value_:>12.3f}")
 

@@ -130,6 +130,40 @@ def _cmd_train(args) -> int:
     return 0
 
 
+def _cmd_evaluate_prediction(args) -> int:
+    from fallplan.errors import ConfigError
+    from fallplan.io import atomic_path
+    from fallplan.patient.dataset import load_dataset
+    from fallplan.prediction.evaluation import COLUMNS, constant_velocity_noise, evaluate
+    from fallplan.prediction.field import CachedField
+    from fallplan.prediction.training import load_models
+    from fallplan.room import load_room
+
+    description, models = load_models(args.models)
+    dataset = load_dataset(args.dataset)
+    if description.get("room_sha256") != dataset.manifest.get("room_sha256"):
+        raise ConfigError(f"{args.models}: the models were trained in another room than the dataset {args.dataset}")
+    if "unaided" not in models:
+        raise ConfigError(f"{args.models}: no unaided motion model to evaluate")
+    room = load_room(args.room or dataset.manifest["room_file"])
+    lower, upper = room.bounds
+    field = CachedField(models["unaided"], lower, upper, resolution=args.field_resolution)
+    goal_positions = {p.name: p.goal.pose.xy for p in room.places if p.goal is not None}
+    cv_variance = constant_velocity_noise(dataset.trajectories(split="train", aided=False))
+    rows = evaluate(field, dataset.trajectories(split=args.split, aided=False), room.goal_sets, goal_positions, cv_variance)
+    header = " ".join(f"{c:>14}" for c in COLUMNS)
+    print(header)
+    for row in rows:
+        print(" ".join(f"{row[c]:>14.3f}" if isinstance(row[c], float) else f"{row[c]:>14}" for c in COLUMNS))
+    with atomic_path(args.out) as temporary:
+        with open(temporary, "w") as handle:
+            handle.write(",".join(COLUMNS) + "\n")
+            for row in rows:
+                handle.write(",".join(f"{row[c]:.6f}" if isinstance(row[c], float) else str(row[c]) for c in COLUMNS) + "\n")
+    print(f"wrote {args.out}")
+    return 0
+
+
 def _read_yaml_mapping(path: str, option: str) -> dict:
     import yaml
 
@@ -204,6 +238,15 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--seed", type=int, default=0)
     train.add_argument("--out", required=True, help="model folder")
     train.set_defaults(handler=_cmd_train)
+
+    evaluate = commands.add_parser("evaluate-prediction", help="intent accuracy, ADE/FDE and NLL on a dataset split")
+    evaluate.add_argument("models", help="model folder (from fallplan train)")
+    evaluate.add_argument("dataset", help="dataset folder")
+    evaluate.add_argument("--split", choices=("train", "test"), default="test")
+    evaluate.add_argument("--room", help="room YAML file (default: the one named in the dataset's manifest)")
+    evaluate.add_argument("--field-resolution", type=_positive_float, default=0.05, help="cached field grid (m)")
+    evaluate.add_argument("--out", required=True, help="CSV file")
+    evaluate.set_defaults(handler=_cmd_evaluate_prediction)
 
     demo = commands.add_parser("demo", help="run the main pipeline on the bundled room")
     demo.add_argument("--out", default="demo-out", help="output folder (default demo-out)")

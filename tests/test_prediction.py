@@ -149,3 +149,23 @@ def test_train_command(dataset, tmp_path, capsys):
     code = main(["train", str(dataset.path), "--room", str(room_path("outboard")), "--out", str(tmp_path / "other")])
     err = capsys.readouterr().err
     assert code == 2 and "not the room" in err and not (tmp_path / "other").exists()
+
+
+def test_evaluate_prediction_command(dataset, tmp_path, capsys):
+    from fallplan.cli import main
+    from fallplan.prediction.evaluation import COLUMNS
+
+    models = tmp_path / "models"
+    assert main(["train", str(dataset.path), "--out", str(models)]) == 0
+    out = tmp_path / "evaluation.csv"
+    assert main(["evaluate-prediction", str(models), str(dataset.path), "--split", "test", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "intent_top1" in printed
+    lines = out.read_text().splitlines()
+    assert lines[0].split(",") == list(COLUMNS)
+    rows = [dict(zip(COLUMNS, line.split(","))) for line in lines[1:]]
+    assert [float(r["fraction"]) for r in rows] == [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9]
+    half = rows[4]
+    assert int(half["trajectories"]) == len(dataset.select(split="test"))
+    assert float(half["intent_top1"]) >= 0.75
+    assert float(half["ade_best_of_k"]) <= float(half["ade_mean"]) + 1e-9

@@ -11,7 +11,7 @@ attributes end with ``_``.
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import cho_solve, cholesky, lapack, solve_triangular
+from scipy.linalg import cho_solve, lapack, solve_triangular
 from scipy.optimize import minimize
 
 from fallplan.errors import ConfigError, FallplanError
@@ -90,16 +90,14 @@ class ExactGP:
 
     def _cholesky(self, K: np.ndarray) -> np.ndarray:
         """Lower Cholesky factor, adding jitter (from 1e-10 of the mean diagonal, x10) if needed."""
-        try:
-            return cholesky(K, lower=True, check_finite=False)
-        except np.linalg.LinAlgError:
-            pass
+        factor, info = lapack.dpotrf(K, lower=1, clean=1)
+        if info == 0:
+            return factor
         scale = np.mean(np.diag(K))
         for exponent in range(-10, -1):
-            try:
-                return cholesky(K + (10.0**exponent) * scale * np.eye(len(K)), lower=True, check_finite=False)
-            except np.linalg.LinAlgError:
-                continue
+            factor, info = lapack.dpotrf(K + (10.0**exponent) * scale * np.eye(len(K)), lower=1, clean=1)
+            if info == 0:
+                return factor
         raise FallplanError("ExactGP: the kernel matrix is not positive definite even with 1e-2 relative jitter")
 
     @staticmethod
@@ -112,8 +110,11 @@ class ExactGP:
         n = len(X)
         if D is None:
             D = self._squared_differences(X)
-        K_f = signal * np.exp(-0.5 * np.tensordot(1.0 / lengthscale**2, D, axes=1))
-        K = K_f + noise * np.eye(n)
+        K_f = np.tensordot(-0.5 / lengthscale**2, D, axes=1)
+        np.exp(K_f, out=K_f)
+        K_f *= signal
+        K = K_f.copy()
+        K.flat[:: n + 1] += noise
         L = self._cholesky(K)
         alpha = cho_solve((L, True), y, check_finite=False)
         lml = -0.5 * y @ alpha - np.sum(np.log(np.diag(L))) - 0.5 * n * _LOG_2PI
