@@ -53,4 +53,13 @@ def main():
 
 
 if __name__ == "__main__":
+    import os
+    import subprocess
+    import sys
+
+    threads = os.environ.get("OPENBLAS_NUM_THREADS", "default")
+    print(f"OpenBLAS threads: {threads}")
     main()
+    if threads == "default":  # the same once more with single-threaded BLAS, as in fallplan's workers
+        sys.stdout.flush()
+        subprocess.run([sys.executable, *sys.argv], env=dict(os.environ, OPENBLAS_NUM_THREADS="1"), check=True)
