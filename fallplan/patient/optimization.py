@@ -19,6 +19,7 @@ sparsity.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
@@ -294,7 +295,15 @@ def solve_walk(problem: WalkProblem, start_clearance: float, goal_clearance: flo
         options.SetOption(solver.id(), "tol", 1e-7)
     if not solver.available():
         raise InfeasibleError(f"solver {problem.solver} is not available in this Drake build")
-    result = solver.Solve(program, solver_options=options)
+    # A failed solve is reported through InfeasibleError; Drake's own warning about it (IPOPT's
+    # iteration limit) would only repeat that on stderr.
+    drake_logger = logging.getLogger("drake")
+    level = drake_logger.level
+    drake_logger.setLevel(logging.ERROR)
+    try:
+        result = solver.Solve(program, solver_options=options)
+    finally:
+        drake_logger.setLevel(level)
     if not result.is_success():
         names = result.GetInfeasibleConstraintNames(program, tol=1e-4)
         shown = ", ".join(sorted(set(names))[:8]) or "none reported"
