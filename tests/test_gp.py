@@ -98,3 +98,13 @@ def test_errors():
         ExactGP().fit(np.array([[np.nan, 1.0]]), np.array([1.0]))
     with pytest.raises(FallplanError, match="> 0"):
         ExactGP(lengthscale=-1.0).fit(np.zeros((2, 1)), np.zeros(2))
+
+
+def test_single_threaded_blas_restores_thread_counts():
+    from fallplan.prediction import blas_threads
+
+    libraries = blas_threads._loaded_openblas()
+    before = [get() for get, _ in libraries]
+    with blas_threads.single_threaded_blas():
+        assert all(get() == 1 for get, _ in libraries)
+    assert [get() for get, _ in libraries] == before

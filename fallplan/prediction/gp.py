@@ -15,6 +15,7 @@ from scipy.linalg import cho_solve, lapack, solve_triangular
 from scipy.optimize import minimize
 
 from fallplan.errors import ConfigError, FallplanError
+from fallplan.prediction.blas_threads import single_threaded_blas
 
 _LOG_2PI = np.log(2 * np.pi)
 
@@ -152,16 +153,20 @@ class ExactGP:
             raise ConfigError(f"ExactGP.fit needs X (n, d) and y (n,), got {X.shape} and {y.shape}")
         if not (np.all(np.isfinite(X)) and np.all(np.isfinite(y))):
             raise ConfigError("ExactGP.fit: X and y must be finite")
-        theta = self._initial_theta(X.shape[1])
-        if self.optimize:
-            theta = self._optimize(theta, X, y)
-        self.theta_ = theta
-        self.lengthscale_, self.signal_variance_, self.noise_variance_ = self._unpack(theta)
-        self.X_train_, self.y_train_ = X, y
-        K = self.signal_variance_ * np.exp(-0.5 * self._scaled_sq_distances(X, X, self.lengthscale_))
-        self.L_ = self._cholesky(K + self.noise_variance_ * np.eye(len(X)))
-        self.alpha_ = cho_solve((self.L_, True), y, check_finite=False)
-        self.log_marginal_likelihood_value_ = float(self._lml_and_gradient(theta, X, y, False)[0])
+        with single_threaded_blas():
+            theta = self._initial_theta(X.shape[1])
+            if self.optimize:
+                theta = self._optimize(theta, X, y)
+            self.theta_ = theta
+            self.lengthscale_, self.signal_variance_, self.noise_variance_ = self._unpack(theta)
+            self.X_train_, self.y_train_ = X, y
+            K = self.signal_variance_ * np.exp(-0.5 * self._scaled_sq_distances(X, X, self.lengthscale_))
+            K.flat[:: len(X) + 1] += self.noise_variance_
+            self.L_ = self._cholesky(K)
+            self.alpha_ = cho_solve((self.L_, True), y, check_finite=False)
+            self.log_marginal_likelihood_value_ = float(
+                -0.5 * y @ self.alpha_ - np.sum(np.log(np.diag(self.L_))) - 0.5 * len(X) * _LOG_2PI
+            )
         return self
 
     def _optimize(self, theta0: np.ndarray, X: np.ndarray, y: np.ndarray) -> np.ndarray:
