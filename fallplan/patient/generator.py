@@ -11,7 +11,7 @@ from fallplan.errors import ConfigError, InfeasibleError
 from fallplan.fallrisk import FallRiskModel
 from fallplan.patient import activities
 from fallplan.patient.config import GeneratorConfig, PatientSample
-from fallplan.patient.grid_path import OccupancyGrid, path_length, resample_path
+from fallplan.room.occupancy import OccupancyGrid, path_length, resample_path
 from fallplan.patient.optimization import WalkProblem, required_clearance, solve_walk
 from fallplan.room import polygons
 from fallplan.room.geometry import RoomGeometry
