@@ -1,0 +1,91 @@
+"""The intervention objective on small hand-made predictions, against a loop reference."""
+
+import numpy as np
+import pytest
+
+from fallplan import risk
+from fallplan.errors import ConfigError
+from fallplan.planning.objective import HandoffScores, ObjectiveConfig, evaluate_candidates, handoff_steps, no_intervention_cost
+
+H = 6
+TIMES = 0.5 * np.arange(H + 1)
+
+
+def two_futures():
+    """Likely sample A (0.8) walks east with moderate scores; rare sample B (0.2) walks north into one spike."""
+    east = np.column_stack([1.0 + 0.3 * np.arange(H + 1), np.full(H + 1, 1.0)])
+    north = np.column_stack([np.full(H + 1, 1.0), 1.0 + 0.3 * np.arange(H + 1)])
+    positions = np.stack([east, north])
+    unaided = np.array([[1.2] * (H + 1), [1.0, 1.0, 1.0, 1.0, 20.0, 1.0, 1.0]])
+    aided = np.repeat((0.5 * unaided)[:, None, :], H + 1, axis=1)
+    return HandoffScores(positions, TIMES, np.array([0.8, 0.2]), unaided, aided)
+
+
+def loop_reference(scores, candidate, config):
+    S = len(scores.weights)
+    costs = scores.unaided.copy()
+    for k in range(S):
+        for i in range(H + 1):
+            if scores.times[i] >= candidate[2] - 1e-9 and np.linalg.norm(scores.positions[k, i] - candidate[:2]) <= config.reach_m:
+                costs[k, i:] = scores.aided[k, i, i:]
+                break
+    per_step = [risk.mean_cvar(costs[:, j], config.alpha, config.beta, scores.weights) for j in range(H + 1)]
+    return sum(per_step)
+
+
+def test_handoff_is_the_first_reachable_step_after_the_time():
+    scores = two_futures()
+    candidates = np.array([[1.9, 1.0, 0.5], [1.9, 1.0, 2.0], [1.0, 2.2, 0.5], [5.0, 5.0, 0.5]])
+    steps = handoff_steps(scores, candidates, reach_m=0.2)
+    assert steps[0].tolist() == [3, H + 1]
+    assert steps[1].tolist() == [H + 1, H + 1]  # at 2 s sample A is already past the point
+    assert steps[2].tolist() == [H + 1, 4]
+    assert steps[3].tolist() == [H + 1, H + 1]
+
+
+def test_matches_the_loop_reference():
+    scores = two_futures()
+    config = ObjectiveConfig(metric="mean_cvar", alpha=0.3, beta=10.0, reach_m=0.35)
+    rng = np.random.default_rng(0)
+    candidates = np.column_stack([rng.uniform(0.8, 3.2, 40), rng.uniform(0.8, 3.2, 40), rng.uniform(0.5, 3.0, 40)])
+    values = evaluate_candidates(scores, candidates, config)
+    for candidate, value in zip(candidates, values):
+        assert value == pytest.approx(loop_reference(scores, candidate, config))
+
+
+def test_risk_metrics_choose_different_interventions():
+    """Expected cost helps the likely sample; CVaR and mean + CVaR the rare one with the spike."""
+    scores = two_futures()
+    on_a, on_b = [1.3, 1.0, 0.5], [1.0, 1.3, 0.5]
+    choices = {}
+    for metric in ("expected", "cvar", "mean_cvar"):
+        values = evaluate_candidates(scores, np.array([on_a, on_b]), ObjectiveConfig(metric=metric, reach_m=0.1))
+        choices[metric] = "A" if values[0] < values[1] else "B"
+    assert choices == {"expected": "A", "cvar": "B", "mean_cvar": "B"}
+
+
+def test_infeasible_and_early_candidates_cost_infinity():
+    scores = two_futures()
+    config = ObjectiveConfig()
+    values = evaluate_candidates(scores, np.array([[1.3, 1.0, 0.2], [1.3, 1.0, 1.0], [1.3, 1.0, 1.0]]), config,
+                                 feasible=np.array([True, True, False]), robot_cost=np.array([1.0, 2.0, 3.0]))
+    assert np.isinf(values[0]) and np.isfinite(values[1]) and np.isinf(values[2])
+
+
+def test_no_handoff_equals_no_intervention():
+    scores = two_futures()
+    config = ObjectiveConfig(per_step=False, metric="cvar")
+    far = evaluate_candidates(scores, np.array([[9.0, 9.0, 1.0]]), config)[0]
+    assert far == pytest.approx(no_intervention_cost(scores, config))
+
+
+def test_bad_input():
+    with pytest.raises(ConfigError, match="alpha"):
+        ObjectiveConfig(alpha=1.5)
+    with pytest.raises(ConfigError, match="metric"):
+        ObjectiveConfig(metric="median")
+    good = two_futures()
+    with pytest.raises(ConfigError, match="finite"):
+        HandoffScores(good.positions, good.times, good.weights, np.full_like(good.unaided, np.nan), good.aided)
+    with pytest.raises(ConfigError, match="empty"):
+        HandoffScores(np.zeros((0, H + 1, 2)), TIMES, np.zeros(0), np.zeros((0, H + 1)), np.zeros((0, H + 1, H + 1)))
