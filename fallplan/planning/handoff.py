@@ -1,0 +1,72 @@
+"""One replan's fall scores: unaided along the prediction, aided from every possible hand-off.
+
+For each predicted sample k and each step i, the aided continuation starts at zeta_k,i and
+rolls the aided motion model's cached field forward to the sample's goal; all S x (H+1)
+continuations advance together, one vectorised lookup per step. The scores are what
+:func:`fallplan.planning.objective.evaluate_candidates` needs for any candidate.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fallplan.errors import ConfigError
+from fallplan.fallrisk import STANDING, WALKING, FallRiskModel
+from fallplan.planning.objective import HandoffScores
+from fallplan.prediction.field import CachedField
+from fallplan.prediction.sampler import Prediction
+from fallplan.trajectory import wrap_angle
+
+
+def handoff_scores(prediction: Prediction, fall_model: FallRiskModel, aided_field: CachedField, goal_positions: dict,
+                   dt: float, seed=None, goal_radius: float = 0.2) -> HandoffScores:
+    """Unaided scores (S, H+1) of the prediction and aided scores (S, H+1, H+1) of every hand-off."""
+    S, H1 = prediction.positions.shape[:2]
+    goal_names = [prediction.goals[g] for g in prediction.goal_index]
+    missing = sorted(set(goal_names) - set(aided_field.goals))
+    if missing:
+        raise ConfigError(f"hand-off: the aided motion model has no goals {missing}")
+    unaided = fall_model.score_points(
+        prediction.positions.reshape(-1, 2), aided=False, activity=prediction.activities.ravel(),
+        turn_rate=prediction.turn_rates.ravel(),
+    ).reshape(S, H1)
+
+    rng = np.random.default_rng(seed)
+    field_goal = np.repeat(np.array([aided_field.goals.index(g) for g in goal_names]), H1)  # per (k, i)
+    target = np.repeat(np.array([goal_positions[g] for g in goal_names], dtype=float), H1, axis=0)
+    positions = np.empty((S * H1, H1, 2))
+    start = prediction.positions.reshape(S * H1, 2)
+    positions[:, 0] = start
+    arrived = np.linalg.norm(start - target, axis=1) < goal_radius
+    standing = np.zeros((S * H1, H1), dtype=bool)
+    standing[:, 0] = arrived
+    for step in range(1, H1):
+        mean, variance = aided_field.lookup(field_goal, positions[:, step - 1])
+        move = mean + np.sqrt(variance) * rng.standard_normal(mean.shape)
+        move[arrived] = 0.0
+        positions[:, step] = positions[:, step - 1] + move
+        arrived |= np.linalg.norm(positions[:, step] - target, axis=1) < goal_radius
+        standing[:, step] = arrived
+    continuation = _scores_along(positions, standing, fall_model, dt)  # (S*H1, H1): relative step
+    # aided[k, i, j] = continuation of (k, i) at relative step j - i.
+    aided = np.zeros((S, H1, H1))
+    relative = np.arange(H1)[None, :] - np.arange(H1)[:, None]  # (i, j)
+    valid = relative >= 0
+    continuation = continuation.reshape(S, H1, H1)
+    index_i, index_j = np.nonzero(valid)
+    aided[:, index_i, index_j] = continuation[:, index_i, relative[index_i, index_j]]
+    return HandoffScores(prediction.positions, prediction.times, prediction.weights, unaided, aided)
+
+
+def _scores_along(positions: np.ndarray, standing: np.ndarray, fall_model: FallRiskModel, dt: float) -> np.ndarray:
+    steps = np.diff(positions, axis=1)
+    heading = np.arctan2(steps[..., 1], steps[..., 0])
+    moving = np.linalg.norm(steps, axis=2) > 1e-3
+    headings = np.empty(positions.shape[:2])
+    headings[:, 0] = heading[:, 0]
+    for h in range(1, positions.shape[1]):
+        headings[:, h] = np.where(moving[:, h - 1], heading[:, h - 1], headings[:, h - 1])
+    turn_rate = np.concatenate([np.zeros((len(positions), 1)), wrap_angle(np.diff(headings, axis=1)) / dt], axis=1)
+    activity = np.where(standing, STANDING, WALKING)
+    return fall_model.score_points(positions.reshape(-1, 2), aided=True, activity=activity.ravel(),
+                                   turn_rate=turn_rate.ravel()).reshape(positions.shape[:2])

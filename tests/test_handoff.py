@@ -1,0 +1,52 @@
+"""Hand-off scores of a real prediction on room2, and the objective on them."""
+
+import numpy as np
+import pytest
+
+from fallplan import room_path
+from fallplan.fallrisk import FallRiskModel
+from fallplan.patient.dataset import load_dataset
+from fallplan.patient.generate import generate_dataset
+from fallplan.planning.handoff import handoff_scores
+from fallplan.planning.objective import ObjectiveConfig, evaluate_candidates, no_intervention_cost
+from fallplan.prediction import CachedField, IntentEstimator, TrajectorySampler
+from fallplan.prediction.training import load_models, train_models
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory, room2):
+    work = tmp_path_factory.mktemp("handoff")
+    generate_dataset(room_path("room2"), work / "data", pairs="Bed_R:Toilet,Bed_R:Main Door", per_pair=6, mode="both",
+                     seed=2, workers=2, progress=False)
+    goal_xy = {p.name: p.goal.pose.xy for p in room2.places if p.goal is not None}
+    train_models(load_dataset(work / "data"), goal_xy, work / "models")
+    _, models = load_models(work / "models")
+    lower, upper = room2.bounds
+    fields = {mode: CachedField(model, lower, upper, 0.05) for mode, model in models.items()}
+    estimator = IntentEstimator(room2.goals_of("Bed_R"))
+    start = room2.place("Bed_R").start.pose.xy
+    prediction = TrajectorySampler(fields["unaided"], goal_xy, samples_per_goal=10, horizon=12).sample(
+        start, estimator.as_dict(), seed=0)
+    model = FallRiskModel(room2)
+    scores = handoff_scores(prediction, model, fields["aided"], goal_xy, dt=0.5, seed=0)
+    return prediction, scores, model
+
+
+def test_shapes_and_the_hand_off_step(setup):
+    prediction, scores, model = setup
+    S, H1 = prediction.positions.shape[:2]
+    assert scores.unaided.shape == (S, H1) and scores.aided.shape == (S, H1, H1)
+    k, i = 3, 4
+    expected = model.score_points(prediction.positions[k, i][None], aided=True, activity=0 if prediction.activities[k, i] == 0 else 3)
+    assert scores.aided[k, i, i] == pytest.approx(expected[0])
+    assert np.all(np.isfinite(scores.aided)) and np.all(np.isfinite(scores.unaided))
+
+
+def test_a_reachable_walker_lowers_the_objective(setup):
+    prediction, scores, _ = setup
+    config = ObjectiveConfig(metric="mean_cvar")
+    baseline = no_intervention_cost(scores, config)
+    on_path = prediction.positions[:, 2].mean(axis=0)
+    values = evaluate_candidates(scores, np.array([[*on_path, 1.0], [9.0, 9.0, 1.0]]), config)
+    assert values[0] < baseline
+    assert values[1] == pytest.approx(baseline)
