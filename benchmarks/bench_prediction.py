@@ -29,15 +29,8 @@ def field_accuracy(model, field, room, steps, rng):
     points = rng.uniform(lower, upper, size=(40_000, 2))
     points = points[geometry.in_free_space(points)][:10_000]
     goal_index = rng.integers(0, len(field.goals), size=len(points))
-    mean, variance = field.lookup(goal_index, points)
-    exact_mean, exact_var = np.empty_like(mean), np.empty_like(variance)
-    for g, goal in enumerate(field.goals):
-        rows = goal_index == g
-        m, s = model.predict_step(goal, points[rows])
-        exact_mean[rows], exact_var[rows] = m, s**2
-    median_step = np.median(steps)
-    mean_error = np.mean(np.abs(mean - exact_mean))
-    return mean_error, mean_error / median_step, np.mean(np.abs(variance - exact_var) / exact_var), len(points)
+    mean_error, variance_error = field.error_against(model, points, goal_index)
+    return mean_error, mean_error / np.median(steps), variance_error, len(points)
 
 
 def replan_prediction_time(field, room, goal_xy, rng, repeats=200):

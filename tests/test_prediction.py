@@ -63,16 +63,13 @@ def test_cached_field_error(model, field, room2, dataset):
     lower, upper = room2.bounds
     points = rng.uniform(lower, upper, size=(10_000, 2))
     goal_index = rng.integers(0, len(GOALS), size=len(points))
-    mean, variance = field.lookup(goal_index, points)
-    exact_mean, exact_var = np.empty_like(mean), np.empty_like(variance)
-    for g, goal in enumerate(field.goals):
-        rows = goal_index == g
-        m, s = model.predict_step(goal, points[rows])
-        exact_mean[rows], exact_var[rows] = m, s**2
+    mean_error, variance_error = field.error_against(model, points, goal_index)
     steps = np.concatenate([np.linalg.norm(np.diff(t.xy[t.activity == 0], axis=0), axis=1) for t in dataset.trajectories()])
     median_step = np.median(steps[steps > 0.01])
-    assert np.mean(np.abs(mean - exact_mean)) <= 0.01 * median_step
-    assert np.mean(np.abs(variance - exact_var) / exact_var) <= 0.05
+    assert mean_error <= 0.01 * median_step
+    assert variance_error <= 0.05
+    # the error is real, not zero by construction: between grid nodes the field interpolates
+    assert mean_error > 0
 
 
 def test_intent_starts_at_the_priors_and_learns(field, dataset, room2):

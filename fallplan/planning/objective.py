@@ -97,7 +97,6 @@ def evaluate_candidates(scores: HandoffScores, candidates, config: ObjectiveConf
     robot_cost : (N,) float, optional -- c_M of each candidate
     """
     candidates = np.asarray(candidates, dtype=float).reshape(-1, 3)
-    N = len(candidates)
     S, H1 = scores.unaided.shape
     handoff = handoff_steps(scores, candidates, config.reach_m)  # (N, S)
     step = np.arange(H1)

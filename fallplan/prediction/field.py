@@ -48,3 +48,19 @@ class CachedField:
                     + w[2] * table[goal_index, i, j + 1] + w[3] * table[goal_index, i + 1, j + 1])
 
         return interpolate(self.mean), interpolate(self.variance)
+
+    def error_against(self, model, points, goal_index) -> tuple[float, float]:
+        """Interpolation error against the exact model at points (P, 2) for goal indices (P,).
+
+        Returns the mean absolute error of the step mean (m) and the mean relative error of the
+        step variance.
+        """
+        points = np.asarray(points, dtype=float).reshape(-1, 2)
+        goal_index = np.asarray(goal_index)
+        mean, variance = self.lookup(goal_index, points)
+        exact_mean, exact_variance = np.empty_like(mean), np.empty_like(variance)
+        for g, goal in enumerate(self.goals):
+            rows = goal_index == g
+            step_mean, step_std = model.predict_step(goal, points[rows])
+            exact_mean[rows], exact_variance[rows] = step_mean, step_std**2
+        return float(np.mean(np.abs(mean - exact_mean))), float(np.mean(np.abs(variance - exact_variance) / exact_variance))
