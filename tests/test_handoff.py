@@ -50,3 +50,29 @@ def test_a_reachable_walker_lowers_the_objective(setup):
     values = evaluate_candidates(scores, np.array([[*on_path, 1.0], [9.0, 9.0, 1.0]]), config)
     assert values[0] < baseline
     assert values[1] == pytest.approx(baseline)
+
+
+@pytest.fixture(scope="module")
+def robot(room2):
+    from fallplan.robot import RobotReach
+    from fallplan.room import RoomGeometry
+
+    return RobotReach(room2, room2.robot_starts[0].walker.xy), RoomGeometry(room2)
+
+
+def test_planners(setup, robot):
+    from fallplan.planning.planners import CEMPlanner, DeterministicPlanner, NoIntervention
+
+    prediction, scores, _ = setup
+    reach, geometry = robot
+    assert NoIntervention().plan(scores, reach, geometry) is None
+    for metric in ("expected", "cvar", "mean_cvar"):
+        plan = CEMPlanner(metric).plan(scores, reach, geometry, seed=1)
+        assert plan is not None and plan.evaluations <= 2000
+        assert plan.cost <= plan.no_intervention_cost + 1e-9
+        assert reach.feasible(plan.xyt[None])[0] and geometry.in_free_space(plan.xyt[None, :2])[0]
+        again = CEMPlanner(metric).plan(scores, reach, geometry, seed=1)
+        np.testing.assert_array_equal(plan.xyt, again.xyt)
+    baseline = DeterministicPlanner().plan(scores, reach, geometry, prediction.goal_index)
+    assert baseline is not None and baseline.t in prediction.times
+    assert baseline.cost <= baseline.no_intervention_cost + 1e-9

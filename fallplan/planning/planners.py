@@ -1,0 +1,121 @@
+"""The planners: no intervention, the paper's deterministic baseline, and CEM over a risk metric.
+
+Each planner turns one replan's :class:`HandoffScores` and the robot's :class:`RobotReach` into
+an :class:`Intervention` (where and when to put the walker) or None.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from fallplan.errors import ConfigError
+from fallplan.planning.cem import ROBUST, CEMConfig, CrossEntropyMethod
+from fallplan.planning.objective import HandoffScores, ObjectiveConfig, evaluate_candidates, no_intervention_cost
+from fallplan.robot.reach import RobotReach
+from fallplan.room.geometry import RoomGeometry
+
+
+@dataclass(frozen=True)
+class Intervention:
+    """Put the walker at (x, y) by time t (s, in the prediction's clock)."""
+
+    x: float
+    y: float
+    t: float
+    cost: float
+    no_intervention_cost: float
+    evaluations: int
+
+    @property
+    def xyt(self) -> np.ndarray:
+        return np.array([self.x, self.y, self.t])
+
+
+class _CandidateCost:
+    """J of candidates (N, 3): the objective, with the robot's feasibility and cost from its reach field."""
+
+    def __init__(self, scores: HandoffScores, reach: RobotReach, geometry: RoomGeometry, objective: ObjectiveConfig):
+        self.scores, self.reach, self.geometry, self.objective = scores, reach, geometry, objective
+        self.evaluations = 0
+
+    def __call__(self, candidates: np.ndarray) -> np.ndarray:
+        candidates = np.asarray(candidates, dtype=float).reshape(-1, 3)
+        self.evaluations += len(candidates)
+        arrival, length = self.reach.lookup(candidates[:, :2])
+        feasible = (arrival <= candidates[:, 2]) & self.geometry.in_free_space(candidates[:, :2])
+        robot_cost = np.where(np.isfinite(length), length + arrival, 0.0)  # c_M: metres + seconds
+        return evaluate_candidates(self.scores, candidates, self.objective, feasible, robot_cost)
+
+
+class NoIntervention:
+    """The walker never comes."""
+
+    def plan(self, scores: HandoffScores, reach: RobotReach, geometry: RoomGeometry, seed=None) -> None:
+        return None
+
+
+class CEMPlanner:
+    """The paper's probabilistic planner: CEM over (x, y, t) on the chosen risk metric.
+
+    Parameters
+    ----------
+    metric : {"expected", "cvar", "mean_cvar", "worst_case"}
+    objective : ObjectiveConfig, optional (its metric is replaced by ``metric``)
+    cem : CEMConfig (default: the robust variant; ``fallplan.planning.PAPER`` for the paper's)
+    """
+
+    def __init__(self, metric: str = "mean_cvar", objective: ObjectiveConfig | None = None, cem: CEMConfig = ROBUST):
+        from dataclasses import replace
+
+        self.objective = replace(objective or ObjectiveConfig(), metric=metric)
+        self.cem = cem
+
+    def plan(self, scores: HandoffScores, reach: RobotReach, geometry: RoomGeometry, seed=None) -> Intervention | None:
+        lower, upper = geometry.room.bounds
+        t_low, t_high = self.objective.min_time_s, float(scores.times[-1])
+        if t_high <= t_low:
+            raise ConfigError(f"planner: the prediction ends at {t_high} s, before the earliest intervention {t_low} s")
+        cost = _CandidateCost(scores, reach, geometry, self.objective)
+        search = CrossEntropyMethod(np.append(lower, t_low), np.append(upper, t_high), self.cem)
+        result = search.minimize(cost, seed=seed)
+        if not np.isfinite(result.value):
+            return None  # the robot can reach no useful point in time
+        return Intervention(*map(float, result.x), float(result.value), no_intervention_cost(scores, self.objective), cost.evaluations)
+
+
+class DeterministicPlanner:
+    """The paper's baseline: the most probable goal's mean path, searched point by point.
+
+    The most probable goal is the one with the largest total weight; its mean path is the
+    weighted mean of its samples at each step. Every point of that path, and eight points
+    around it at half the patient's reach, at its step's time, is a candidate, scored with the
+    objective on that goal's samples alone as if the goal were certain.
+    """
+
+    def __init__(self, objective: ObjectiveConfig | None = None):
+        self.objective = objective or ObjectiveConfig(metric="expected")
+
+    def plan(self, scores: HandoffScores, reach: RobotReach, geometry: RoomGeometry, goal_index: np.ndarray, seed=None) -> Intervention | None:
+        goal_index = np.asarray(goal_index)
+        goals = np.unique(goal_index)
+        totals = [scores.weights[goal_index == g].sum() for g in goals]
+        likely = goal_index == goals[int(np.argmax(totals))]
+        certain = HandoffScores(scores.positions[likely], scores.times, scores.weights[likely] / scores.weights[likely].sum(),
+                                scores.unaided[likely], scores.aided[likely])
+        weights = certain.weights[:, None, None]
+        mean_path = np.sum(weights * certain.positions, axis=0)
+        steps = np.flatnonzero(scores.times >= self.objective.min_time_s)
+        # Each path point and a ring around it inside the patient's reach: the robot may not fit
+        # exactly on the path, but the walker only has to be within reach of it.
+        angles = np.linspace(0, 2 * np.pi, 8, endpoint=False)
+        offsets = np.vstack([[0.0, 0.0], 0.5 * self.objective.reach_m * np.column_stack([np.cos(angles), np.sin(angles)])])
+        points = (mean_path[steps][:, None, :] + offsets[None]).reshape(-1, 2)
+        candidates = np.column_stack([points, np.repeat(scores.times[steps], len(offsets))])
+        cost = _CandidateCost(certain, reach, geometry, self.objective)
+        values = cost(candidates)
+        if not np.any(np.isfinite(values)):
+            return None
+        best = int(np.argmin(values))
+        return Intervention(*map(float, candidates[best]), float(values[best]), no_intervention_cost(certain, self.objective), cost.evaluations)
