@@ -1,6 +1,8 @@
 PYTHON ?= .venv/bin/python
+FALLPLAN ?= .venv/bin/fallplan
+DATA ?= out/room2
 
-.PHONY: demo test bench
+.PHONY: demo test bench bench-prediction
 
 demo:
 	python3 quickstart.py demo
@@ -10,4 +12,12 @@ test:
 
 bench:
 	$(PYTHON) benchmarks/bench_fallrisk.py
+	$(PYTHON) benchmarks/bench_gp.py
 	$(PYTHON) benchmarks/bench_patient.py
+
+$(DATA)/trajectories.npz:
+	$(FALLPLAN) generate --room models/rooms/room2.yaml --pairs all --per-pair 20 --mode both \
+		--seed 0 --workers 2 --out $(DATA)
+
+bench-prediction: $(DATA)/trajectories.npz
+	$(PYTHON) benchmarks/bench_prediction.py $(DATA)
