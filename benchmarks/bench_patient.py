@@ -32,6 +32,7 @@ from fallplan.patient.generate import generate_dataset
 from fallplan.patient.generator import SceneGraphClearance
 from fallplan.patient import optimization
 from fallplan.room import load_room
+from fallplan.trajectory import densify
 
 
 def capture_problems(generator, pairs, seeds):
@@ -149,9 +150,7 @@ def recheck(dataset, room, config):
         walking = trajectory.activity == WALKING
         xy = trajectory.xy
         steps = np.diff(xy, axis=0)
-        fraction = np.linspace(0, 1, 10, endpoint=False)
-        dense = (xy[:-1, None, :] + fraction[None, :, None] * steps[:, None, :]).reshape(-1, 2)
-        distance = checker.min_distance(dense)
+        distance = checker.min_distance(densify(xy))
         worst_clearance = min(worst_clearance, distance.min())
         collisions += bool(np.any(distance <= 0))
         speed = np.linalg.norm(steps, axis=1) / config.dt

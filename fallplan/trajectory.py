@@ -17,6 +17,15 @@ def wrap_angle(angle):
     return -((-np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi)
 
 
+def densify(xy: np.ndarray, per_segment: int = 10) -> np.ndarray:
+    """Points (P, 2) along a polyline: each segment split into ``per_segment`` pieces, ends kept."""
+    xy = np.asarray(xy, dtype=float)
+    fraction = np.arange(per_segment) / per_segment
+    steps = np.diff(xy, axis=0)
+    inner = (xy[:-1, None, :] + fraction[None, :, None] * steps[:, None, :]).reshape(-1, 2)
+    return np.vstack([inner, xy[-1:]])
+
+
 @dataclass(frozen=True)
 class Trajectory:
     """A sampled patient trajectory."""

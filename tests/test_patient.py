@@ -10,6 +10,7 @@ from fallplan.fallrisk import SIT_TO_STAND, STAND_TO_SIT, WALKING, FallRiskModel
 from fallplan.patient import GeneratorConfig, PatientMotionGenerator
 from fallplan.patient.generator import SceneGraphClearance
 from fallplan.room.spec import room_from_dict
+from fallplan.trajectory import densify as dense
 
 
 @pytest.fixture(scope="module")
@@ -25,12 +26,6 @@ def clearance_checker(room2):
 @pytest.fixture(scope="module")
 def bed_to_toilet(generator):
     return generator.generate("Bed_R", "Toilet", seed=3)
-
-
-def dense(xy, per_segment=10):
-    fraction = np.arange(per_segment) / per_segment
-    steps = np.diff(xy, axis=0)
-    return np.vstack([(xy[:-1, None, :] + fraction[None, :, None] * steps[:, None, :]).reshape(-1, 2), xy[-1:]])
 
 
 def test_trajectory_from_bed_to_toilet(room2, bed_to_toilet, clearance_checker):

@@ -16,7 +16,7 @@ from fallplan.patient.optimization import WalkProblem, required_clearance, solve
 from fallplan.room import polygons
 from fallplan.room.geometry import RoomGeometry
 from fallplan.room.spec import Room
-from fallplan.trajectory import Trajectory
+from fallplan.trajectory import Trajectory, densify
 
 #: Clearance of the warm-start grid path (m); the optimisation then enforces the mode's own.
 WARM_START_CLEARANCE_M = 0.1
@@ -206,9 +206,7 @@ class PatientMotionGenerator:
             angle = np.arccos(np.clip(cosine, -1, 1)).max()
             if angle > problem.max_turn_rate * dt + 1e-3:
                 raise InfeasibleError(f"post-check: turn rate {angle / dt:.3f} rad/s over the limit")
-        fraction = np.arange(DENSE_SAMPLES_PER_SEGMENT) / DENSE_SAMPLES_PER_SEGMENT
-        dense = (waypoints[:-1, None, :] + fraction[None, :, None] * steps[:, None, :]).reshape(-1, 2)
-        dense = np.vstack([dense, waypoints[-1]])
+        dense = densify(waypoints, DENSE_SAMPLES_PER_SEGMENT)
         # The relaxation near the ends is taken one sample spacing more generously than at the samples.
         spacing = problem.max_speed * dt / problem.samples_per_segment
         slack = problem.end_relaxation_slope * spacing
@@ -217,9 +215,8 @@ class PatientMotionGenerator:
             problem.end_relaxation_slope, problem.end_free_radius,
         )
         clearance = self._checker.min_distance(dense) if self._checker else self.geometry.min_signed_distance(dense)
-        worst = int(np.argmin(clearance - required))
-        if clearance.min() <= 0 or clearance[worst] < required[worst] - CLEARANCE_TOLERANCE_M:
-            worst = int(np.argmin(clearance)) if clearance.min() <= 0 else worst
+        worst = int(np.argmin(clearance)) if clearance.min() <= 0 else int(np.argmin(clearance - required))
+        if clearance[worst] <= 0 or clearance[worst] < required[worst] - CLEARANCE_TOLERANCE_M:
             raise InfeasibleError(
                 f"post-check: {clearance[worst]:.4f} m from an obstacle at {np.round(dense[worst], 3).tolist()} "
                 f"(needs {required[worst]:.3f} m)"

@@ -14,8 +14,7 @@ from fallplan.errors import ConfigError
 from fallplan.fallrisk import STANDING, WALKING, FallRiskModel
 from fallplan.planning.objective import HandoffScores
 from fallplan.prediction.field import CachedField
-from fallplan.prediction.sampler import Prediction
-from fallplan.trajectory import wrap_angle
+from fallplan.prediction.sampler import Prediction, step_kinematics
 
 
 def handoff_scores(prediction: Prediction, fall_model: FallRiskModel, aided_field: CachedField, goal_positions: dict,
@@ -59,14 +58,7 @@ def handoff_scores(prediction: Prediction, fall_model: FallRiskModel, aided_fiel
 
 
 def _scores_along(positions: np.ndarray, standing: np.ndarray, fall_model: FallRiskModel, dt: float) -> np.ndarray:
-    steps = np.diff(positions, axis=1)
-    heading = np.arctan2(steps[..., 1], steps[..., 0])
-    moving = np.linalg.norm(steps, axis=2) > 1e-3
-    headings = np.empty(positions.shape[:2])
-    headings[:, 0] = heading[:, 0]
-    for h in range(1, positions.shape[1]):
-        headings[:, h] = np.where(moving[:, h - 1], heading[:, h - 1], headings[:, h - 1])
-    turn_rate = np.concatenate([np.zeros((len(positions), 1)), wrap_angle(np.diff(headings, axis=1)) / dt], axis=1)
+    _, _, turn_rate = step_kinematics(positions, dt, heading=None)
     activity = np.where(standing, STANDING, WALKING)
     return fall_model.score_points(positions.reshape(-1, 2), aided=True, activity=activity.ravel(),
                                    turn_rate=turn_rate.ravel()).reshape(positions.shape[:2])

@@ -93,14 +93,14 @@ class TrajectorySampler:
             step[arrived[:, h]] = 0.0
             positions[:, h + 1] = positions[:, h] + step
             arrived[:, h + 1] = arrived[:, h] | (np.linalg.norm(positions[:, h + 1] - target, axis=1) < self.goal_radius)
-        headings, speeds, turn_rates = _kinematics(positions, self.dt, heading)
+        headings, speeds, turn_rates = step_kinematics(positions, self.dt, heading)
         activities = np.where(arrived, STANDING, WALKING).astype(np.int8)
         goal_names = tuple(self.field.goals)
         return Prediction(positions, t0 + self.dt * np.arange(H + 1), weights, goal_of_sample, goal_names,
                           headings, speeds, turn_rates, activities)
 
 
-def _kinematics(positions: np.ndarray, dt: float, heading: float | None):
+def step_kinematics(positions: np.ndarray, dt: float, heading: float | None):
     """Heading, speed and turn rate of each sample point from the step that led to it."""
     steps = np.diff(positions, axis=1)
     length = np.linalg.norm(steps, axis=2)
