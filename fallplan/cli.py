@@ -9,7 +9,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from fallplan.errors import FallplanError
+from fallplan.errors import FallplanError, one_line
 
 EXIT_USAGE = 2
 
@@ -259,7 +259,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.handler(args)
     except FallplanError as error:
-        print(f"error: {error}", file=sys.stderr)
+        print(f"error: {one_line(str(error))}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

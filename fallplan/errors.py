@@ -11,6 +11,11 @@ class FallplanError(Exception):
     """Base class of every error fallplan raises on bad input or an unsolvable problem."""
 
 
+def one_line(text: str) -> str:
+    """Control characters (a key with a newline in a broken file) escaped, so errors stay one line."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
 class RoomSpecError(FallplanError):
     """A room file is missing, unreadable, or does not describe a valid room.
 
@@ -28,7 +33,7 @@ class RoomSpecError(FallplanError):
         self.source = source
         self.field = field
         location = f"{source}: {field}" if field else source
-        super().__init__(f"{location}: {message}")
+        super().__init__(one_line(f"{location}: {message}"))
 
 
 class ConfigError(FallplanError, ValueError):

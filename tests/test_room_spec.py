@@ -155,3 +155,11 @@ def test_unknown_place_lookup(room2):
         room2.place("Kitchen")
     with pytest.raises(RoomSpecError, match="no goal set"):
         room2.goals_of("Kitchen")
+
+
+def test_control_characters_in_keys_keep_the_error_on_one_line(room2_data):
+    data = _broken(room2_data, _set(["furniture", 4, "bad\r\nkey"], 1))
+    with pytest.raises(RoomSpecError) as caught:
+        room_from_dict(data, source="room2.yaml")
+    assert "\n" not in str(caught.value) and "\r" not in str(caught.value)
+    assert "bad\\r\\nkey" in str(caught.value)
