@@ -57,7 +57,7 @@ def robot(room2):
     from fallplan.robot import RobotReach
     from fallplan.room import RoomGeometry
 
-    return RobotReach(room2, room2.robot_starts[0].walker.xy), RoomGeometry(room2)
+    return RobotReach(room2, room2.robot_starts[0].robot), RoomGeometry(room2)
 
 
 def test_planners(setup, robot):

@@ -1,22 +1,30 @@
-"""The robot's reach field on room2."""
+"""The robot's reach field on room2: the lattice of (walker cell, heading) and its shortest paths."""
 
 import numpy as np
 import pytest
 
 from fallplan.errors import ConfigError
-from fallplan.robot import RobotReach
+from fallplan.robot import ConfigurationSpace, RobotReach
+from fallplan.robot.reach import FOOTPRINT_BOXES, WALKER_OFFSET_M
+from fallplan.room import RoomGeometry
 
 
 @pytest.fixture(scope="module")
-def reach(room2):
-    return RobotReach(room2, room2.robot_starts[0].walker.xy)
+def space(room2):
+    return ConfigurationSpace(RoomGeometry(room2))
 
 
-def test_arrival_grows_with_distance_and_respects_the_speed_limit(reach, room2):
-    start = reach.start_xy
-    near, far = start + np.array([-0.1, 0.5]), np.array([4.3, 5.5])
+@pytest.fixture(scope="module")
+def reach(room2, space):
+    return RobotReach(room2, room2.robot_starts[0].robot, space=space)
+
+
+def test_arrival_grows_with_distance_and_respects_the_speed_limit(reach):
+    start = reach.space.cells[reach.start_node // len(reach.space.headings)]  # the lattice's start, next to the robot's
+    assert np.linalg.norm(start - reach.start_xy) < 0.2
+    near, far = start + np.array([-0.2, 0.0]), np.array([4.3, 5.5])
     times, lengths = reach.lookup(np.array([start, near, far]))
-    assert times[0] < times[1] < times[2]
+    assert times[0] < times[1] < times[2] < np.inf
     assert lengths[2] >= np.linalg.norm(far - start) - 0.05  # a path is never shorter than the straight line
     assert times[2] >= lengths[2] / reach.max_speed
 
@@ -28,13 +36,37 @@ def test_furniture_and_outside_are_unreachable(reach, room2):
 
 
 def test_feasibility(reach):
-    target = reach.start_xy + np.array([-1.0, 1.0])
+    target = np.array([4.9, 3.5])
     time, _ = reach.lookup(target[None])
+    assert np.isfinite(time[0])
     assert reach.feasible([[*target, time[0] + 0.1]])[0]
     assert not reach.feasible([[*target, time[0] - 0.1]])[0]
 
 
-def test_start_inside_furniture_is_an_error(room2):
-    bed = next(f for f in room2.furniture if f.name == "bed").polygon.mean(axis=0)
-    with pytest.raises(ConfigError, match="inside furniture"):
-        RobotReach(room2, bed)
+def test_free_nodes_keep_the_whole_footprint_clear(space):
+    """Sampled free nodes: every point of the robot's and walker's boxes is off the furniture (dense check)."""
+    rng = np.random.default_rng(0)
+    nodes = rng.choice(np.flatnonzero(space.free.ravel()), 200, replace=False)
+    poses = space.base_poses(nodes)
+    u, v = np.meshgrid(np.linspace(-1, 1, 15), np.linspace(-1, 1, 15))
+    for cx, cy, hx, hy in FOOTPRINT_BOXES:
+        local = np.column_stack([cx + hx * u.ravel(), cy + hy * v.ravel()])
+        for x, y, theta in poses:
+            c, s = np.cos(theta), np.sin(theta)
+            world = local @ np.array([[c, s], [-s, c]]) + [x, y]
+            assert space.geometry.min_signed_distance(world).min() > 0
+
+
+def test_path_to_starts_at_the_robot_and_ends_with_the_walker_at_the_target(reach):
+    target = np.array([4.9, 3.5])
+    path = reach.path_to(target)
+    np.testing.assert_allclose(path[0], reach.start_pose)
+    walker_end = path[-1, :2] + WALKER_OFFSET_M * np.array([np.cos(path[-1, 2]), np.sin(path[-1, 2])])
+    assert np.linalg.norm(walker_end - target) <= reach.space.resolution
+    assert np.all(np.abs(np.diff(path[1:, 2])) < 0.3)  # headings are unwrapped, one step at a time
+
+
+@pytest.mark.parametrize("pose", [(5.56, 5.11, 0.0), (np.nan, 3.0, 0.0), (6.1, 2.9)])
+def test_bad_start_is_an_error(room2, space, pose):
+    with pytest.raises(ConfigError, match="robot's start"):
+        RobotReach(room2, pose, space=space)

@@ -1,53 +1,179 @@
 """The robot's reach field: how soon, and at what effort, it can bring the walker to every cell.
 
-The robot pushes the walker ahead of it; both travel through cells that keep ``clearance`` (half
-the width of the robot-plus-walker footprint and a margin) from furniture and walls. From the
-walker's current position, the shortest collision-free path length to every cell gives the
-arrival time of a trapezoidal speed profile (speed limit ``max_speed``, acceleration
-``max_acceleration``) and the effort (path length). A candidate intervention (x, y, t) is
-feasible when the walker can be at (x, y) by time t. Every lookup is O(1).
+The robot holds the walker ``WALKER_OFFSET_M`` ahead of its base. Its configuration space is a
+lattice of (walker cell, heading) nodes; a node is free when the robot's and the walker's
+footprints (``FOOTPRINT_BOXES``, the collision boxes of ``models/``) keep ``margin`` from every
+piece of furniture and wall and stay on the floor. Lattice edges translate the robot to a
+neighbouring cell at the same heading, or turn it by one heading step about the walker (the base
+is holonomic). Edge lengths are the walker's displacement; a turn counts as the distance the
+walker would cover in the time the turn takes, so that turning takes time too.
+
+From the robot's pose, the shortest lattice path to every node gives, per walker cell, the
+effort (path length, m) and the arrival time of a trapezoidal speed profile (``max_speed``,
+``max_acceleration``). A candidate intervention (x, y, t) is feasible when the walker can be at
+(x, y) by time t. Every lookup is O(1); :meth:`RobotReach.path_to` gives the lattice path that
+warm-starts :class:`fallplan.robot.RobotMotionPlanner`.
 """
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
 
 from fallplan.errors import ConfigError
 from fallplan.room.geometry import RoomGeometry
-from fallplan.room.occupancy import OccupancyGrid
 from fallplan.room.spec import Room
 
-#: Half the walker's width (0.56 m) and a 5 cm margin.
-DEFAULT_CLEARANCE_M = 0.33
+#: Where the welded walker's origin sits ahead of the base, m (models/robot, models/walker).
+WALKER_OFFSET_M = 0.49
+#: Footprints in the base frame: (centre x, centre y, half length, half width), m: the base and the walker.
+FOOTPRINT_BOXES = ((0.0, 0.0, 0.29, 0.19), (WALKER_OFFSET_M, 0.0, 0.18, 0.28))
+DEFAULT_MARGIN_M = 0.03
+
+#: Lattice moves (16-connected: the knight's moves keep grid paths within 3 % of straight lines).
+_TRANSLATIONS = np.array([[1, 0], [0, 1], [1, 1], [1, -1], [1, 2], [2, 1], [1, -2], [2, -1]])
+
+
+def footprint_points(spacing: float = 0.05) -> np.ndarray:
+    """Points (M, 2) on the boundaries of the footprint boxes, base frame, at most ``spacing`` apart."""
+    points = []
+    for cx, cy, hx, hy in FOOTPRINT_BOXES:
+        corners = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy], [-hx, -hy]]) + [cx, cy]
+        for a, b in itertools.pairwise(corners):
+            n = int(np.ceil(np.linalg.norm(b - a) / spacing))
+            points.append(a + np.arange(n)[:, None] / n * (b - a))
+    return np.vstack(points)
+
+
+class ConfigurationSpace:
+    """Free (walker cell, heading) nodes of the robot-plus-walker and the lattice graph between them.
+
+    Parameters
+    ----------
+    geometry : RoomGeometry
+    margin : float, m -- clearance of the footprints from the room
+    resolution : float, m -- walker cell size
+    headings : int -- number of headings, 2 pi / headings apart
+    turn_length : float, m per radian -- what a turn in place counts as in path length. Turning
+        at the yaw-rate limit (1 rad/s) takes as long as 0.4 m at full speed, but the planned
+        motion turns while it translates; half of that matched the planned arrival times best on
+        room2 (``benchmarks/bench_robot.py``).
+    """
+
+    def __init__(self, geometry: RoomGeometry, margin: float = DEFAULT_MARGIN_M, resolution: float = 0.05, headings: int = 24,
+                 turn_length: float = 0.2):
+        if not (margin >= 0 and resolution > 0 and headings >= 4 and turn_length > 0):
+            raise ConfigError("configuration space: need margin >= 0, resolution > 0, turn_length > 0 and at least 4 headings")
+        self.turn_length = turn_length * 2 * np.pi / headings
+        self.geometry = geometry
+        lower, upper = geometry.room.bounds
+        self.origin, self.resolution, self.margin = lower, resolution, margin
+        self.shape = tuple(int(n) for n in np.floor((upper - lower) / resolution).astype(int) + 1)
+        self.headings = 2 * np.pi * np.arange(headings) / headings
+        gx, gy = np.meshgrid(*(lower[k] + resolution * np.arange(self.shape[k]) for k in range(2)), indexing="ij")
+        self.cells = np.column_stack([gx.ravel(), gy.ravel()])  # walker positions
+        self.free = self._free_nodes()  # (cells, headings)
+        self.graph = self._build_graph()
+
+    def base_poses(self, nodes) -> np.ndarray:
+        """Base poses (x, y, theta) (K, 3) of flat node indices."""
+        cell, k = np.divmod(np.asarray(nodes), len(self.headings))
+        theta = self.headings[k]
+        walker = self.cells[cell]
+        return np.column_stack([walker[:, 0] - WALKER_OFFSET_M * np.cos(theta), walker[:, 1] - WALKER_OFFSET_M * np.sin(theta), theta])
+
+    def _free_nodes(self) -> np.ndarray:
+        body = footprint_points() - [WALKER_OFFSET_M, 0.0]  # relative to the walker
+        free = np.zeros((len(self.cells), len(self.headings)), dtype=bool)
+        # The walker's box contains a disc of its half length about its centre: cells closer than
+        # that to the room are never free, whatever the heading.
+        candidates = np.flatnonzero(self.geometry.in_free_space(self.cells, self.margin + FOOTPRINT_BOXES[1][2]))
+        for k, theta in enumerate(self.headings):
+            c, s = np.cos(theta), np.sin(theta)
+            rotated = body @ np.array([[c, s], [-s, c]])
+            points = (self.cells[candidates, None, :] + rotated[None]).reshape(-1, 2)
+            free[candidates, k] = self.geometry.in_free_space(points, self.margin).reshape(len(candidates), -1).all(axis=1)
+        return free
+
+    def _build_graph(self):
+        nx, ny = self.shape
+        nh = len(self.headings)
+        i, j = np.indices(self.shape)
+        cell = (i * ny + j).ravel()
+        rows, cols, weights = [], [], []
+        for di, dj in _TRANSLATIONS:
+            ni, nj = (i + di).ravel(), (j + dj).ravel()
+            valid = (ni >= 0) & (ni < nx) & (nj >= 0) & (nj < ny)
+            a, b = cell[valid], (ni * ny + nj)[valid]
+            for k in range(nh):
+                both = self.free[a, k] & self.free[b, k]
+                rows.append(a[both] * nh + k)
+                cols.append(b[both] * nh + k)
+                weights.append(np.full(both.sum(), self.resolution * np.hypot(di, dj)))
+        for k in range(nh):
+            both = self.free[:, k] & self.free[:, (k + 1) % nh]
+            rows.append(np.flatnonzero(both) * nh + k)
+            cols.append(np.flatnonzero(both) * nh + (k + 1) % nh)
+            weights.append(np.full(both.sum(), self.turn_length))
+        rows, cols, weights = (np.concatenate(v) for v in (rows, cols, weights))
+        size = self.free.size
+        return coo_matrix((weights, (rows, cols)), shape=(size, size)).tocsr()
+
+    def cell_of(self, points) -> np.ndarray:
+        """Flat cell index nearest to each point (P, 2), and whether the point lies on the lattice's extent."""
+        index = np.rint((np.asarray(points, float).reshape(-1, 2) - self.origin) / self.resolution).astype(int)
+        inside = np.all((index >= 0) & (index < np.array(self.shape)), axis=1)
+        index = np.clip(index, 0, np.array(self.shape) - 1)
+        return index[:, 0] * self.shape[1] + index[:, 1], inside
+
+    def nearest_free_node(self, base_pose, max_distance: float = 0.2) -> tuple[int, float]:
+        """The free node closest to a base pose (within ``max_distance`` of its walker) and the distance to it (m)."""
+        x, y, theta = base_pose
+        walker = np.array([x + WALKER_OFFSET_M * np.cos(theta), y + WALKER_OFFSET_M * np.sin(theta)])
+        offset = np.linalg.norm(self.cells - walker, axis=1)
+        turn = np.abs((self.headings - theta + np.pi) % (2 * np.pi) - np.pi) * WALKER_OFFSET_M
+        cost = offset[:, None] + turn[None, :]
+        cost[~self.free | (offset[:, None] > max_distance)] = np.inf
+        node = int(np.argmin(cost))
+        return node, float(cost.ravel()[node])
 
 
 class RobotReach:
-    """Arrival time and effort of the walker at every cell, from one starting position.
+    """Arrival time and effort of the walker at every cell, from the robot's pose.
 
     Parameters
     ----------
     room : Room
-    start_xy : (2,) where the walker is now (carried by the robot)
-    clearance : float, m
+    start_pose : (3,) the robot base's pose (x, y, theta); the walker is ``WALKER_OFFSET_M`` ahead
     max_speed : float, m/s (the walker's limit, 0.4 in the paper)
     max_acceleration : float, m/s^2
-    resolution : float, m
+    space : ConfigurationSpace, optional -- built for the room when not given (reuse it across replans)
     """
 
-    def __init__(self, room: Room, start_xy, clearance: float = DEFAULT_CLEARANCE_M, max_speed: float = 0.4,
-                 max_acceleration: float = 0.5, resolution: float = 0.05, geometry: RoomGeometry | None = None):
-        if not (max_speed > 0 and max_acceleration > 0 and clearance > 0):
-            raise ConfigError("reach: max_speed, max_acceleration and clearance must be > 0")
-        start_xy = np.asarray(start_xy, dtype=float)
-        geometry = geometry or RoomGeometry(room)
-        if not np.all(np.isfinite(start_xy)) or not geometry.in_free_space(start_xy[None], 0.0)[0]:
-            raise ConfigError(f"reach: the robot's start {start_xy.tolist()} is inside furniture or off the floor")
-        self.grid = OccupancyGrid(geometry, clearance, resolution)
-        self.start_xy = start_xy
-        self.max_speed = max_speed
-        self.max_acceleration = max_acceleration
-        self.path_length = self.grid.distances_from(start_xy)
-        self.path_length[self.grid.cell_of(start_xy[None])] = 0.0  # the walker is already there
+    def __init__(self, room: Room, start_pose, max_speed: float = 0.4, max_acceleration: float = 0.5,
+                 space: ConfigurationSpace | None = None):
+        if not (max_speed > 0 and max_acceleration > 0):
+            raise ConfigError("reach: max_speed and max_acceleration must be > 0")
+        start_pose = pose_array(start_pose)
+        if start_pose.shape != (3,) or not np.all(np.isfinite(start_pose)):
+            raise ConfigError(f"reach: the robot's start must be a finite pose (x, y, theta), got {start_pose.tolist()}")
+        self.space = space or ConfigurationSpace(RoomGeometry(room))
+        self.start_pose = start_pose
+        self.start_xy = start_pose[:2] + WALKER_OFFSET_M * np.array([np.cos(start_pose[2]), np.sin(start_pose[2])])
+        self.max_speed, self.max_acceleration = max_speed, max_acceleration
+        self.start_node, offset = self.space.nearest_free_node(start_pose)
+        if not np.isfinite(offset):
+            raise ConfigError(
+                f"reach: the robot's start {np.round(start_pose, 3).tolist()} is inside furniture, off the floor or "
+                f"closer than {self.space.margin} m to the room"
+            )
+        distances, self._predecessors = dijkstra(self.space.graph, directed=False, indices=self.start_node, return_predecessors=True)
+        self.node_length = (distances + offset).reshape(self.space.free.shape)
+        self.node_length[self.start_node // len(self.space.headings), self.start_node % len(self.space.headings)] = 0.0
+        self.path_length = self.node_length.min(axis=1).reshape(self.space.shape)
         self.arrival_time = self._time_for(self.path_length)
 
     def _time_for(self, length):
@@ -58,16 +184,47 @@ class RobotReach:
 
     def lookup(self, points) -> tuple[np.ndarray, np.ndarray]:
         """Arrival time (s) and path length (m) at points (P, 2); inf where unreachable."""
-        points = np.asarray(points, dtype=float).reshape(-1, 2)
-        i, j = self.grid.cell_of(points)
-        time, length = self.arrival_time[i, j].copy(), self.path_length[i, j].copy()
-        outside = np.any((points < self.grid.origin - 0.5 * self.grid.resolution)
-                         | (points > self.grid.origin + self.grid.resolution * (np.array(self.grid.shape) - 0.5)), axis=1)
-        time[outside], length[outside] = np.inf, np.inf
-        return time, length
+        cell, inside = self.space.cell_of(points)
+        time, length = self.arrival_time.ravel()[cell], self.path_length.ravel()[cell]
+        return np.where(inside, time, np.inf), np.where(inside, length, np.inf)
 
     def feasible(self, candidates) -> np.ndarray:
         """Whether each candidate (x, y, t) (N, 3) can be reached in time."""
         candidates = np.asarray(candidates, dtype=float).reshape(-1, 3)
         time, _ = self.lookup(candidates[:, :2])
         return time <= candidates[:, 2]
+
+    def path_to(self, xy, heading: float | None = None) -> np.ndarray:
+        """Base poses (K, 3) of the shortest lattice path that brings the walker to ``xy``.
+
+        With ``heading``, the path ends at the reachable heading closest to it; otherwise at
+        the quickest one. The first pose is the robot's start.
+        """
+        cell, inside = self.space.cell_of(xy)
+        lengths = self.node_length[cell[0]]
+        if not inside[0] or not np.any(np.isfinite(lengths)):
+            raise ConfigError(f"reach: the walker cannot be brought to {np.round(np.asarray(xy, float), 3).tolist()}")
+        if heading is None:
+            k = int(np.argmin(lengths))
+        else:
+            turn = np.abs((self.space.headings - heading + np.pi) % (2 * np.pi) - np.pi)
+            k = int(np.argmin(np.where(np.isfinite(lengths), turn, np.inf)))
+        node = int(cell[0]) * len(self.space.headings) + k
+        nodes = [node]
+        while nodes[-1] != self.start_node:
+            nodes.append(int(self._predecessors[nodes[-1]]))
+        poses = self.space.base_poses(nodes[::-1])
+        poses[:, 2] = self.start_pose[2] + np.concatenate([[0.0], np.cumsum(_wrap(np.diff(poses[:, 2])))]) \
+            + _wrap(poses[0, 2] - self.start_pose[2])
+        return np.vstack([self.start_pose, poses])
+
+
+def pose_array(pose) -> np.ndarray:
+    """(x, y, theta) of a :class:`fallplan.room.spec.Pose2` or a sequence of three numbers."""
+    if hasattr(pose, "heading"):
+        return np.array([pose.x, pose.y, pose.heading], dtype=float)
+    return np.asarray(pose, dtype=float).reshape(-1)
+
+
+def _wrap(angle):
+    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi

@@ -53,6 +53,16 @@ class Rectangles:
             self.rotations[indices],
         )
 
+    def distances(self, points: np.ndarray) -> np.ndarray:
+        """Signed distance (P, M) from every point to every rectangle, without the gradient."""
+        points = np.asarray(points, dtype=float).reshape(-1, 2)
+        dx = points[:, 0, None] - self.centers[None, :, 0]
+        dy = points[:, 1, None] - self.centers[None, :, 1]
+        ex = np.abs(dx * self.rotations[:, 0, 0] + dy * self.rotations[:, 1, 0]) - self.half_sizes[:, 0]
+        ey = np.abs(dx * self.rotations[:, 0, 1] + dy * self.rotations[:, 1, 1]) - self.half_sizes[:, 1]
+        outside = np.hypot(np.maximum(ex, 0.0), np.maximum(ey, 0.0))
+        return np.where(outside > 0, outside, np.maximum(ex, ey))
+
     def signed_distances(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Signed distance from every point to every rectangle, and its gradient.
 
@@ -126,8 +136,7 @@ class RoomGeometry:
         obstacles = self.obstacles if obstacle_indices is None else self.obstacles.subset(obstacle_indices)
         points = np.asarray(points)
         if points.dtype != object:
-            distance, _ = obstacles.signed_distances(points)
-            return distance.min(axis=1)
+            return obstacles.distances(points).min(axis=1)
         return _autodiff_min_distance(obstacles, points.reshape(-1, 2))
 
     def in_free_space(self, points: np.ndarray, clearance: float = 0.0) -> np.ndarray:

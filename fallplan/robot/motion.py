@@ -1,0 +1,448 @@
+"""The robot's motion to an intervention, planned with MathematicalProgram on the MultibodyPlant.
+
+The plant holds the room, the mobile manipulator (planar base x, y, theta; arm joints held at
+zero) and the walker welded to its gripper, ``WALKER_OFFSET_M`` ahead of the base. Decision
+variables are the plant's positions q_0..q_N at N + 1 knots and one time step h:
+
+    min   N h  +  N sum_k ||p_{k+1} - p_k||^2  +  sum_k (theta_{k+1} - theta_k)^2
+    s.t.  q_0 = the current pose                                     (start)
+          walker(q_N) = (x_I, y_I)                                   (PositionConstraint)
+          theta_N within ``facing_tolerance`` of the patient's bearing  (facing, optional)
+          N h <= t_I                                                 (deadline)
+          ||w_{k+1} - w_k|| <= v_max h                               (walker speed)
+          ||w_{k+1} - 2 w_k + w_{k-1}|| <= a_max h^2, at rest at the end  (walker acceleration)
+          |theta_{k+1} - theta_k| <= omega_max h                      (yaw rate)
+          signed distance(robot + walker, room) >= clearance at every knot
+                                                  (MinimumDistanceLowerBoundConstraint)
+
+p is the base position, w the walker's. The first term is the arrival time; the second, for
+knots evenly spread along a path, is its squared length (an effort term that keeps the knots
+even). The plan's robot cost c_M is the walker's path length (m) plus the arrival time (s), the
+same definition as :class:`RobotReach` uses for every candidate. The solver is warm-started
+from the reach field's shortest path; a plan is accepted only after a dense SceneGraph check of
+the motion between knots.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.autodiffutils import ExtractGradient, ExtractValue, InitializeAutoDiff
+from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
+from pydrake.multibody.inverse_kinematics import (
+    MinimumDistanceLowerBoundConstraint,
+    PositionConstraint,
+)
+from pydrake.solvers import MathematicalProgram, SnoptSolver, SolverOptions
+
+from fallplan.errors import ConfigError, InfeasibleError
+from fallplan.robot.reach import WALKER_OFFSET_M, ConfigurationSpace, RobotReach, pose_array
+from fallplan.room.geometry import RoomGeometry
+from fallplan.room.occupancy import path_length
+from fallplan.room.scene import build_scene
+from fallplan.room.spec import Room
+
+
+@dataclass(frozen=True)
+class RobotMotionConfig:
+    """Limits and discretisation of the robot's motion (metres, seconds, radians)."""
+
+    max_speed: float = 0.4  # the walker's, m/s
+    max_acceleration: float = 0.5  # the walker's, m/s^2
+    max_yaw_rate: float = 1.0  # rad/s
+    clearance: float = 0.03  # robot and walker to the room, at every knot
+    knot_spacing: float = 0.25  # m along the warm-start path
+    min_knots: int = 6
+    max_knots: int = 24
+    target_tolerance: float = 0.01  # m, walker position at the end
+    facing_tolerance: float = 0.5  # rad
+    max_step_time: float = 2.0  # s, bound on h
+    trust_radius: float = 0.15  # m, how far a knot may leave the warm-start path
+    trust_angle: float = 0.5  # rad
+    major_iterations: int = 200
+
+    def __post_init__(self):
+        positive = ("max_speed", "max_acceleration", "max_yaw_rate", "clearance", "knot_spacing", "target_tolerance",
+                    "facing_tolerance", "max_step_time", "trust_radius", "trust_angle")
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"robot motion: {name} must be > 0, got {getattr(self, name)!r}")
+        if not 2 <= self.min_knots <= self.max_knots:
+            raise ConfigError(f"robot motion: need 2 <= min_knots <= max_knots, got {self.min_knots}, {self.max_knots}")
+
+
+@dataclass(frozen=True)
+class RobotPlan:
+    """A planned robot motion: base poses (x, y, theta) and walker positions at knot times."""
+
+    times: np.ndarray  # (N+1,) s from the plan's start
+    base: np.ndarray  # (N+1, 3)
+    walker: np.ndarray  # (N+1, 2)
+    solve_time: float  # s
+
+    @property
+    def arrival_time(self) -> float:
+        return float(self.times[-1])
+
+    @property
+    def path_length(self) -> float:
+        """The walker's path length, m."""
+        return path_length(self.walker)
+
+    @property
+    def cost(self) -> float:
+        """c_M: path length (m) + arrival time (s)."""
+        return self.path_length + self.arrival_time
+
+    def base_at(self, t: float) -> np.ndarray:
+        """Base pose (x, y, theta) at time t (s), held at the ends."""
+        return np.array([np.interp(t, self.times, self.base[:, k]) for k in range(3)])
+
+    def walker_at(self, t: float) -> np.ndarray:
+        return np.array([np.interp(t, self.times, self.walker[:, k]) for k in range(2)])
+
+    def walker_velocity_at(self, t: float) -> np.ndarray:
+        """The walker's velocity (m/s) on the knot interval that holds t; zero after arrival."""
+        if t >= self.times[-1] or len(self.times) < 2:
+            return np.zeros(2)
+        k = int(np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, len(self.times) - 2))
+        return (self.walker[k + 1] - self.walker[k]) / (self.times[k + 1] - self.times[k])
+
+
+def _autodiff_or_value(z, value_and_jacobian):
+    if z.dtype != object:
+        return value_and_jacobian(z)[0]
+    value, jacobian = value_and_jacobian(ExtractValue(z).ravel())
+    return InitializeAutoDiff(value, jacobian @ ExtractGradient(z)).ravel()
+
+
+class _WalkerKinematics:
+    """Speed and acceleration rows of the walker point on z = [x (n), y (n), theta (n), h].
+
+    Rows: ||w_{k+1} - w_k||^2 - (v h)^2 (n - 1 of them), then
+    ||w_{k+1} - 2 w_k + w_{k-1}||^2 - (a h^2)^2 with w_{-1} = w_0 - v_0 h and w_{n} = w_{n-1}
+    (n of them); all <= 0.
+    """
+
+    def __init__(self, n: int, offset: float, max_speed: float, max_acceleration: float, start_velocity):
+        self.n, self.d = n, offset
+        self.v, self.a = max_speed, max_acceleration
+        self.v0 = np.asarray(start_velocity, dtype=float)
+
+    def _walker(self, z):
+        n, d = self.n, self.d
+        x, y, theta = z[:n], z[n : 2 * n], z[2 * n : 3 * n]
+        w = np.column_stack([x + d * np.cos(theta), y + d * np.sin(theta)])
+        # dw/dtheta per knot
+        dw = d * np.column_stack([-np.sin(theta), np.cos(theta)])
+        return w, dw
+
+    def value_and_jacobian(self, z):
+        n = self.n
+        h = z[-1]
+        w, dw = self._walker(z)
+        # Each row is sum over knots of c_k * w_k (a stencil), squared norm minus a bound.
+        stencils = self._stencils()
+        rows = len(stencils)
+        value = np.empty(rows)
+        jacobian = np.zeros((rows, 3 * n + 1))
+        for r, (coefficients, constant, bound, dbound) in enumerate(stencils):
+            knots = np.array(list(coefficients))
+            c = np.array([coefficients[k] for k in knots])
+            e = c @ w[knots] + constant * h
+            value[r] = e @ e - bound(h) ** 2
+            jacobian[r, knots] = 2 * e[0] * c
+            jacobian[r, n + knots] = 2 * e[1] * c
+            jacobian[r, 2 * n + knots] = 2 * c * (dw[knots] @ e)
+            jacobian[r, -1] = 2 * e @ constant - 2 * bound(h) * dbound(h)
+        return value, jacobian
+
+    def _stencils(self):
+        if hasattr(self, "_cached"):
+            return self._cached
+        n, v, a = self.n, self.v, self.a
+        zero = np.zeros(2)
+        speed = (lambda h: v * h, lambda h: v)
+        accel = (lambda h: a * h * h, lambda h: 2 * a * h)
+        stencils = [({k: -1.0, k + 1: 1.0}, zero, *speed) for k in range(n - 1)]
+        stencils.append(({0: -1.0, 1: 1.0}, -self.v0, *accel))  # from the current velocity
+        stencils += [({k - 1: 1.0, k: -2.0, k + 1: 1.0}, zero, *accel) for k in range(1, n - 1)]
+        stencils.append(({n - 2: 1.0, n - 1: -1.0}, zero, *accel))  # to rest at the end
+        self._cached = stencils
+        return stencils
+
+    def sparsity(self):
+        n = self.n
+        pattern = []
+        for r, (coefficients, *_rest) in enumerate(self._stencils()):
+            for k in coefficients:
+                pattern += [(r, k), (r, n + k), (r, 2 * n + k)]
+            pattern.append((r, 3 * n))
+        return pattern
+
+    def __call__(self, z):
+        return _autodiff_or_value(z, self.value_and_jacobian)
+
+
+class RobotMotionPlanner:
+    """Plans the robot's motion that brings the walker to an intervention point in time.
+
+    Parameters
+    ----------
+    room : Room
+    config : RobotMotionConfig
+    space : ConfigurationSpace, optional -- the reach lattice whose paths warm-start the solver
+    """
+
+    def __init__(self, room: Room, config: RobotMotionConfig | None = None, space: ConfigurationSpace | None = None):
+        self.room = room
+        self.config = config or RobotMotionConfig()
+        self.space = space or ConfigurationSpace(RoomGeometry(room))
+        self.geometry = self.space.geometry
+        self.scene = build_scene(room, with_robot=True, walker="welded")
+        plant, scene_graph = self.scene.plant, self.scene.scene_graph
+        _ignore_floor(self.scene)
+        self.diagram = self.scene.builder.Build()
+        self.context = self.diagram.CreateDefaultContext()
+        self.plant_context = plant.GetMyMutableContextFromRoot(self.context)
+        self._scene_graph_context = scene_graph.GetMyContextFromRoot(self.context)
+        self.nq = plant.num_positions()
+        joints = [plant.GetJointByName(name, self.scene.robot) for name in ("base_x", "base_y", "base_theta")]
+        self.base_index = np.array([j.position_start() for j in joints])
+        self.walker_frame = plant.GetBodyByName("walker", self.scene.walker).body_frame()
+        self.walker_offset = self._walker_offset()
+        if abs(self.walker_offset - WALKER_OFFSET_M) > 1e-9:
+            raise ConfigError(f"robot motion: the models put the walker {self.walker_offset} m ahead, the reach field {WALKER_OFFSET_M} m")
+
+    def _walker_offset(self) -> float:
+        q = np.zeros(self.nq)
+        self.scene.plant.SetPositions(self.plant_context, q)
+        p = self.walker_frame.CalcPoseInWorld(self.plant_context).translation()
+        return float(p[0])
+
+    def walker_position(self, base_pose) -> np.ndarray:
+        x, y, theta = base_pose
+        return np.array([x + self.walker_offset * np.cos(theta), y + self.walker_offset * np.sin(theta)])
+
+    def base_pose_for(self, walker_xy, heading: float) -> np.ndarray:
+        """The base pose that puts the walker at ``walker_xy`` with the robot facing ``heading``."""
+        return np.array([walker_xy[0] - self.walker_offset * np.cos(heading),
+                         walker_xy[1] - self.walker_offset * np.sin(heading), heading])
+
+    def plan(self, start_pose, target_xy, deadline_s: float, facing_xy=None, start_velocity=(0.0, 0.0),
+             reach: RobotReach | None = None) -> RobotPlan:
+        """Plan the motion from ``start_pose`` (x, y, theta) that puts the walker at ``target_xy`` by ``deadline_s``.
+
+        Parameters
+        ----------
+        facing_xy : (2,), optional -- where the patient will be; the robot then faces it, so that
+            the walker's handles are on the patient's side
+        start_velocity : (2,) the walker's velocity now, m/s
+        reach : RobotReach from ``start_pose``, optional (built when not given)
+
+        Raises
+        ------
+        InfeasibleError
+            With the solver's status and the names of the violated constraints.
+        """
+        started = time.perf_counter()
+        start_pose, target_xy = self._check_inputs(start_pose, target_xy, deadline_s, facing_xy, start_velocity)
+        cfg = self.config
+        reach = reach or RobotReach(self.room, start_pose, cfg.max_speed, cfg.max_acceleration, space=self.space)
+        facing = None if facing_xy is None else float(np.arctan2(*(np.asarray(facing_xy, float) - target_xy)[::-1]))
+        try:
+            lattice = reach.path_to(target_xy, heading=facing)
+        except ConfigError as error:
+            raise InfeasibleError(f"robot motion: {error}", status="unreachable", infeasible_constraints=["walker_at_target"]) from None
+        lattice[-1] = self.base_pose_for(target_xy, lattice[-1, 2])
+        length = _equivalent_length(lattice)
+        knots = int(np.clip(np.ceil(length / cfg.knot_spacing), cfg.min_knots, cfg.max_knots))
+        guess = self._initial_guess(lattice, knots + 1)
+        arrival_guess = float(reach.lookup(target_xy[None])[0][0])
+        step_guess = min(arrival_guess if np.isfinite(arrival_guess) else deadline_s, deadline_s) / knots
+        final_heading = None if facing is None else lattice[-1, 2] + _wrap(facing - lattice[-1, 2])
+        start_clearance = self.min_distance(start_pose)
+        for _refinement in range(3):
+            program, q, h = self._program(start_pose, target_xy, deadline_s, knots, final_heading, start_velocity, start_clearance)
+            self._add_trust_region(program, q, guess)
+            program.SetInitialGuess(q, guess)
+            program.SetInitialGuess(h, step_guess)
+            result = self._solve(program)
+            if not (result.is_success() or self._feasible_iterate(program, result)):
+                raise self._failure(program, result, target_xy, deadline_s)
+            solution, step = result.GetSolution(q), float(result.GetSolution(h))
+            if self._touching_segment(solution) is None:
+                base = solution[:, self.base_index]
+                return RobotPlan(step * np.arange(knots + 1), base, np.array([self.walker_position(p) for p in base]),
+                                 time.perf_counter() - started)
+            # Knots clear the room but the motion between two of them does not: halve the spacing.
+            guess = np.empty((2 * knots + 1, self.nq))
+            guess[0::2], guess[1::2] = solution, 0.5 * (solution[:-1] + solution[1:])
+            knots, step_guess = 2 * knots, 0.5 * step
+        raise InfeasibleError(
+            f"robot motion to {np.round(target_xy, 3).tolist()} by {deadline_s:.2f} s: the motion between knots "
+            "touches the room even at a finer spacing", solver="snopt", status="dense_check",
+            infeasible_constraints=["clearance_between_knots"],
+        )
+
+    def _add_trust_region(self, program, q, guess) -> None:
+        """Keep the knots near the collision-free warm start: the solver smooths and times that path."""
+        cfg = self.config
+        radius = np.array([cfg.trust_radius, cfg.trust_radius, cfg.trust_angle])
+        for k in range(1, len(guess)):
+            center = guess[k, self.base_index]
+            program.AddBoundingBoxConstraint(center - radius, center + radius, q[k, self.base_index]).evaluator().set_description(
+                f"near_warm_start[{k}]")
+
+    @staticmethod
+    def _feasible_iterate(program, result) -> bool:
+        """SNOPT stopped at its iteration limit on a point that satisfies every constraint: a usable, if not optimal, plan."""
+        return result.get_solution_result().name == "kIterationLimit" and not result.GetInfeasibleConstraintNames(program, tol=1e-6)
+
+    def _failure(self, program, result, target_xy, deadline_s) -> InfeasibleError:
+        names = sorted(set(result.GetInfeasibleConstraintNames(program, tol=1e-4)))
+        status = result.get_solution_result().name
+        return InfeasibleError(
+            f"robot motion to {np.round(target_xy, 3).tolist()} by {deadline_s:.2f} s: snopt failed ({status}); "
+            f"infeasible constraints: {', '.join(names[:8]) or 'none reported'}",
+            solver="snopt", status=status, infeasible_constraints=names,
+        )
+
+    def _check_inputs(self, start_pose, target_xy, deadline_s, facing_xy, start_velocity):
+        start_pose = pose_array(start_pose)
+        target_xy = np.asarray(target_xy, dtype=float).reshape(-1)
+        if start_pose.shape != (3,) or not np.all(np.isfinite(start_pose)):
+            raise ConfigError(f"robot motion: start pose must be finite (x, y, theta), got {start_pose.tolist()}")
+        if target_xy.shape != (2,) or not np.all(np.isfinite(target_xy)):
+            raise ConfigError(f"robot motion: target must be finite (x, y), got {target_xy.tolist()}")
+        if not (np.isfinite(deadline_s) and deadline_s > 0):
+            raise ConfigError(f"robot motion: deadline must be a positive time, got {deadline_s!r}")
+        if facing_xy is not None and not np.all(np.isfinite(np.asarray(facing_xy, float))):
+            raise ConfigError(f"robot motion: facing point must be finite, got {facing_xy!r}")
+        if not np.all(np.isfinite(np.asarray(start_velocity, float))):
+            raise ConfigError(f"robot motion: start velocity must be finite, got {start_velocity!r}")
+        if not self.geometry.in_free_space(target_xy[None], 0.0)[0]:
+            raise InfeasibleError(f"robot motion: target {target_xy.tolist()} is inside furniture or off the floor")
+        if self.min_distance(start_pose) < 0:
+            raise InfeasibleError(f"robot motion: the robot's start {start_pose.tolist()} is in collision with the room")
+        return start_pose, target_xy
+
+    def _program(self, start_pose, target_xy, deadline_s, knots, facing, start_velocity, start_clearance):
+        cfg, plant, n = self.config, self.scene.plant, knots + 1
+        program = MathematicalProgram()
+        flat = program.NewContinuousVariables(n * self.nq, "q")
+        q = flat.reshape(n, self.nq)
+        h = program.NewContinuousVariables(1, "h")[0]
+        xs, ys, thetas = (q[:, i] for i in self.base_index)
+
+        program.AddLinearCost(np.array([float(knots)]), 0.0, [h]).evaluator().set_description("arrival_time")
+        difference = np.eye(n - 1, n, 1) - np.eye(n - 1, n)
+        effort = 2 * knots * difference.T @ difference
+        for name, v in (("effort_x", xs), ("effort_y", ys)):
+            program.AddQuadraticCost(effort, np.zeros(n), v, is_convex=True).evaluator().set_description(name)
+        program.AddQuadraticCost(2 * difference.T @ difference, np.zeros(n), thetas, is_convex=True).evaluator().set_description("effort_theta")
+
+        q_start = np.zeros(self.nq)
+        q_start[self.base_index] = start_pose
+        program.AddBoundingBoxConstraint(q_start, q_start, q[0]).evaluator().set_description("start")
+        arm = np.setdiff1d(np.arange(self.nq), self.base_index)
+        program.AddBoundingBoxConstraint(np.zeros((n - 1) * arm.size), np.zeros((n - 1) * arm.size),
+                                         q[1:, arm].ravel()).evaluator().set_description("arm_holds_walker")
+        tolerance = np.array([cfg.target_tolerance, cfg.target_tolerance, 1.0])
+        target = np.array([target_xy[0], target_xy[1], 0.0])
+        at_target = PositionConstraint(plant, plant.world_frame(), target - tolerance, target + tolerance,
+                                       self.walker_frame, np.zeros(3), self.plant_context)
+        program.AddConstraint(at_target, q[-1]).evaluator().set_description("walker_at_target")
+        if facing is not None:
+            program.AddBoundingBoxConstraint(facing - cfg.facing_tolerance, facing + cfg.facing_tolerance,
+                                             thetas[-1]).evaluator().set_description("facing_patient")
+        program.AddBoundingBoxConstraint(1e-3, cfg.max_step_time, h).evaluator().set_description("time_step")
+        program.AddLinearConstraint(knots * h <= deadline_s).evaluator().set_description("deadline")
+
+        kinematics = _WalkerKinematics(n, self.walker_offset, cfg.max_speed, cfg.max_acceleration, start_velocity)
+        variables = np.concatenate([xs, ys, thetas, [h]])
+        rows = 2 * n - 1
+        binding = program.AddConstraint(kinematics, np.full(rows, -np.inf), np.zeros(rows), variables)
+        binding.evaluator().set_description("walker_speed_and_acceleration")
+        binding.evaluator().SetGradientSparsityPattern(kinematics.sparsity())
+        yaw = np.hstack([difference, np.full((n - 1, 1), -cfg.max_yaw_rate)])
+        yaw_down = np.hstack([-difference, np.full((n - 1, 1), -cfg.max_yaw_rate)])
+        program.AddLinearConstraint(np.vstack([yaw, yaw_down]), np.full(2 * (n - 1), -np.inf), np.zeros(2 * (n - 1)),
+                                    np.append(thetas, h)).evaluator().set_description("yaw_rate")
+
+        # A robot that starts closer to the room than the bound may keep that distance for the first knot.
+        near_start = MinimumDistanceLowerBoundConstraint(plant, min(cfg.clearance, 0.5 * start_clearance), self.plant_context, None, 0.05)
+        clearance = MinimumDistanceLowerBoundConstraint(plant, cfg.clearance, self.plant_context, None, 0.05)
+        for k in range(1, n):
+            program.AddConstraint(near_start if k == 1 else clearance, q[k]).evaluator().set_description(f"clearance[{k}]")
+        return program, q, h
+
+    def _initial_guess(self, lattice: np.ndarray, n: int) -> np.ndarray:
+        """Plant positions (n, nq) spread evenly along a lattice path of base poses (arm at zero)."""
+        arc = np.concatenate([[0.0], np.cumsum(_step_lengths(lattice))])
+        s = np.linspace(0.0, arc[-1], n)
+        guess = np.zeros((n, self.nq))
+        for column, index in enumerate(self.base_index):
+            guess[:, index] = np.interp(s, arc, lattice[:, column])
+        return guess
+
+    def _solve(self, program):
+        solver = SnoptSolver()
+        if not solver.available():
+            raise InfeasibleError("robot motion: SNOPT is not available in this Drake build", solver="snopt")
+        options = SolverOptions()
+        options.SetOption(solver.id(), "Major iterations limit", self.config.major_iterations)
+        drake_logger = logging.getLogger("drake")
+        level = drake_logger.level
+        drake_logger.setLevel(logging.ERROR)
+        try:
+            return solver.Solve(program, solver_options=options)
+        finally:
+            drake_logger.setLevel(level)
+
+    def min_distance(self, base_pose) -> float:
+        """Smallest signed distance (m) between the robot-plus-walker and the room at a base pose."""
+        q = np.zeros(self.nq)
+        q[self.base_index] = base_pose
+        return self._min_distance_at(q)
+
+    def _min_distance_at(self, q) -> float:
+        self.scene.plant.SetPositions(self.plant_context, q)
+        query = self.scene.scene_graph.get_query_output_port().Eval(self._scene_graph_context)
+        pairs = query.ComputeSignedDistancePairwiseClosestPoints(max_distance=1.0)
+        return min((p.distance for p in pairs), default=np.inf)
+
+    def _touching_segment(self, q, per_segment: int = 4) -> int | None:
+        """The first knot interval whose linear interpolation penetrates the room (SceneGraph), or None."""
+        for k in range(len(q) - 1):
+            for f in np.arange(1, per_segment) / per_segment:
+                if self._min_distance_at((1 - f) * q[k] + f * q[k + 1]) < 0:
+                    return k
+        return None
+
+
+def _step_lengths(poses: np.ndarray) -> np.ndarray:
+    """Walker-equivalent length of each step of a base-pose path: translation plus d * |turn|."""
+    return np.linalg.norm(np.diff(poses[:, :2], axis=0), axis=1) + WALKER_OFFSET_M * np.abs(np.diff(poses[:, 2]))
+
+
+def _equivalent_length(poses: np.ndarray) -> float:
+    return float(np.sum(_step_lengths(poses)))
+
+
+
+def _wrap(angle: float) -> float:
+    return float((angle + np.pi) % (2 * np.pi) - np.pi)
+
+
+def _ignore_floor(scene) -> None:
+    """The robot and walker stand on the floor; only furniture and walls count for clearance."""
+    plant, scene_graph = scene.plant, scene.scene_graph
+    floor = [g for g in plant.GetCollisionGeometriesForBody(plant.world_body())
+             if scene_graph.model_inspector().GetName(g) == "floor"]
+    moving = plant.CollectRegisteredGeometries([plant.get_body(b) for m in (scene.robot, scene.walker)
+                                                for b in plant.GetBodyIndices(m)])
+    scene_graph.collision_filter_manager().Apply(CollisionFilterDeclaration().ExcludeBetween(GeometrySet(floor), moving))

@@ -1,0 +1,113 @@
+"""The robot's motion planned with MathematicalProgram on the MultibodyPlant (room2)."""
+
+import numpy as np
+import pytest
+from pydrake.geometry import Box, Role
+
+from fallplan.errors import ConfigError, InfeasibleError
+from fallplan.robot import RobotMotionPlanner, RobotReach
+from fallplan.robot.reach import FOOTPRINT_BOXES
+
+
+@pytest.fixture(scope="module")
+def planner(room2):
+    return RobotMotionPlanner(room2)
+
+
+@pytest.fixture(scope="module")
+def start(room2):
+    return room2.robot_starts[0].robot
+
+
+@pytest.fixture(scope="module")
+def reach(room2, planner, start):
+    return RobotReach(room2, start, space=planner.space)
+
+
+def test_footprint_matches_the_models(planner):
+    """The reach lattice's boxes are the robot's and the walker's collision boxes in the plant."""
+    plant, inspector = planner.scene.plant, planner.scene.scene_graph.model_inspector()
+    sizes = []
+    for body in ("base_link", "walker"):
+        instance = planner.scene.robot if body == "base_link" else planner.scene.walker
+        (geometry,) = plant.GetCollisionGeometriesForBody(plant.GetBodyByName(body, instance))
+        shape = inspector.GetShape(geometry)
+        assert isinstance(shape, Box)
+        sizes.append((shape.width() / 2, shape.depth() / 2))
+    assert [tuple(np.round(b[2:], 6)) for b in FOOTPRINT_BOXES] == [tuple(np.round(s, 6)) for s in sizes]
+    assert planner.walker_offset == pytest.approx(FOOTPRINT_BOXES[1][0])
+    assert all(inspector.GetProximityProperties(g) is not None for g in inspector.GetAllGeometryIds(Role.kProximity))
+
+
+def test_plan_reaches_the_target_in_time_within_the_limits(planner, start, reach):
+    target = np.array([4.9, 3.5])
+    deadline = reach.lookup(target[None])[0][0] + 1.0
+    plan = planner.plan(start, target, deadline, reach=reach)
+    cfg = planner.config
+    assert plan.arrival_time <= deadline + 1e-6
+    np.testing.assert_allclose(plan.walker[-1], target, atol=cfg.target_tolerance + 1e-6)
+    np.testing.assert_allclose(plan.base[0], [start.x, start.y, start.heading], atol=1e-9)
+    dt = np.diff(plan.times)
+    speed = np.linalg.norm(np.diff(plan.walker, axis=0), axis=1) / dt
+    assert speed.max() <= cfg.max_speed * (1 + 1e-4)
+    assert np.all(np.abs(np.diff(plan.base[:, 2])) / dt <= cfg.max_yaw_rate * (1 + 1e-4))
+    velocity = np.vstack([np.zeros(2), np.diff(plan.walker, axis=0) / dt[:, None], np.zeros(2)])
+    assert np.linalg.norm(np.diff(velocity, axis=0), axis=1)[1:-1].max() / dt[0] <= cfg.max_acceleration * (1 + 1e-3)
+    # Dense check along the executed motion, with SceneGraph: no penetration anywhere.
+    for t in np.linspace(0, plan.arrival_time, 60):
+        assert planner.min_distance(plan.base_at(t)) >= 0
+    assert plan.cost == pytest.approx(plan.path_length + plan.arrival_time)
+    assert plan.walker_velocity_at(plan.arrival_time + 1) == pytest.approx(np.zeros(2))
+
+
+def test_facing_the_patient(planner, start, reach):
+    target, patient = np.array([4.9, 3.5]), np.array([4.4, 3.5])
+    plan = planner.plan(start, target, 20.0, facing_xy=patient, reach=reach)
+    bearing = np.arctan2(*(patient - target)[::-1])
+    error = (plan.base[-1, 2] - bearing + np.pi) % (2 * np.pi) - np.pi
+    assert abs(error) <= planner.config.facing_tolerance + 1e-6
+
+
+def test_too_early_is_infeasible_with_constraint_names(planner, start, reach):
+    target = np.array([4.9, 3.5])
+    with pytest.raises(InfeasibleError) as caught:
+        planner.plan(start, target, 0.5 * reach.lookup(target[None])[0][0], reach=reach)
+    assert caught.value.status and caught.value.infeasible_constraints
+    assert "infeasible constraints" in str(caught.value)
+
+
+@pytest.mark.parametrize(("target", "deadline", "error", "match"), [
+    ((5.56, 5.11), 10.0, InfeasibleError, "inside furniture"),
+    ((np.nan, 3.0), 10.0, ConfigError, "target must be finite"),
+    ((4.9, 3.5), -1.0, ConfigError, "deadline"),
+    ((4.9, 3.5), np.inf, ConfigError, "deadline"),
+])
+def test_bad_requests(planner, start, target, deadline, error, match):
+    with pytest.raises(error, match=match):
+        planner.plan(start, target, deadline)
+
+
+def test_start_in_collision(planner):
+    with pytest.raises(InfeasibleError, match="in collision"):
+        planner.plan((5.56, 5.11, 0.0), (4.9, 3.5), 10.0)
+
+
+def test_reach_and_plan_agree_on_random_targets(room2, planner, start, reach):
+    """200 targets uniform over the room's extent, deadlines uniform in [0.5, 10] s."""
+    rng = np.random.default_rng(7)
+    lower, upper = room2.bounds
+    agree, reachable, reachable_agree = 0, 0, 0
+    for _ in range(200):
+        target, deadline = rng.uniform(lower, upper), rng.uniform(0.5, 10.0)
+        says_reach = bool(reach.feasible([[*target, deadline]])[0])
+        try:
+            planner.plan(start, target, deadline, reach=reach)
+            says_plan = True
+        except InfeasibleError:
+            says_plan = False
+        agree += says_reach == says_plan
+        if np.isfinite(reach.lookup(target[None])[0][0]):
+            reachable += 1
+            reachable_agree += says_reach == says_plan
+    print(f"agreement {agree / 200:.3f}; on the {reachable} reachable targets {reachable_agree / max(reachable, 1):.3f}")
+    assert agree >= 190
