@@ -11,6 +11,6 @@ try:
 except _metadata.PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0.0.0+source"
 
-from fallplan.paths import models_dir, room_path  # noqa: E402
+from fallplan.paths import models_dir, room_path
 
 __all__ = ["__version__", "models_dir", "room_path"]

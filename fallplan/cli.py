@@ -134,7 +134,11 @@ def _cmd_evaluate_prediction(args) -> int:
     from fallplan.errors import ConfigError
     from fallplan.io import atomic_path
     from fallplan.patient.dataset import load_dataset
-    from fallplan.prediction.evaluation import COLUMNS, constant_velocity_noise, evaluate
+    from fallplan.prediction.evaluation import (
+        COLUMNS,
+        constant_velocity_noise,
+        evaluate,
+    )
     from fallplan.prediction.field import CachedField
     from fallplan.prediction.training import load_models
     from fallplan.room import load_room

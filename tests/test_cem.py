@@ -4,7 +4,13 @@ import numpy as np
 import pytest
 
 from fallplan.errors import ConfigError
-from fallplan.planning.cem import PAPER, ROBUST, CEMConfig, CrossEntropyMethod, gaussian_kl
+from fallplan.planning.cem import (
+    PAPER,
+    ROBUST,
+    CEMConfig,
+    CrossEntropyMethod,
+    gaussian_kl,
+)
 
 LOWER, UPPER = np.zeros(3), np.array([10.0, 10.0, 10.0])
 WIDE, NARROW = np.array([3.0, 3.0, 3.0]), np.array([7.5, 7.0, 6.0])
@@ -36,7 +42,7 @@ def test_robust_cem_finds_the_right_basin():
 
 def test_quadratic_converges_and_is_deterministic():
     target = np.array([2.0, 7.0, 4.0])
-    objective = lambda X: np.sum((X - target) ** 2, axis=1)  # noqa: E731
+    objective = lambda X: np.sum((X - target) ** 2, axis=1)
     a = CrossEntropyMethod(LOWER, UPPER, PAPER).minimize(objective, seed=3)
     b = CrossEntropyMethod(LOWER, UPPER, PAPER).minimize(objective, seed=3)
     np.testing.assert_array_equal(a.x, b.x)

@@ -6,10 +6,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fallplan.fallrisk import SIT_TO_STAND, STAND_TO_SIT, STANDING, WALKING, FallRiskModel
+from fallplan.fallrisk import (
+    SIT_TO_STAND,
+    STAND_TO_SIT,
+    STANDING,
+    WALKING,
+    FallRiskModel,
+)
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from loop_fallrisk import baseline_grid_loop  # noqa: E402
+from loop_fallrisk import baseline_grid_loop
 
 LAYER_FILES = {
     "baseline": "room2_baseline_scores_50x50.csv",

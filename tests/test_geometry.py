@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from pydrake.autodiffutils import InitializeAutoDiff, ExtractGradient, ExtractValue
+from pydrake.autodiffutils import ExtractGradient, ExtractValue, InitializeAutoDiff
 
 from fallplan.room import RoomGeometry
 from fallplan.room.scene import build_scene, proximity_geometry_names

@@ -3,26 +3,19 @@
 import numpy as np
 import pytest
 
-from fallplan import room_path
 from fallplan.fallrisk import FallRiskModel
-from fallplan.patient.dataset import load_dataset
-from fallplan.patient.generate import generate_dataset
 from fallplan.planning.handoff import handoff_scores
-from fallplan.planning.objective import ObjectiveConfig, evaluate_candidates, no_intervention_cost
-from fallplan.prediction import CachedField, IntentEstimator, TrajectorySampler
-from fallplan.prediction.training import load_models, train_models
+from fallplan.planning.objective import (
+    ObjectiveConfig,
+    evaluate_candidates,
+    no_intervention_cost,
+)
+from fallplan.prediction import IntentEstimator, TrajectorySampler
 
 
 @pytest.fixture(scope="module")
-def setup(tmp_path_factory, room2):
-    work = tmp_path_factory.mktemp("handoff")
-    generate_dataset(room_path("room2"), work / "data", pairs="Bed_R:Toilet,Bed_R:Main Door", per_pair=6, mode="both",
-                     seed=2, workers=2, progress=False)
-    goal_xy = {p.name: p.goal.pose.xy for p in room2.places if p.goal is not None}
-    train_models(load_dataset(work / "data"), goal_xy, work / "models")
-    _, models = load_models(work / "models")
-    lower, upper = room2.bounds
-    fields = {mode: CachedField(model, lower, upper, 0.05) for mode, model in models.items()}
+def setup(bed_r_fields, room2):
+    _, fields, goal_xy = bed_r_fields
     estimator = IntentEstimator(room2.goals_of("Bed_R"))
     start = room2.place("Bed_R").start.pose.xy
     prediction = TrajectorySampler(fields["unaided"], goal_xy, samples_per_goal=10, horizon=12).sample(
@@ -61,7 +54,11 @@ def robot(room2):
 
 
 def test_planners(setup, robot):
-    from fallplan.planning.planners import CEMPlanner, DeterministicPlanner, NoIntervention
+    from fallplan.planning.planners import (
+        CEMPlanner,
+        DeterministicPlanner,
+        NoIntervention,
+    )
 
     prediction, scores, _ = setup
     reach, geometry = robot
@@ -73,6 +70,6 @@ def test_planners(setup, robot):
         assert reach.feasible(plan.xyt[None])[0] and geometry.in_free_space(plan.xyt[None, :2])[0]
         again = CEMPlanner(metric).plan(scores, reach, geometry, seed=1)
         np.testing.assert_array_equal(plan.xyt, again.xyt)
-    baseline = DeterministicPlanner().plan(scores, reach, geometry, prediction.goal_index)
+    baseline = DeterministicPlanner().plan(scores, reach, geometry)
     assert baseline is not None and baseline.t in prediction.times
     assert baseline.cost <= baseline.no_intervention_cost + 1e-9

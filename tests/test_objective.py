@@ -5,7 +5,13 @@ import pytest
 
 from fallplan import risk
 from fallplan.errors import ConfigError
-from fallplan.planning.objective import HandoffScores, ObjectiveConfig, evaluate_candidates, handoff_steps, no_intervention_cost
+from fallplan.planning.objective import (
+    HandoffScores,
+    ObjectiveConfig,
+    evaluate_candidates,
+    handoff_steps,
+    no_intervention_cost,
+)
 
 H = 6
 TIMES = 0.5 * np.arange(H + 1)

@@ -7,7 +7,12 @@ from fallplan import room_path
 from fallplan.errors import ConfigError, FallplanError
 from fallplan.patient.dataset import load_dataset
 from fallplan.patient.generate import generate_dataset
-from fallplan.prediction import CachedField, IntentEstimator, MotionModel, TrajectorySampler
+from fallplan.prediction import (
+    CachedField,
+    IntentEstimator,
+    MotionModel,
+    TrajectorySampler,
+)
 
 GOALS = ("Toilet", "Main Door")
 

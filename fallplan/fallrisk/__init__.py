@@ -15,8 +15,8 @@ from fallplan.fallrisk.model import (
 __all__ = [
     "ACTIVITY_NAMES",
     "SIT_TO_STAND",
-    "STAND_TO_SIT",
     "STANDING",
+    "STAND_TO_SIT",
     "WALKING",
     "FactorLayers",
     "FallGrid",

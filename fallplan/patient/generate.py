@@ -156,8 +156,8 @@ def _prepare_output(out: Path, description: dict, resume: bool) -> None:
 
 def _preflight(room: Room, config: GeneratorConfig, pairs) -> None:
     """Fail before writing anything when a pair has no collision-free path at all."""
-    from fallplan.room.occupancy import OccupancyGrid
     from fallplan.room.geometry import RoomGeometry
+    from fallplan.room.occupancy import OccupancyGrid
 
     grid = OccupancyGrid(RoomGeometry(room), min(config.unaided.clearance, 0.1))
     for start, goal in pairs:

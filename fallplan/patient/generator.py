@@ -11,10 +11,10 @@ from fallplan.errors import ConfigError, InfeasibleError
 from fallplan.fallrisk import FallRiskModel
 from fallplan.patient import activities
 from fallplan.patient.config import GeneratorConfig, PatientSample
-from fallplan.room.occupancy import OccupancyGrid, path_length, resample_path
 from fallplan.patient.optimization import WalkProblem, required_clearance, solve_walk
 from fallplan.room import polygons
 from fallplan.room.geometry import RoomGeometry
+from fallplan.room.occupancy import OccupancyGrid, path_length, resample_path
 from fallplan.room.spec import Room
 from fallplan.trajectory import Trajectory, densify
 

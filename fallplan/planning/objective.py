@@ -31,6 +31,7 @@ class HandoffScores:
     unaided : (S, H+1) scores without the walker
     aided : (S, H+1, H+1) aided[k, i, j] = score at step j when sample k takes the walker at
         step i (only j >= i is used)
+    goal_index : (S,) optional, the goal of each sample (the deterministic planner needs it)
     """
 
     positions: np.ndarray
@@ -38,6 +39,7 @@ class HandoffScores:
     weights: np.ndarray
     unaided: np.ndarray
     aided: np.ndarray
+    goal_index: np.ndarray | None = None
 
     def __post_init__(self):
         S, H1 = self.unaided.shape
@@ -45,6 +47,10 @@ class HandoffScores:
             raise ConfigError("objective: positions, unaided and aided scores and weights disagree in shape")
         if S == 0:
             raise ConfigError("objective: the prediction is empty")
+        if not (np.all(np.isfinite(self.weights)) and np.all(self.weights >= 0) and self.weights.sum() > 0):
+            raise ConfigError("objective: sample weights must be finite, >= 0 and not all zero")
+        if self.goal_index is not None and np.shape(self.goal_index) != (S,):
+            raise ConfigError("objective: goal_index must have one entry per sample")
         if not (np.all(np.isfinite(self.unaided)) and np.all(np.isfinite(self.aided)) and np.all(np.isfinite(self.positions))):
             raise ConfigError("objective: the prediction's scores and positions must be finite")
 

@@ -6,13 +6,18 @@ an :class:`Intervention` (where and when to put the walker) or None.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from fallplan.errors import ConfigError
 from fallplan.planning.cem import ROBUST, CEMConfig, CrossEntropyMethod
-from fallplan.planning.objective import HandoffScores, ObjectiveConfig, evaluate_candidates, no_intervention_cost
+from fallplan.planning.objective import (
+    HandoffScores,
+    ObjectiveConfig,
+    evaluate_candidates,
+    no_intervention_cost,
+)
 from fallplan.robot.reach import RobotReach
 from fallplan.room.geometry import RoomGeometry
 
@@ -52,6 +57,8 @@ class _CandidateCost:
 class NoIntervention:
     """The walker never comes."""
 
+    name = "none"
+
     def plan(self, scores: HandoffScores, reach: RobotReach, geometry: RoomGeometry, seed=None) -> None:
         return None
 
@@ -67,10 +74,9 @@ class CEMPlanner:
     """
 
     def __init__(self, metric: str = "mean_cvar", objective: ObjectiveConfig | None = None, cem: CEMConfig = ROBUST):
-        from dataclasses import replace
-
         self.objective = replace(objective or ObjectiveConfig(), metric=metric)
         self.cem = cem
+        self.name = metric
 
     def plan(self, scores: HandoffScores, reach: RobotReach, geometry: RoomGeometry, seed=None) -> Intervention | None:
         lower, upper = geometry.room.bounds
@@ -94,16 +100,20 @@ class DeterministicPlanner:
     objective on that goal's samples alone as if the goal were certain.
     """
 
-    def __init__(self, objective: ObjectiveConfig | None = None):
-        self.objective = objective or ObjectiveConfig(metric="expected")
+    name = "deterministic"
 
-    def plan(self, scores: HandoffScores, reach: RobotReach, geometry: RoomGeometry, goal_index: np.ndarray, seed=None) -> Intervention | None:
-        goal_index = np.asarray(goal_index)
+    def __init__(self, objective: ObjectiveConfig | None = None):
+        self.objective = replace(objective or ObjectiveConfig(), metric="expected")
+
+    def plan(self, scores: HandoffScores, reach: RobotReach, geometry: RoomGeometry, seed=None) -> Intervention | None:
+        if scores.goal_index is None:
+            raise ConfigError("deterministic planner: the hand-off scores carry no goal_index")
+        goal_index = np.asarray(scores.goal_index)
         goals = np.unique(goal_index)
         totals = [scores.weights[goal_index == g].sum() for g in goals]
         likely = goal_index == goals[int(np.argmax(totals))]
         certain = HandoffScores(scores.positions[likely], scores.times, scores.weights[likely] / scores.weights[likely].sum(),
-                                scores.unaided[likely], scores.aided[likely])
+                                scores.unaided[likely], scores.aided[likely], goal_index[likely])
         weights = certain.weights[:, None, None]
         mean_path = np.sum(weights * certain.positions, axis=0)
         steps = np.flatnonzero(scores.times >= self.objective.min_time_s)
@@ -119,3 +129,18 @@ class DeterministicPlanner:
             return None
         best = int(np.argmin(values))
         return Intervention(*map(float, candidates[best]), float(values[best]), no_intervention_cost(certain, self.objective), cost.evaluations)
+
+
+#: The planners by method name, as experiments and the CLI name them.
+METHODS = ("none", "deterministic", "expected", "cvar", "mean_cvar", "worst_case")
+
+
+def make_planner(method: str, objective: ObjectiveConfig | None = None, cem: CEMConfig = ROBUST):
+    """The planner of a method name (see ``METHODS``)."""
+    if method == "none":
+        return NoIntervention()
+    if method == "deterministic":
+        return DeterministicPlanner(objective)
+    if method in ("expected", "cvar", "mean_cvar", "worst_case"):
+        return CEMPlanner(method, objective, cem)
+    raise ConfigError(f"planner: unknown method {method!r}; choose one of {', '.join(METHODS)}")

@@ -39,7 +39,12 @@ from pydrake.multibody.inverse_kinematics import (
 from pydrake.solvers import MathematicalProgram, SnoptSolver, SolverOptions
 
 from fallplan.errors import ConfigError, InfeasibleError
-from fallplan.robot.reach import WALKER_OFFSET_M, ConfigurationSpace, RobotReach, pose_array
+from fallplan.robot.reach import (
+    WALKER_OFFSET_M,
+    ConfigurationSpace,
+    RobotReach,
+    pose_array,
+)
 from fallplan.room.geometry import RoomGeometry
 from fallplan.room.occupancy import path_length
 from fallplan.room.scene import build_scene

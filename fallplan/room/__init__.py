@@ -6,4 +6,4 @@ Importing this package does not import Drake; ``fallplan.room.scene`` does.
 from fallplan.room.geometry import Rectangles, RoomGeometry
 from fallplan.room.spec import Room, load_room, room_from_dict
 
-__all__ = ["Room", "RoomGeometry", "Rectangles", "load_room", "room_from_dict"]
+__all__ = ["Rectangles", "Room", "RoomGeometry", "load_room", "room_from_dict"]

@@ -7,12 +7,12 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.patches import Polygon  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.patches import Polygon
 
-from fallplan.fallrisk import FallRiskModel  # noqa: E402
-from fallplan.io import atomic_path  # noqa: E402
+from fallplan.fallrisk import FallRiskModel
+from fallplan.io import atomic_path
 
 BASELINE_COLOR_RANGE = (0.4, 1.5)
 

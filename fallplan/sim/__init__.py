@@ -1,0 +1,1 @@
+"""Closed-loop simulation: replans, scenarios and experiment sweeps."""

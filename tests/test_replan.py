@@ -1,0 +1,117 @@
+"""A replan on room2 with the real models: the risk metric changes the decision; bad input is refused."""
+
+import numpy as np
+import pytest
+
+from fallplan import risk
+from fallplan.errors import ConfigError
+from fallplan.planning.objective import ObjectiveConfig, evaluate_candidates
+from fallplan.planning.planners import make_planner
+from fallplan.robot import ConfigurationSpace, RobotMotionPlanner
+from fallplan.room import RoomGeometry
+from fallplan.sim.replan import STAGES, ReplanConfig, Replanner
+
+
+@pytest.fixture(scope="module")
+def space(room2):
+    return ConfigurationSpace(RoomGeometry(room2))
+
+
+def half_and_half(room2, bed_r_fields, space, method, robot=None):
+    """Bed_R, the patient just up, a prediction that is half Toilet and half Main Door."""
+    _, fields, _ = bed_r_fields
+    replanner = Replanner(room2, fields, make_planner(method), "Bed_R", robot=robot, space=space)
+    replanner.estimator.log_posterior = np.log(np.array([0.5 if g in ("Toilet", "Main Door") else 1e-12
+                                                         for g in replanner.estimator.goals]))
+    replanner.observe(room2.place("Bed_R").start.pose.xy)
+    return replanner
+
+
+def test_cvar_planners_choose_differently_when_one_goal_carries_the_tail(room2, bed_r_fields, space):
+    robot_start = room2.robot_starts[0].robot
+    plans = {m: half_and_half(room2, bed_r_fields, space, m).replan(robot_start, seed=3) for m in ("expected", "cvar", "mean_cvar")}
+    scores = plans["expected"].scores  # the same seed: every planner sees the same prediction
+    for plan in plans.values():
+        np.testing.assert_array_equal(plan.scores.unaided, scores.unaided)
+    # The case: over the first seconds, when the walker can arrive, the worst 30 % of the fall
+    # scores at each step belong (mostly) to one goal's samples: the toilet's, through the bathroom door.
+    goals = np.asarray(scores.goal_index)
+    toilet = plans["expected"].prediction.goals.index("Toilet")
+    share = []
+    for step in range(3, 10):  # 1.5 ... 4.5 s
+        z = scores.unaided[:, step]
+        tail = z > risk.value_at_risk(z, 0.3, scores.weights)
+        share.append(np.mean(goals[tail] == toilet))
+    assert np.mean(share) >= 0.75, share
+
+    chosen = {m: p.intervention for m, p in plans.items()}
+    assert all(c is not None for c in chosen.values())
+    for metric in ("cvar", "mean_cvar"):
+        difference = np.abs(chosen[metric].xyt - chosen["expected"].xyt)
+        assert np.linalg.norm(difference[:2]) > 0.2 or difference[2] > 0.5, (metric, chosen)
+        # Each choice is better on its own metric than the other's.
+        config = ObjectiveConfig(metric=metric)
+        own, other = evaluate_candidates(scores, np.array([chosen[metric].xyt, chosen["expected"].xyt]), config)
+        assert own < other
+    expected_config = ObjectiveConfig(metric="expected")
+    own, other = evaluate_candidates(scores, np.array([chosen["expected"].xyt, chosen["cvar"].xyt]), expected_config)
+    assert own < other
+
+
+def test_replan_with_the_robot_plan(room2, bed_r_fields, space):
+    robot = RobotMotionPlanner(room2, space=space)
+    replanner = half_and_half(room2, bed_r_fields, space, "mean_cvar", robot=robot)
+    plan = replanner.replan(room2.robot_starts[0].robot, seed=1)
+    assert set(plan.latency_s) == set(STAGES)
+    assert plan.intervention is not None
+    assert plan.robot_plan is not None, plan.robot_plan_error
+    assert plan.robot_plan.arrival_time <= plan.intervention.t + 1e-6
+    np.testing.assert_allclose(plan.robot_plan.walker[-1], [plan.intervention.x, plan.intervention.y], atol=0.02)
+
+
+def test_same_seed_same_decision(room2, bed_r_fields, space):
+    a = half_and_half(room2, bed_r_fields, space, "mean_cvar").replan(room2.robot_starts[0].robot, seed=5)
+    b = half_and_half(room2, bed_r_fields, space, "mean_cvar").replan(room2.robot_starts[0].robot, seed=5)
+    np.testing.assert_array_equal(a.intervention.xyt, b.intervention.xyt)
+
+
+@pytest.mark.parametrize(("xy", "match"), [((np.nan, 3.0), "finite"), ((20.0, 20.0), "outside"), ((4.0,), "2 finite")])
+def test_bad_observations(room2, bed_r_fields, space, xy, match):
+    replanner = half_and_half(room2, bed_r_fields, space, "expected")
+    with pytest.raises(ConfigError, match=match):
+        replanner.observe(xy)
+
+
+def test_bad_setups(room2, bed_r_fields, space):
+    _, fields, _ = bed_r_fields
+    with pytest.raises(ConfigError, match="start 'Nowhere'"):
+        Replanner(room2, fields, make_planner("expected"), "Nowhere", space=space)
+    with pytest.raises(ConfigError, match="aided"):
+        Replanner(room2, {"unaided": fields["unaided"]}, make_planner("expected"), "Bed_R", space=space)
+    with pytest.raises(ConfigError, match="no goals"):
+        Replanner(room2, fields, make_planner("expected"), "Toilet", space=space)  # trained on Bed_R's goals only
+    with pytest.raises(ConfigError, match="unknown method"):
+        make_planner("optimistic")
+    with pytest.raises(ConfigError, match="alpha"):
+        ObjectiveConfig(alpha=1.5)
+    with pytest.raises(ConfigError, match="samples_per_goal"):
+        ReplanConfig(samples_per_goal=0)
+    replanner = Replanner(room2, fields, make_planner("expected"), "Bed_R", space=space)
+    with pytest.raises(ConfigError, match="no observation"):
+        replanner.replan(room2.robot_starts[0].robot)
+    replanner.observe(room2.place("Bed_R").start.pose.xy)
+    with pytest.raises(ConfigError, match="robot's start"):
+        replanner.replan((5.56, 5.11, 0.0))  # inside the bed
+
+
+def test_negative_weights_and_empty_predictions_are_refused(bed_r_fields, room2, space):
+    from fallplan.planning.objective import HandoffScores
+
+    plan = half_and_half(room2, bed_r_fields, space, "expected").replan(room2.robot_starts[0].robot, seed=0)
+    s = plan.scores
+    with pytest.raises(ConfigError, match="weights"):
+        HandoffScores(s.positions, s.times, -s.weights, s.unaided, s.aided)
+    with pytest.raises(ConfigError, match="empty"):
+        HandoffScores(s.positions[:0], s.times, s.weights[:0], s.unaided[:0], s.aided[:0])
+    with pytest.raises(ValueError, match="weights"):
+        risk.cvar(np.array([1.0, 2.0]), 0.3, np.array([1.0, -1.0]))
