@@ -9,7 +9,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from fallplan.errors import FallplanError, one_line
+from fallplan.errors import ConfigError, FallplanError, one_line
 
 EXIT_USAGE = 2
 
@@ -194,6 +194,41 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _cmd_simulate(args) -> int:
+    from fallplan.patient.dataset import load_dataset
+    from fallplan.room.spec import load_room
+    from fallplan.sim.experiment import check_models_room, make_runner
+    from fallplan.sim.scenario import ScenarioConfig
+
+    room = load_room(args.room)
+    description = check_models_room(args.models, room)
+    dataset_dir = args.dataset or description["dataset"]
+    config = ScenarioConfig(args.start, args.method, seed=args.seed, robot_start=args.robot_start, cem=args.cem)
+    if load_dataset(dataset_dir).manifest.get("room_sha256") != room.sha256:
+        raise ConfigError(f"{dataset_dir}: the dataset was generated for another room than {args.room}")
+    result = make_runner(str(args.room), str(dataset_dir), str(args.models)).run(config)
+    result.save(args.out)
+    s = result.summary
+    handoff = "no hand-off" if s["handoff"] is None else f"hand-off at {s['handoff']['time_s']:.1f} s"
+    print(f"{args.start} -> {s['patient']['goal']}, {args.method}: {handoff}; fall score mean {s['scores']['mean']:.2f}, "
+          f"CVaR 30 % {s['scores']['cvar_30']:.2f}; wrote {args.out}/scenario.npz and scenario.yaml")
+    return 0
+
+
+def _cmd_experiment(args) -> int:
+    from fallplan.sim.experiment import load_experiment, run_experiment
+    from fallplan.viz.figures import experiment_figures
+
+    config = load_experiment(args.config, scenarios=args.scenarios)
+    timings = run_experiment(config, args.out, workers=args.workers, scheduler=args.scheduler, progress=not args.no_progress)
+    for name, seconds in timings.items():
+        print(f"built the {name.removesuffix('_s')} in {seconds:.0f} s")
+    figures = experiment_figures(args.out)
+    print(f"wrote {args.out}/points.csv, summary.csv, summary.md and {len(figures)} figures in {args.out}/figures")
+    print(Path(args.out, "summary.md").read_text())
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="fallplan", description="Risk-aware walker delivery to prevent patient falls.")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -251,6 +286,27 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--field-resolution", type=_positive_float, default=0.05, help="cached field grid (m)")
     evaluate.add_argument("--out", required=True, help="CSV file")
     evaluate.set_defaults(handler=_cmd_evaluate_prediction)
+
+    simulate = commands.add_parser("simulate", help="run one closed-loop scenario")
+    simulate.add_argument("--room", required=True, help="room YAML file")
+    simulate.add_argument("--models", required=True, help="model folder (from fallplan train)")
+    simulate.add_argument("--dataset", help="dataset whose test walks are the true patients (default: the models')")
+    simulate.add_argument("--start", required=True, help="the patient's start place, e.g. Bed_R")
+    simulate.add_argument("--method", default="mean_cvar", help="none, deterministic, expected, cvar, mean_cvar or worst_case")
+    simulate.add_argument("--seed", type=int, default=0)
+    simulate.add_argument("--robot-start", help="one of the room's robot_starts (default the first)")
+    simulate.add_argument("--cem", choices=("robust", "paper"), default="robust")
+    simulate.add_argument("--out", required=True, help="output folder")
+    simulate.set_defaults(handler=_cmd_simulate)
+
+    experiment = commands.add_parser("experiment", help="run the paper's experiment (or any sweep config)")
+    experiment.add_argument("--config", required=True, help="experiment YAML, e.g. experiments/paper.yaml")
+    experiment.add_argument("--scenarios", type=int, help="scenarios per start (overrides the config)")
+    experiment.add_argument("--workers", type=_positive_int, default=1, help="local worker processes (default 1)")
+    experiment.add_argument("--scheduler", help="Dask scheduler address (runs on the cluster instead)")
+    experiment.add_argument("--no-progress", action="store_true", help="no progress bar")
+    experiment.add_argument("--out", required=True, help="output folder (a rerun resumes)")
+    experiment.set_defaults(handler=_cmd_experiment)
 
     demo = commands.add_parser("demo", help="run the main pipeline on the bundled room")
     demo.add_argument("--out", default="demo-out", help="output folder (default demo-out)")

@@ -2,35 +2,36 @@
 
 The plant holds the room, the mobile manipulator (planar base x, y, theta; arm joints held at
 zero) and the walker welded to its gripper, ``WALKER_OFFSET_M`` ahead of the base. Decision
-variables are the plant's positions q_0..q_N at N + 1 knots and one time step h:
+variables are the plant's positions q_0..q_N at N + 1 knots a fixed step h = T / N apart, and
+the turn bounds u_k:
 
-    min   N h  +  N sum_k ||p_{k+1} - p_k||^2  +  sum_k (theta_{k+1} - theta_k)^2
+    min   N sum_k (||p_{k+1} - p_k||^2 + (theta_{k+1} - theta_k)^2)      (effort)
     s.t.  q_0 = the current pose                                     (start)
           walker(q_N) = (x_I, y_I)                                   (PositionConstraint)
           theta_N within ``facing_tolerance`` of the patient's bearing  (facing, optional)
-          N h <= t_I                                                 (deadline)
-          ||w_{k+1} - w_k|| <= v_max h                               (walker speed)
-          ||w_{k+1} - 2 w_k + w_{k-1}|| <= a_max h^2, at rest at the end  (walker acceleration)
-          |theta_{k+1} - theta_k| <= omega_max h                      (yaw rate)
+          |theta_{k+1} - theta_k| <= u_k <= omega_max h               (yaw rate)
+          ||p_{k+1} - p_k|| + d u_k <= v_max h                        (walker speed, Lorentz cones)
+          ||p_{k+1} - 2 p_k + p_{k-1}|| <= a_max h^2, from the current velocity, to rest
+                                                                      (acceleration, Lorentz cones)
           signed distance(robot + walker, room) >= clearance at every knot
                                                   (MinimumDistanceLowerBoundConstraint)
+          |q_k - warm start_k| within a trust region                  (near the reach lattice's path)
 
-p is the base position, w the walker's. The first term is the arrival time; the second, for
-knots evenly spread along a path, is its squared length (an effort term that keeps the knots
-even). The plan's robot cost c_M is the walker's path length (m) plus the arrival time (s), the
-same definition as :class:`RobotReach` uses for every candidate. The solver is warm-started
-from the reach field's shortest path; a plan is accepted only after a dense SceneGraph check of
-the motion between knots.
+p is the base position and d the walker's offset, so the walker moves at most v_max. The motion
+takes T = the reach field's arrival time when that is before t_I, else T = t_I; a plan that
+cannot arrive by t_I is infeasible. The plan's robot cost c_M is the walker's path length (m)
+plus the arrival time (s), the same definition as :class:`RobotReach` uses for every candidate.
+The solver is warm-started from the reach lattice's shortest path; a plan is accepted only after
+a dense SceneGraph check of the motion between knots (knots are doubled when it fails).
 """
 
 from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
-from pydrake.autodiffutils import ExtractGradient, ExtractValue, InitializeAutoDiff
 from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
 from pydrake.multibody.inverse_kinematics import (
     MinimumDistanceLowerBoundConstraint,
@@ -64,14 +65,13 @@ class RobotMotionConfig:
     max_knots: int = 24
     target_tolerance: float = 0.01  # m, walker position at the end
     facing_tolerance: float = 0.5  # rad
-    max_step_time: float = 2.0  # s, bound on h
     trust_radius: float = 0.15  # m, how far a knot may leave the warm-start path
     trust_angle: float = 0.5  # rad
     major_iterations: int = 200
 
     def __post_init__(self):
         positive = ("max_speed", "max_acceleration", "max_yaw_rate", "clearance", "knot_spacing", "target_tolerance",
-                    "facing_tolerance", "max_step_time", "trust_radius", "trust_angle")
+                    "facing_tolerance", "trust_radius", "trust_angle")
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ConfigError(f"robot motion: {name} must be > 0, got {getattr(self, name)!r}")
@@ -115,81 +115,6 @@ class RobotPlan:
             return np.zeros(2)
         k = int(np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, len(self.times) - 2))
         return (self.walker[k + 1] - self.walker[k]) / (self.times[k + 1] - self.times[k])
-
-
-def _autodiff_or_value(z, value_and_jacobian):
-    if z.dtype != object:
-        return value_and_jacobian(z)[0]
-    value, jacobian = value_and_jacobian(ExtractValue(z).ravel())
-    return InitializeAutoDiff(value, jacobian @ ExtractGradient(z)).ravel()
-
-
-class _WalkerKinematics:
-    """Speed and acceleration rows of the walker point on z = [x (n), y (n), theta (n), h].
-
-    Rows: ||w_{k+1} - w_k||^2 - (v h)^2 (n - 1 of them), then
-    ||w_{k+1} - 2 w_k + w_{k-1}||^2 - (a h^2)^2 with w_{-1} = w_0 - v_0 h and w_{n} = w_{n-1}
-    (n of them); all <= 0.
-    """
-
-    def __init__(self, n: int, offset: float, max_speed: float, max_acceleration: float, start_velocity):
-        self.n, self.d = n, offset
-        self.v, self.a = max_speed, max_acceleration
-        self.v0 = np.asarray(start_velocity, dtype=float)
-
-    def _walker(self, z):
-        n, d = self.n, self.d
-        x, y, theta = z[:n], z[n : 2 * n], z[2 * n : 3 * n]
-        w = np.column_stack([x + d * np.cos(theta), y + d * np.sin(theta)])
-        # dw/dtheta per knot
-        dw = d * np.column_stack([-np.sin(theta), np.cos(theta)])
-        return w, dw
-
-    def value_and_jacobian(self, z):
-        n = self.n
-        h = z[-1]
-        w, dw = self._walker(z)
-        # Each row is sum over knots of c_k * w_k (a stencil), squared norm minus a bound.
-        stencils = self._stencils()
-        rows = len(stencils)
-        value = np.empty(rows)
-        jacobian = np.zeros((rows, 3 * n + 1))
-        for r, (coefficients, constant, bound, dbound) in enumerate(stencils):
-            knots = np.array(list(coefficients))
-            c = np.array([coefficients[k] for k in knots])
-            e = c @ w[knots] + constant * h
-            value[r] = e @ e - bound(h) ** 2
-            jacobian[r, knots] = 2 * e[0] * c
-            jacobian[r, n + knots] = 2 * e[1] * c
-            jacobian[r, 2 * n + knots] = 2 * c * (dw[knots] @ e)
-            jacobian[r, -1] = 2 * e @ constant - 2 * bound(h) * dbound(h)
-        return value, jacobian
-
-    def _stencils(self):
-        if hasattr(self, "_cached"):
-            return self._cached
-        n, v, a = self.n, self.v, self.a
-        zero = np.zeros(2)
-        speed = (lambda h: v * h, lambda h: v)
-        accel = (lambda h: a * h * h, lambda h: 2 * a * h)
-        stencils = [({k: -1.0, k + 1: 1.0}, zero, *speed) for k in range(n - 1)]
-        stencils.append(({0: -1.0, 1: 1.0}, -self.v0, *accel))  # from the current velocity
-        stencils += [({k - 1: 1.0, k: -2.0, k + 1: 1.0}, zero, *accel) for k in range(1, n - 1)]
-        stencils.append(({n - 2: 1.0, n - 1: -1.0}, zero, *accel))  # to rest at the end
-        self._cached = stencils
-        return stencils
-
-    def sparsity(self):
-        n = self.n
-        pattern = []
-        for r, (coefficients, *_rest) in enumerate(self._stencils()):
-            for k in coefficients:
-                pattern += [(r, k), (r, n + k), (r, 2 * n + k)]
-            pattern.append((r, 3 * n))
-        return pattern
-
-    def __call__(self, z):
-        return _autodiff_or_value(z, self.value_and_jacobian)
 
 
 class RobotMotionPlanner:
@@ -267,28 +192,41 @@ class RobotMotionPlanner:
         knots = int(np.clip(np.ceil(length / cfg.knot_spacing), cfg.min_knots, cfg.max_knots))
         guess = self._initial_guess(lattice, knots + 1)
         arrival_guess = float(reach.lookup(target_xy[None])[0][0])
-        step_guess = min(arrival_guess if np.isfinite(arrival_guess) else deadline_s, deadline_s) / knots
         final_heading = None if facing is None else lattice[-1, 2] + _wrap(facing - lattice[-1, 2])
         start_clearance = self.min_distance(start_pose)
+        # Arrive when the reach field says the robot can; failing that, use all the time there is.
+        durations = [deadline_s]
+        if np.isfinite(arrival_guess) and arrival_guess < 0.9 * deadline_s:
+            durations.insert(0, max(arrival_guess, 0.5))
+        for duration in durations:
+            try:
+                plan = self._plan_with_duration(start_pose, target_xy, duration, knots, guess, final_heading,
+                                                start_velocity, start_clearance)
+            except InfeasibleError as failure:
+                error = failure
+                continue
+            return replace(plan, solve_time=time.perf_counter() - started)
+        raise error
+
+    def _plan_with_duration(self, start_pose, target_xy, duration, knots, guess, final_heading, start_velocity, start_clearance):
         for _refinement in range(3):
-            program, q, h = self._program(start_pose, target_xy, deadline_s, knots, final_heading, start_velocity, start_clearance)
+            program, q = self._program(start_pose, target_xy, duration, knots, final_heading, start_velocity, start_clearance)
             self._add_trust_region(program, q, guess)
             program.SetInitialGuess(q, guess)
-            program.SetInitialGuess(h, step_guess)
             result = self._solve(program)
             if not (result.is_success() or self._feasible_iterate(program, result)):
-                raise self._failure(program, result, target_xy, deadline_s)
-            solution, step = result.GetSolution(q), float(result.GetSolution(h))
+                raise self._failure(program, result, target_xy, duration)
+            solution = result.GetSolution(q)
             if self._touching_segment(solution) is None:
                 base = solution[:, self.base_index]
-                return RobotPlan(step * np.arange(knots + 1), base, np.array([self.walker_position(p) for p in base]),
-                                 time.perf_counter() - started)
+                return RobotPlan(np.linspace(0.0, duration, knots + 1), base,
+                                 np.array([self.walker_position(p) for p in base]), 0.0)
             # Knots clear the room but the motion between two of them does not: halve the spacing.
             guess = np.empty((2 * knots + 1, self.nq))
             guess[0::2], guess[1::2] = solution, 0.5 * (solution[:-1] + solution[1:])
-            knots, step_guess = 2 * knots, 0.5 * step
+            knots *= 2
         raise InfeasibleError(
-            f"robot motion to {np.round(target_xy, 3).tolist()} by {deadline_s:.2f} s: the motion between knots "
+            f"robot motion to {np.round(target_xy, 3).tolist()} in {duration:.2f} s: the motion between knots "
             "touches the room even at a finer spacing", solver="snopt", status="dense_check",
             infeasible_constraints=["clearance_between_knots"],
         )
@@ -335,20 +273,18 @@ class RobotMotionPlanner:
             raise InfeasibleError(f"robot motion: the robot's start {start_pose.tolist()} is in collision with the room")
         return start_pose, target_xy
 
-    def _program(self, start_pose, target_xy, deadline_s, knots, facing, start_velocity, start_clearance):
+    def _program(self, start_pose, target_xy, duration, knots, facing, start_velocity, start_clearance):
         cfg, plant, n = self.config, self.scene.plant, knots + 1
+        h = duration / knots
         program = MathematicalProgram()
-        flat = program.NewContinuousVariables(n * self.nq, "q")
-        q = flat.reshape(n, self.nq)
-        h = program.NewContinuousVariables(1, "h")[0]
+        q = program.NewContinuousVariables(n * self.nq, "q").reshape(n, self.nq)
+        turn = program.NewContinuousVariables(n - 1, "turn")  # |theta_{k+1} - theta_k|
         xs, ys, thetas = (q[:, i] for i in self.base_index)
 
-        program.AddLinearCost(np.array([float(knots)]), 0.0, [h]).evaluator().set_description("arrival_time")
         difference = np.eye(n - 1, n, 1) - np.eye(n - 1, n)
         effort = 2 * knots * difference.T @ difference
-        for name, v in (("effort_x", xs), ("effort_y", ys)):
+        for name, v in (("effort_x", xs), ("effort_y", ys), ("effort_theta", thetas)):
             program.AddQuadraticCost(effort, np.zeros(n), v, is_convex=True).evaluator().set_description(name)
-        program.AddQuadraticCost(2 * difference.T @ difference, np.zeros(n), thetas, is_convex=True).evaluator().set_description("effort_theta")
 
         q_start = np.zeros(self.nq)
         q_start[self.base_index] = start_pose
@@ -364,26 +300,36 @@ class RobotMotionPlanner:
         if facing is not None:
             program.AddBoundingBoxConstraint(facing - cfg.facing_tolerance, facing + cfg.facing_tolerance,
                                              thetas[-1]).evaluator().set_description("facing_patient")
-        program.AddBoundingBoxConstraint(1e-3, cfg.max_step_time, h).evaluator().set_description("time_step")
-        program.AddLinearConstraint(knots * h <= deadline_s).evaluator().set_description("deadline")
 
-        kinematics = _WalkerKinematics(n, self.walker_offset, cfg.max_speed, cfg.max_acceleration, start_velocity)
-        variables = np.concatenate([xs, ys, thetas, [h]])
-        rows = 2 * n - 1
-        binding = program.AddConstraint(kinematics, np.full(rows, -np.inf), np.zeros(rows), variables)
-        binding.evaluator().set_description("walker_speed_and_acceleration")
-        binding.evaluator().SetGradientSparsityPattern(kinematics.sparsity())
-        yaw = np.hstack([difference, np.full((n - 1, 1), -cfg.max_yaw_rate)])
-        yaw_down = np.hstack([-difference, np.full((n - 1, 1), -cfg.max_yaw_rate)])
-        program.AddLinearConstraint(np.vstack([yaw, yaw_down]), np.full(2 * (n - 1), -np.inf), np.zeros(2 * (n - 1)),
-                                    np.append(thetas, h)).evaluator().set_description("yaw_rate")
+        # Yaw rate: |dtheta| <= turn_k <= omega h.
+        program.AddBoundingBoxConstraint(0.0, cfg.max_yaw_rate * h, turn).evaluator().set_description("yaw_rate")
+        for sign in (1.0, -1.0):
+            program.AddLinearConstraint(np.hstack([np.eye(n - 1), -sign * difference]), np.zeros(n - 1),
+                                        np.full(n - 1, np.inf), np.concatenate([turn, thetas])).evaluator().set_description("turn")
+        # Walker speed: ||dp|| + d |dtheta| <= v h (the walker moves with the base and swings with its turn).
+        for k in range(n - 1):
+            rows = np.array([[0, 0, 0, 0, -self.walker_offset], [-1, 1, 0, 0, 0], [0, 0, -1, 1, 0]], dtype=float)
+            program.AddLorentzConeConstraint(rows, [cfg.max_speed * h, 0, 0], [xs[k], xs[k + 1], ys[k], ys[k + 1], turn[k]]
+                                             ).evaluator().set_description(f"walker_speed[{k}]")
+        # Acceleration of the base's translation, from the current velocity, to rest at the end.
+        bound = cfg.max_acceleration * h * h
+        v0 = np.asarray(start_velocity, dtype=float) * h
+        first = np.array([[0, 0, 0, 0], [-1, 1, 0, 0], [0, 0, -1, 1]], dtype=float)
+        program.AddLorentzConeConstraint(first, [bound, -v0[0], -v0[1]], [xs[0], xs[1], ys[0], ys[1]]
+                                         ).evaluator().set_description("acceleration[0]")
+        program.AddLorentzConeConstraint(first, [bound, 0, 0], [xs[-2], xs[-1], ys[-2], ys[-1]]
+                                         ).evaluator().set_description(f"acceleration[{n - 1}]")
+        second = np.array([[0, 0, 0, 0, 0, 0], [1, -2, 1, 0, 0, 0], [0, 0, 0, 1, -2, 1]], dtype=float)
+        for k in range(1, n - 1):
+            program.AddLorentzConeConstraint(second, [bound, 0, 0], [xs[k - 1], xs[k], xs[k + 1], ys[k - 1], ys[k], ys[k + 1]]
+                                             ).evaluator().set_description(f"acceleration[{k}]")
 
         # A robot that starts closer to the room than the bound may keep that distance for the first knot.
         near_start = MinimumDistanceLowerBoundConstraint(plant, min(cfg.clearance, 0.5 * start_clearance), self.plant_context, None, 0.05)
         clearance = MinimumDistanceLowerBoundConstraint(plant, cfg.clearance, self.plant_context, None, 0.05)
         for k in range(1, n):
             program.AddConstraint(near_start if k == 1 else clearance, q[k]).evaluator().set_description(f"clearance[{k}]")
-        return program, q, h
+        return program, q
 
     def _initial_guess(self, lattice: np.ndarray, n: int) -> np.ndarray:
         """Plant positions (n, nq) spread evenly along a lattice path of base poses (arm at zero)."""

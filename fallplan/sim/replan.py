@@ -64,6 +64,7 @@ class Replan:
     robot_plan: object | None
     robot_plan_error: str | None
     latency_s: dict = field(default_factory=dict)
+    robot_plan_kept: bool = False  # the current plan already serves the intervention
 
     @property
     def total_latency_s(self) -> float:
@@ -86,7 +87,7 @@ class Replanner:
 
     def __init__(self, room: Room, fields: dict, planner, start: str, robot=None, fall_model: FallRiskModel | None = None,
                  space: ConfigurationSpace | None = None, config: ReplanConfig | None = None):
-        if start not in {p.name for p in room.places} or not room.goals_of(start):
+        if start not in room.goal_sets:
             raise ConfigError(f"replan: start {start!r} is not a place with a goal set in {room.name}")
         missing = [mode for mode in ("unaided", "aided") if not isinstance(fields.get(mode), CachedField)]
         if missing:
@@ -122,11 +123,24 @@ class Replanner:
         self._pending_intent_s += time.perf_counter() - started
         return self.estimator.as_dict()
 
-    def replan(self, robot_pose, seed=None, robot_velocity=(0.0, 0.0)) -> Replan:
-        """Predict from the last observation and choose the intervention and the robot's motion."""
+    #: A current robot plan is kept when the new intervention is this close to its target (m).
+    keep_tolerance_m = 0.1
+
+    def replan(self, robot_pose, seed=None, robot_velocity=(0.0, 0.0), keep=None) -> Replan:
+        """Predict from the last observation and choose the intervention and the robot's motion.
+
+        Parameters
+        ----------
+        robot_pose : the robot base's pose (x, y, theta) now
+        robot_velocity : (2,) the walker's velocity now, m/s
+        keep : (target_xy, remaining_s), optional -- the robot's current plan; it is kept (no new
+            MathematicalProgram) when the new intervention is within ``keep_tolerance_m`` of its
+            target and the plan arrives in time for it
+        """
         if not self.observed:
             raise ConfigError("replan: no observation of the patient yet")
-        sampling_seed, continuation_seed, planner_seed = np.random.SeedSequence(seed).spawn(3)
+        root = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+        sampling_seed, continuation_seed, planner_seed = root.spawn(3)
         latency = {"intent": self._pending_intent_s}
         self._pending_intent_s = 0.0
         probabilities = self.estimator.as_dict()
@@ -148,11 +162,14 @@ class Replanner:
         latency["planner"] = time.perf_counter() - started
 
         started = time.perf_counter()
-        robot_plan, error = None, None
+        robot_plan, error, kept = None, None, False
         if intervention is not None and self.robot is not None:
-            robot_plan, error = self._plan_robot(reach, intervention, prediction, robot_velocity)
+            kept = keep is not None and bool(np.linalg.norm(np.asarray(keep[0]) - [intervention.x, intervention.y]) <= self.keep_tolerance_m
+                                              and keep[1] <= intervention.t)
+            if not kept:
+                robot_plan, error = self._plan_robot(reach, intervention, prediction, robot_velocity)
         latency["robot_plan"] = time.perf_counter() - started
-        return Replan(probabilities, prediction, scores, intervention, robot_plan, error, latency)
+        return Replan(probabilities, prediction, scores, intervention, robot_plan, error, latency, kept)
 
     def _heading(self) -> float | None:
         if len(self.observed) < 2:

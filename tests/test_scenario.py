@@ -1,0 +1,58 @@
+"""Closed-loop scenarios on room2 with the small Bed_R models."""
+
+import numpy as np
+import pytest
+
+from fallplan.errors import ConfigError
+from fallplan.patient import PatientMotionGenerator
+from fallplan.patient.dataset import load_dataset
+from fallplan.robot import RobotMotionPlanner
+from fallplan.sim.replan import STAGES
+from fallplan.sim.scenario import ScenarioConfig, ScenarioResult, ScenarioRunner
+
+
+@pytest.fixture(scope="module")
+def runner(room2, bed_r_fields):
+    models, fields, _ = bed_r_fields
+    dataset = load_dataset(models.parent / "data")
+    return ScenarioRunner(room2, dataset, fields, RobotMotionPlanner(room2), PatientMotionGenerator(room2))
+
+
+def test_a_mean_cvar_scenario(runner, tmp_path):
+    result = runner.run(ScenarioConfig("Bed_R", "mean_cvar", seed=4))
+    a, s = result.arrays, result.summary
+    n = len(a["t"])
+    assert a["xy"].shape == (n, 2) and a["score"].shape == (n,) and np.all(np.isfinite(a["score"]))
+    assert s["patient"]["start"] == "Bed_R" and s["patient"]["goal"] in ("Toilet", "Main Door")
+    held_out = [t for t in runner.dataset.trajectories(split="test", aided=False, start="Bed_R", goal=s["patient"]["goal"])]
+    first = int(np.argmax(a["aided"])) if a["aided"].any() else n
+    assert any(len(w.t) >= first and np.allclose(w.xy[:first], a["xy"][:first]) for w in held_out)  # the true patient
+    assert a["latency_ms"].shape == (len(a["replan_t"]), len(STAGES))
+    assert a["intent"].shape[1] == len(a["goals"])
+    np.testing.assert_allclose(a["intent"].sum(axis=1), 1.0)
+    if s["handoff"] is not None:
+        assert a["aided"][first:].all() and not a["aided"][:first].any()
+        walker = a["plan_walker"][len(a["replan_t"]) - 1, -1]
+        assert np.linalg.norm(walker - a["xy"][first]) <= np.sqrt(0.2) + 1e-9
+    result.save(tmp_path / "run")
+    again = ScenarioResult.load(tmp_path / "run")
+    assert again.summary == s
+    np.testing.assert_array_equal(again.arrays["score"], a["score"])
+
+
+def test_no_intervention_and_common_random_numbers(runner):
+    none = runner.run(ScenarioConfig("Bed_R", "none", seed=4))
+    assert none.summary["handoff"] is None and not none.arrays["aided"].any()
+    planned = runner.run(ScenarioConfig("Bed_R", "expected", seed=4))
+    assert planned.summary["patient"] == none.summary["patient"]  # the same patient for every method
+    again = runner.run(ScenarioConfig("Bed_R", "expected", seed=4))
+    np.testing.assert_array_equal(again.arrays["score"], planned.arrays["score"])
+
+
+def test_bad_scenarios(runner):
+    with pytest.raises(ConfigError, match="unknown method"):
+        ScenarioConfig("Bed_R", "hope")
+    with pytest.raises(ConfigError, match="unknown start"):
+        runner.run(ScenarioConfig("Attic", "none"))
+    with pytest.raises(ConfigError, match="unknown robot start"):
+        runner.run(ScenarioConfig("Bed_R", "expected", robot_start="roof"))
