@@ -60,24 +60,60 @@ def _cmd_riskmap(args) -> int:
 
 
 def _cmd_demo(args) -> int:
-    from fallplan import room_path
-    from fallplan.fallrisk import FallRiskModel
-    from fallplan.io import write_grid_csv
-    from fallplan.room import load_room
-    from fallplan.viz.riskmap import plot_risk_map
+    from fallplan.demo import run_demo
 
-    out = Path(args.out)
-    room = load_room(room_path("room2"))
-    model = FallRiskModel(room, resolution=0.2)
-    baseline = model.baseline_grid()
-    write_grid_csv(out / "riskmap.csv", baseline)
-    plot_risk_map(model, out / "riskmap.png")
-    on_floor = baseline > 0
-    free = baseline[on_floor & ~model.grid_layers().occupied]
-    print(f"fallplan demo on {room.name}: {on_floor.sum()} floor cells at 0.2 m, baseline fall score "
-          f"{free.min():.3f}..{free.max():.3f} (mean {free.mean():.3f}) off the furniture")
-    print(f"wrote {out / 'riskmap.csv'} and {out / 'riskmap.png'}")
+    outcome = run_demo(args.out, workers=args.workers, progress=not args.no_progress)
+    print(Path(args.out, "summary.md").read_text())
+    print("wrote " + ", ".join(str(p) for p in outcome["files"]))
+    print(f"open {Path(args.out, 'replay.html')} in a browser to replay the mean + CVaR scenario")
     return 0
+
+
+def _cmd_replay(args) -> int:
+    from fallplan.room.spec import load_room
+    from fallplan.sim.scenario import ScenarioResult
+    from fallplan.viz.meshcat import RoomView, record_scenario, start_meshcat, write_replay_html
+
+    result = ScenarioResult.load(args.scenario)
+    room = load_room(args.room) if args.room else _room_of(result)
+    meshcat = start_meshcat()
+    record_scenario(RoomView(meshcat, room, top_view=args.top), result.arrays, [str(g) for g in result.arrays["goals"]])
+    write_replay_html(meshcat, args.html)
+    print(f"wrote {args.html}")
+    return 0
+
+
+def _cmd_view(args) -> int:
+    import time
+
+    from fallplan.room.spec import load_room
+    from fallplan.sim.scenario import ScenarioResult
+    from fallplan.viz.meshcat import RoomView, record_scenario, start_meshcat
+
+    result = ScenarioResult.load(args.scenario)
+    room = load_room(args.room) if args.room else _room_of(result)
+    meshcat = start_meshcat(args.port)
+    record_scenario(RoomView(meshcat, room, top_view=args.top), result.arrays, [str(g) for g in result.arrays["goals"]])
+    print(f"Meshcat: {meshcat.web_url()} (the scenario plays as an animation; Ctrl-C to stop)", flush=True)
+    try:
+        while True:
+            time.sleep(0.5)
+    except KeyboardInterrupt:
+        print("stopped")
+    return 0
+
+
+def _room_of(result):
+    from fallplan import room_path
+    from fallplan.room.spec import load_room
+
+    try:
+        room = load_room(room_path(result.summary["room"]))
+    except FileNotFoundError as missing:
+        raise ConfigError(f"{missing}; pass --room") from None
+    if room.sha256 != result.summary.get("room_sha256"):
+        raise ConfigError(f"the scenario was run in another room than the bundled {result.summary['room']}; pass --room")
+    return room
 
 
 def _cmd_generate(args) -> int:
@@ -221,8 +257,10 @@ def _cmd_experiment(args) -> int:
 
     config = load_experiment(args.config, scenarios=args.scenarios)
     timings = run_experiment(config, args.out, workers=args.workers, scheduler=args.scheduler, progress=not args.no_progress)
-    for name, seconds in timings.items():
-        print(f"built the {name.removesuffix('_s')} in {seconds:.0f} s")
+    for name in ("dataset_s", "models_s"):
+        if name in timings:
+            print(f"built the {name.removesuffix('_s')} in {timings[name]:.0f} s")
+    print(f"ran {timings['scenarios_run']} scenarios in {timings['scenarios_s']:.0f} s")
     figures = experiment_figures(args.out)
     print(f"wrote {args.out}/points.csv, summary.csv, summary.md and {len(figures)} figures in {args.out}/figures")
     print(Path(args.out, "summary.md").read_text())
@@ -308,8 +346,22 @@ def build_parser() -> argparse.ArgumentParser:
     experiment.add_argument("--out", required=True, help="output folder (a rerun resumes)")
     experiment.set_defaults(handler=_cmd_experiment)
 
+    for name, text in (("replay", "write a scenario's Meshcat replay as one HTML file"), ("view", "show a scenario in Meshcat, live")):
+        command = commands.add_parser(name, help=text)
+        command.add_argument("scenario", help="scenario folder (from fallplan simulate or an experiment)")
+        command.add_argument("--room", help="room YAML file (default: the bundled room the scenario names)")
+        command.add_argument("--top", action="store_true", help="a top view")
+        if name == "replay":
+            command.add_argument("--html", required=True, help="HTML file to write")
+            command.set_defaults(handler=_cmd_replay)
+        else:
+            command.add_argument("--port", type=int, default=0, help="Meshcat port on localhost (default 0: any free port)")
+            command.set_defaults(handler=_cmd_view)
+
     demo = commands.add_parser("demo", help="run the main pipeline on the bundled room")
     demo.add_argument("--out", default="demo-out", help="output folder (default demo-out)")
+    demo.add_argument("--workers", type=_positive_int, default=2, help="local worker processes (default 2)")
+    demo.add_argument("--no-progress", action="store_true", help="no progress bars")
     demo.set_defaults(handler=_cmd_demo)
     return parser
 

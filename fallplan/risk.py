@@ -58,7 +58,7 @@ def worst_case(z, w=None):
 
 
 def _sorted_descending(z, w):
-    order = np.argsort(-z, axis=-1, kind="stable")
+    order = np.argsort(-z, axis=-1)  # ties may come in any order: equal values give the same sums
     return np.take_along_axis(z, order, -1), w[order]
 
 

@@ -95,3 +95,25 @@ def test_bad_input():
         HandoffScores(good.positions, good.times, good.weights, np.full_like(good.unaided, np.nan), good.aided)
     with pytest.raises(ConfigError, match="empty"):
         HandoffScores(np.zeros((0, H + 1, 2)), TIMES, np.zeros(0), np.zeros((0, H + 1)), np.zeros((0, H + 1, H + 1)))
+
+
+@pytest.mark.parametrize("metric", ["expected", "cvar", "mean_cvar", "worst_case"])
+@pytest.mark.parametrize("per_step", [True, False])
+def test_fast_objective_equals_the_direct_computation_on_random_predictions(metric, per_step):
+    """Ranks, integer keys and prefix sums give exactly the metric of the explicit cost tensor."""
+    rng = np.random.default_rng(11)
+    S, H1 = 30, 9
+    positions = np.cumsum(rng.normal(0, 0.3, (S, H1, 2)), axis=1)
+    unaided = rng.gamma(2.0, 2.0, (S, H1)).round(1)  # rounded: ties happen
+    aided = 0.8 * unaided[:, None, :] + rng.normal(0, 0.3, (S, H1, H1))
+    weights = rng.dirichlet(np.full(S, 0.7))
+    scores = HandoffScores(positions, 0.5 * np.arange(H1), weights, unaided, aided)
+    config = ObjectiveConfig(metric=metric, per_step=per_step)
+    candidates = np.column_stack([rng.normal(0, 1.0, (80, 2)), rng.uniform(0.5, 4.0, 80)])
+    handoff = handoff_steps(scores, candidates, config.reach_m)
+    rows = aided[np.arange(S)[None], np.minimum(handoff, H1 - 1)]
+    costs = np.where(np.arange(H1)[None, None] >= handoff[:, :, None], rows, unaided[None])
+    measure = {"expected": lambda z: risk.expected(z, weights), "cvar": lambda z: risk.cvar(z, 0.3, weights),
+               "mean_cvar": lambda z: risk.mean_cvar(z, 0.3, 10.0, weights), "worst_case": lambda z: risk.worst_case(z, weights)}[metric]
+    direct = measure(np.swapaxes(costs, 1, 2)).sum(axis=1) if per_step else measure(costs.sum(axis=2))
+    np.testing.assert_allclose(evaluate_candidates(scores, candidates, config), direct, rtol=1e-12, atol=1e-9)

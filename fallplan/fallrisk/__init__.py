@@ -10,6 +10,7 @@ from fallplan.fallrisk.model import (
     FallGrid,
     FallRiskModel,
     FallRiskParameters,
+    TabulatedFallRisk,
 )
 
 __all__ = [
@@ -22,4 +23,5 @@ __all__ = [
     "FallGrid",
     "FallRiskModel",
     "FallRiskParameters",
+    "TabulatedFallRisk",
 ]

@@ -289,6 +289,10 @@ class FallRiskModel:
             )
         return self._grid_layers
 
+    def tabulated(self, resolution: float = 0.02) -> TabulatedFallRisk:
+        """This model with the baseline looked up in a fine table: for planning's many queries."""
+        return TabulatedFallRisk(self, resolution)
+
     def baseline_grid(self) -> np.ndarray:
         """Baseline fall score on the model's grid, shape ``grid.shape``."""
         return self.grid_layers().baseline
@@ -334,3 +338,32 @@ class FallRiskModel:
         """Map the raw product s to the reported fall score ``10 s - 5``."""
         p = self.parameters
         return p.score_scale * np.asarray(product) + p.score_offset
+
+
+class TabulatedFallRisk:
+    """A :class:`FallRiskModel` whose baseline at arbitrary points is the nearest entry of a table.
+
+    The table covers the room's bounds at ``resolution``; the motion factors are the model's.
+    Planning scores thousands of predicted points per replan; the table makes that a lookup,
+    within half a cell of the exact baseline's position.
+    """
+
+    def __init__(self, model: FallRiskModel, resolution: float = 0.02):
+        if not resolution > 0:
+            raise ConfigError(f"resolution must be > 0, got {resolution!r}")
+        self.model, self.room, self.parameters = model, model.room, model.parameters
+        lower, upper = model.room.bounds
+        self.lower, self.resolution = lower, resolution
+        self.shape = tuple(int(n) for n in np.floor((upper - lower) / resolution).astype(int) + 1)
+        gx, gy = np.meshgrid(*(lower[k] + resolution * np.arange(self.shape[k]) for k in range(2)), indexing="ij")
+        self.table = model.baseline(np.column_stack([gx.ravel(), gy.ravel()])).reshape(self.shape)
+
+    def baseline(self, points: np.ndarray) -> np.ndarray:
+        index = np.rint((np.asarray(points, dtype=float).reshape(-1, 2) - self.lower) / self.resolution).astype(int)
+        inside = np.all((index >= 0) & (index < np.array(self.shape)), axis=1)
+        index = np.clip(index, 0, np.array(self.shape) - 1)
+        return np.where(inside, self.table[index[:, 0], index[:, 1]], 0.0)
+
+    def score_points(self, points, aided=False, activity=WALKING, turn_rate=0.0, raw=False) -> np.ndarray:
+        s = self.model.score_product(self.baseline(points), aided, activity, turn_rate)
+        return s if raw else self.model.to_score(s)

@@ -14,6 +14,7 @@ reach in time cost +inf.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -54,6 +55,40 @@ class HandoffScores:
         if not (np.all(np.isfinite(self.unaided)) and np.all(np.isfinite(self.aided)) and np.all(np.isfinite(self.positions))):
             raise ConfigError("objective: the prediction's scores and positions must be finite")
 
+    @cached_property
+    def prefix_sums(self) -> tuple[np.ndarray, np.ndarray]:
+        """unaided_before[k, i] = sum_{j<i} unaided[k, j] and aided_from[k, i] = sum_{j>=i} aided[k, i, j], (S, H+2).
+
+        Index H+1 means "never handed off": all unaided, nothing aided.
+        """
+        S, H1 = self.unaided.shape
+        unaided_before = np.concatenate([np.zeros((S, 1)), np.cumsum(self.unaided, axis=1)], axis=1)
+        upper = np.triu(np.ones((H1, H1), dtype=bool))
+        aided_from = np.concatenate([np.sum(np.where(upper[None], self.aided, 0.0), axis=2), np.zeros((S, 1))], axis=1)
+        return unaided_before, aided_from
+
+    @cached_property
+    def ranks(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every score a sample can have at each step j (unaided, or aided from a hand-off i <= j), ranked.
+
+        Returns unaided ranks (S, H+1), aided ranks (S, H+1, H+1) and, per step, the scores in
+        rank order (H+1, S (H+2)); computed once per replan, so that a candidate's per-step tail
+        needs an integer sort only.
+        """
+        S, H1 = self.unaided.shape
+        unaided_rank = np.zeros((S, H1), dtype=np.int32)
+        aided_rank = np.zeros((S, H1, H1), dtype=np.int32)
+        table = np.full((H1, S * (H1 + 1)), np.inf)
+        for j in range(H1):
+            values = np.concatenate([self.unaided[:, j], self.aided[:, : j + 1, j].ravel()])
+            order = np.argsort(values, kind="stable")
+            rank = np.empty(len(values), dtype=np.int32)
+            rank[order] = np.arange(len(values))
+            table[j, : len(values)] = values[order]
+            unaided_rank[:, j] = rank[:S]
+            aided_rank[:, : j + 1, j] = rank[S:].reshape(S, j + 1)
+        return unaided_rank, aided_rank, table
+
 
 @dataclass(frozen=True)
 class ObjectiveConfig:
@@ -87,15 +122,18 @@ def _metric(costs: np.ndarray, weights: np.ndarray, config: ObjectiveConfig) -> 
 
 def handoff_steps(scores: HandoffScores, candidates: np.ndarray, reach_m: float) -> np.ndarray:
     """(N, S) first step at which each sample can take each candidate's walker; H+1 if never."""
-    xy, t = candidates[:, None, None, :2], candidates[:, 2]
-    d2 = np.sum((scores.positions[None] - xy) ** 2, axis=-1)  # (N, S, H+1)
-    possible = (d2 <= reach_m**2) & (scores.times[None, None, :] >= t[:, None, None] - 1e-9)
+    S, H1 = scores.unaided.shape
+    points = scores.positions.reshape(-1, 2)
+    xy = candidates[:, :2]
+    # Squared distances by one matrix product: |p|^2 - 2 p.c + |c|^2.
+    d2 = (np.sum(points**2, axis=1)[None] - 2.0 * xy @ points.T + np.sum(xy**2, axis=1)[:, None]).reshape(-1, S, H1)
+    possible = (d2 <= reach_m**2) & (scores.times[None, None, :] >= candidates[:, 2, None, None] - 1e-9)
     first = np.argmax(possible, axis=2)
-    return np.where(possible.any(axis=2), first, scores.times.size)
+    return np.where(possible.any(axis=2), first, H1)
 
 
 def evaluate_candidates(scores: HandoffScores, candidates, config: ObjectiveConfig, feasible=None, robot_cost=None) -> np.ndarray:
-    """J for each candidate (x, y, t) (N, 3).
+    """J for each candidate (x, y, t) (N, 3); +inf for early or infeasible ones (not evaluated).
 
     Parameters
     ----------
@@ -103,22 +141,59 @@ def evaluate_candidates(scores: HandoffScores, candidates, config: ObjectiveConf
     robot_cost : (N,) float, optional -- c_M of each candidate
     """
     candidates = np.asarray(candidates, dtype=float).reshape(-1, 3)
+    ok = candidates[:, 2] >= config.min_time_s
+    if feasible is not None:
+        ok &= np.asarray(feasible, dtype=bool)
+    total = np.full(len(candidates), np.inf)
+    if ok.any():
+        fall = _fall_term(scores, candidates[ok], config)
+        cost = 0.0 if robot_cost is None else config.rho * np.asarray(robot_cost, dtype=float)[ok]
+        total[ok] = fall + cost
+    return total
+
+
+def _fall_term(scores: HandoffScores, candidates: np.ndarray, config: ObjectiveConfig) -> np.ndarray:
     S, H1 = scores.unaided.shape
     handoff = handoff_steps(scores, candidates, config.reach_m)  # (N, S)
-    step = np.arange(H1)
-    aided_rows = scores.aided[np.arange(S)[None, :], np.minimum(handoff, H1 - 1)]  # (N, S, H+1)
-    after = step[None, None, :] >= handoff[:, :, None]
-    costs = np.where(after, aided_rows, scores.unaided[None])  # (N, S, H+1)
     weights = scores.weights / scores.weights.sum()
-    if config.per_step:
-        fall = _metric(np.swapaxes(costs, 1, 2), weights, config).sum(axis=1)
-    else:
-        fall = _metric(costs.sum(axis=2), weights, config)
-    total = fall + (0.0 if robot_cost is None else config.rho * np.asarray(robot_cost, dtype=float))
-    bad = candidates[:, 2] < config.min_time_s
-    if feasible is not None:
-        bad |= ~np.asarray(feasible, dtype=bool)
-    return np.where(bad, np.inf, total)
+    unaided_before, aided_from = scores.prefix_sums
+    # Each sample's total over the horizon: unaided up to its hand-off, aided from it.
+    totals = unaided_before[np.arange(S)[None, :], handoff] + aided_from[np.arange(S)[None, :], handoff]
+    if not config.per_step:
+        return _metric(totals, weights, config)
+    if config.metric == "expected":
+        return totals @ weights
+    # Steps before every sample's hand-off are the unaided scores for all candidates alike.
+    first = int(handoff.min())
+    after = np.arange(first, H1)[None, None, :] >= handoff[:, :, None]  # (N, S, J)
+    if config.metric == "worst_case":
+        shared = float(risk.worst_case(scores.unaided[:, :first].T, weights).sum()) if first > 0 else 0.0
+        rows = scores.aided[:, :, first:][np.arange(S)[None, :], np.minimum(handoff, H1 - 1)]
+        costs = np.where(after, rows, scores.unaided[None, :, first:])
+        return shared + _metric(np.swapaxes(costs, 1, 2), weights, config).sum(axis=1)
+    shared = float(risk.cvar(scores.unaided[:, :first].T, config.alpha, weights).sum()) if first > 0 else 0.0
+    tail = shared + _tail_means(scores, handoff, after, first, weights, config.alpha).sum(axis=1)
+    return tail if config.metric == "cvar" else totals @ weights + config.beta * tail
+
+
+def _tail_means(scores: HandoffScores, handoff, after, first: int, weights, alpha: float) -> np.ndarray:
+    """Weighted CVaR_alpha over the samples of every (candidate, step >= first), exactly as :func:`risk.cvar`.
+
+    Sorts integer keys rank * S + sample (ranks from :attr:`HandoffScores.ranks`) and decodes only
+    the top entries that can hold the tail's weight.
+    """
+    S, H1 = scores.unaided.shape
+    unaided_rank, aided_rank, table = scores.ranks
+    rows = aided_rank[:, :, first:][np.arange(S)[None, :], np.minimum(handoff, H1 - 1)]
+    rank = np.where(after, rows, unaided_rank[None, :, first:])
+    keys = np.sort(np.swapaxes(rank * S + np.arange(S, dtype=np.int32)[None, :, None], 1, 2), axis=2)  # (N, J, S)
+    needed = int(min(S, np.searchsorted(np.cumsum(np.sort(weights)), alpha - 1e-12) + 1))
+    top = keys[:, :, : -needed - 1 : -1]  # the `needed` largest, in descending order
+    sample, rank = top % S, top // S
+    value = table[first:][np.arange(H1 - first)[None, :, None], rank]
+    w = weights[sample]
+    before = np.cumsum(w, axis=2) - w
+    return np.sum(np.clip(alpha - before, 0.0, w) * value, axis=2) / alpha
 
 
 def no_intervention_cost(scores: HandoffScores, config: ObjectiveConfig) -> float:

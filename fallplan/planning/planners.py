@@ -49,7 +49,8 @@ class _CandidateCost:
         candidates = np.asarray(candidates, dtype=float).reshape(-1, 3)
         self.evaluations += len(candidates)
         arrival, length = self.reach.lookup(candidates[:, :2])
-        feasible = (arrival <= candidates[:, 2]) & self.geometry.in_free_space(candidates[:, :2])
+        feasible = arrival <= candidates[:, 2]
+        feasible[feasible] = self.geometry.in_free_space(candidates[feasible, :2])
         robot_cost = np.where(np.isfinite(length), length + arrival, 0.0)  # c_M: metres + seconds
         return evaluate_candidates(self.scores, candidates, self.objective, feasible, robot_cost)
 

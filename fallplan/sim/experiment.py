@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import csv
 import io
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -114,8 +115,6 @@ def ensure_models(config: ExperimentConfig, workers: int = 1, scheduler: str | N
     room = load_room(config.room_file)
     timings = {}
     if not (config.dataset_dir / "manifest.yaml").is_file():
-        import time
-
         began = time.perf_counter()
         resume = (config.dataset_dir / "run.yaml").is_file()
         generate_dataset(config.room_file, config.dataset_dir, workers=workers, scheduler=scheduler, resume=resume,
@@ -125,8 +124,6 @@ def ensure_models(config: ExperimentConfig, workers: int = 1, scheduler: str | N
     if dataset.manifest.get("room_sha256") != room.sha256:
         raise ConfigError(f"{config.dataset_dir}: the dataset was generated for another room (room hash differs from {config.room_file})")
     if not (config.models_dir / "models.yaml").is_file():
-        import time
-
         began = time.perf_counter()
         goal_xy = {p.name: p.goal.pose.xy for p in room.places if p.goal is not None}
         train_models(dataset, goal_xy, config.models_dir, **config.models)
@@ -196,10 +193,13 @@ def run_experiment(config: ExperimentConfig, out: str | Path, workers: int = 1, 
                 scenario = {"start": start, "method": method, "seed": config.scenario_seed(s, i),
                             "robot_start": config.robot_start, "cem": config.cem}
                 tasks.append((str(config.room_file), str(config.dataset_dir), str(config.models_dir), scenario, str(folder)))
+    began = time.perf_counter()
     with make_executor(workers, scheduler) as executor:
         futures = [executor.submit(run_task, *task) for task in tasks]
         for future in tqdm(futures, desc="scenarios", unit="run", disable=not progress):
             future.result()
+    timings["scenarios_s"] = time.perf_counter() - began
+    timings["scenarios_run"] = len(tasks)
     write_tables(config, out)
     return timings
 

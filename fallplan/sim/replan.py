@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fallplan.errors import ConfigError, InfeasibleError
-from fallplan.fallrisk import FallRiskModel
+from fallplan.fallrisk import FallRiskModel, TabulatedFallRisk
 from fallplan.planning.handoff import handoff_scores
 from fallplan.planning.objective import HandoffScores
 from fallplan.planning.planners import Intervention
@@ -81,11 +81,11 @@ class Replanner:
     planner : a planner of :mod:`fallplan.planning.planners`
     start : the patient's start place (its goal set and priors come from the room)
     robot : RobotMotionPlanner, optional -- without it the replan stops at the intervention
-    fall_model : FallRiskModel, optional
+    fall_model : FallRiskModel, optional (its baseline is tabulated for the replans)
     space : ConfigurationSpace, optional -- the reach lattice (shared with ``robot`` if given)
     """
 
-    def __init__(self, room: Room, fields: dict, planner, start: str, robot=None, fall_model: FallRiskModel | None = None,
+    def __init__(self, room: Room, fields: dict, planner, start: str, robot=None, fall_model: FallRiskModel | TabulatedFallRisk | None = None,
                  space: ConfigurationSpace | None = None, config: ReplanConfig | None = None):
         if start not in room.goal_sets:
             raise ConfigError(f"replan: start {start!r} is not a place with a goal set in {room.name}")
@@ -95,7 +95,8 @@ class Replanner:
         self.room, self.planner, self.robot, self.start = room, planner, robot, start
         self.config = config or ReplanConfig()
         self.fields = fields
-        self.fall_model = fall_model or FallRiskModel(room)
+        fall_model = fall_model or FallRiskModel(room)
+        self.fall_model = fall_model if isinstance(fall_model, TabulatedFallRisk) else fall_model.tabulated()
         self.space = space or (robot.space if robot is not None else ConfigurationSpace(RoomGeometry(room)))
         self.geometry = self.space.geometry
         self.goal_xy = {p.name: p.goal.pose.xy for p in room.places if p.goal is not None}

@@ -111,6 +111,7 @@ class ScenarioRunner:
         self.room, self.dataset, self.fields = room, dataset, fields
         self.robot, self.generator = robot, generator
         self.fall_model = fall_model or FallRiskModel(room)
+        self.planning_fall_model = self.fall_model.tabulated()
 
     def robot_start(self, name: str | None):
         if not self.room.robot_starts:
@@ -130,7 +131,7 @@ class ScenarioRunner:
         patient = choose_patient(self.dataset, room, config.start, np.random.default_rng(patient_seed))
         cem = ROBUST if config.cem == "robust" else PAPER
         replanner = Replanner(room, self.fields, make_planner(config.method, cem=cem), config.start, robot=self.robot,
-                              fall_model=self.fall_model, space=self.robot.space, config=config.replan)
+                              fall_model=self.planning_fall_model, space=self.robot.space, config=config.replan)
         replanner.keep_tolerance_m = config.replan_tolerance_m
         replan_seeds = planner_seed.spawn(len(patient.t))
         dt = config.replan.dt
