@@ -83,7 +83,7 @@ def naive_population_cost(record, candidates, fall_model, aided_field, goal_xy, 
                 rollout.append(rollout[-1] + step)
                 arrived.append(arrived[-1] or np.hypot(*(rollout[-1] - target)) < 0.2)
             rollout = np.array(rollout)
-            _, _, turn = step_kinematics(rollout[None], dt, heading=None)
+            turn = step_kinematics(rollout[None], dt, heading=None)[2] if len(rollout) > 1 else np.zeros((1, 1))
             activity = np.where(arrived, STANDING, WALKING)
             per_sample[k, handoff:] = fall_model.score_points(rollout, aided=True, activity=activity, turn_rate=turn[0])
         costs.append(sum(risk.mean_cvar(per_sample[:, j], config.alpha, config.beta, weights) for j in range(H1)))

@@ -51,8 +51,8 @@ def test_plan_reaches_the_target_in_time_within_the_limits(planner, start, reach
     speed = np.linalg.norm(np.diff(plan.walker, axis=0), axis=1) / dt
     assert speed.max() <= cfg.max_speed * (1 + 1e-4)
     assert np.all(np.abs(np.diff(plan.base[:, 2])) / dt <= cfg.max_yaw_rate * (1 + 1e-4))
-    velocity = np.vstack([np.zeros(2), np.diff(plan.walker, axis=0) / dt[:, None], np.zeros(2)])
-    assert np.linalg.norm(np.diff(velocity, axis=0), axis=1)[1:-1].max() / dt[0] <= cfg.max_acceleration * (1 + 1e-3)
+    velocity = np.vstack([np.zeros(2), np.diff(plan.base[:, :2], axis=0) / dt[:, None], np.zeros(2)])  # from and to rest
+    assert np.linalg.norm(np.diff(velocity, axis=0), axis=1).max() / dt[0] <= cfg.max_acceleration * (1 + 1e-3)
     # Dense check along the executed motion, with SceneGraph: no penetration anywhere.
     for t in np.linspace(0, plan.arrival_time, 60):
         assert planner.min_distance(plan.base_at(t)) >= 0

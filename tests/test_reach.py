@@ -70,3 +70,13 @@ def test_path_to_starts_at_the_robot_and_ends_with_the_walker_at_the_target(reac
 def test_bad_start_is_an_error(room2, space, pose):
     with pytest.raises(ConfigError, match="robot's start"):
         RobotReach(room2, pose, space=space)
+
+
+def test_every_reachable_point_is_on_free_floor(reach, room2):
+    """The planners rely on it: a finite arrival time implies the point is off the furniture and on the floor."""
+    rng = np.random.default_rng(3)
+    lower, upper = room2.bounds
+    points = rng.uniform(lower, upper, (20_000, 2))
+    reachable = np.isfinite(reach.lookup(points)[0])
+    assert reachable.sum() > 500
+    assert reach.space.geometry.in_free_space(points[reachable], 0.1).all()

@@ -54,7 +54,9 @@ def handoff_scores(prediction: Prediction, fall_model: FallRiskModel, aided_fiel
     continuation = continuation.reshape(S, H1, H1)
     index_i, index_j = np.nonzero(valid)
     aided[:, index_i, index_j] = continuation[:, index_i, relative[index_i, index_j]]
-    return HandoffScores(prediction.positions, prediction.times, prediction.weights, unaided, aided, prediction.goal_index)
+    scores = HandoffScores(prediction.positions, prediction.times, prediction.weights, unaided, aided, prediction.goal_index)
+    scores.ranks, scores.prefix_sums, scores.flat_positions  # noqa: B018 - what every candidate's evaluation reuses, computed once here
+    return scores
 
 
 def _scores_along(positions: np.ndarray, standing: np.ndarray, fall_model: FallRiskModel, dt: float) -> np.ndarray:

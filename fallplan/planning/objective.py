@@ -56,6 +56,12 @@ class HandoffScores:
             raise ConfigError("objective: the prediction's scores and positions must be finite")
 
     @cached_property
+    def flat_positions(self) -> tuple[np.ndarray, np.ndarray]:
+        """Positions as (S (H+1), 2) and their squared norms, for the hand-off distance test."""
+        points = self.positions.reshape(-1, 2)
+        return points, np.sum(points**2, axis=1)
+
+    @cached_property
     def prefix_sums(self) -> tuple[np.ndarray, np.ndarray]:
         """unaided_before[k, i] = sum_{j<i} unaided[k, j] and aided_from[k, i] = sum_{j>=i} aided[k, i, j], (S, H+2).
 
@@ -123,13 +129,14 @@ def _metric(costs: np.ndarray, weights: np.ndarray, config: ObjectiveConfig) -> 
 def handoff_steps(scores: HandoffScores, candidates: np.ndarray, reach_m: float) -> np.ndarray:
     """(N, S) first step at which each sample can take each candidate's walker; H+1 if never."""
     S, H1 = scores.unaided.shape
-    points = scores.positions.reshape(-1, 2)
+    points, norms = scores.flat_positions
     xy = candidates[:, :2]
-    # Squared distances by one matrix product: |p|^2 - 2 p.c + |c|^2.
-    d2 = (np.sum(points**2, axis=1)[None] - 2.0 * xy @ points.T + np.sum(xy**2, axis=1)[:, None]).reshape(-1, S, H1)
-    possible = (d2 <= reach_m**2) & (scores.times[None, None, :] >= candidates[:, 2, None, None] - 1e-9)
+    # Squared distances by one matrix product: |p|^2 - 2 p.c + |c|^2 <= r^2.
+    limit = reach_m**2 - np.sum(xy**2, axis=1)[:, None]
+    possible = (norms[None] - 2.0 * xy @ points.T <= limit).reshape(-1, S, H1)
+    possible &= scores.times[None, None, :] >= candidates[:, 2, None, None] - 1e-9
     first = np.argmax(possible, axis=2)
-    return np.where(possible.any(axis=2), first, H1)
+    return np.where(np.take_along_axis(possible, first[..., None], 2)[..., 0], first, H1)
 
 
 def evaluate_candidates(scores: HandoffScores, candidates, config: ObjectiveConfig, feasible=None, robot_cost=None) -> np.ndarray:

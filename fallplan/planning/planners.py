@@ -48,9 +48,10 @@ class _CandidateCost:
     def __call__(self, candidates: np.ndarray) -> np.ndarray:
         candidates = np.asarray(candidates, dtype=float).reshape(-1, 3)
         self.evaluations += len(candidates)
+        # A finite arrival means a free lattice node: the walker's whole footprint clears the room
+        # there, so the point is on free floor (tests/test_reach.py checks it).
         arrival, length = self.reach.lookup(candidates[:, :2])
         feasible = arrival <= candidates[:, 2]
-        feasible[feasible] = self.geometry.in_free_space(candidates[feasible, :2])
         robot_cost = np.where(np.isfinite(length), length + arrival, 0.0)  # c_M: metres + seconds
         return evaluate_candidates(self.scores, candidates, self.objective, feasible, robot_cost)
 

@@ -60,14 +60,14 @@ class RobotMotionConfig:
     max_acceleration: float = 0.5  # the walker's, m/s^2
     max_yaw_rate: float = 1.0  # rad/s
     clearance: float = 0.03  # robot and walker to the room, at every knot
-    knot_spacing: float = 0.25  # m along the warm-start path
+    knot_spacing: float = 0.35  # m along the warm-start path
     min_knots: int = 6
-    max_knots: int = 24
+    max_knots: int = 16
     target_tolerance: float = 0.01  # m, walker position at the end
     facing_tolerance: float = 0.5  # rad
     trust_radius: float = 0.15  # m, how far a knot may leave the warm-start path
     trust_angle: float = 0.5  # rad
-    major_iterations: int = 200
+    major_iterations: int = 100
 
     def __post_init__(self):
         positive = ("max_speed", "max_acceleration", "max_yaw_rate", "clearance", "knot_spacing", "target_tolerance",
@@ -190,7 +190,6 @@ class RobotMotionPlanner:
         lattice[-1] = self.base_pose_for(target_xy, lattice[-1, 2])
         length = _equivalent_length(lattice)
         knots = int(np.clip(np.ceil(length / cfg.knot_spacing), cfg.min_knots, cfg.max_knots))
-        guess = self._initial_guess(lattice, knots + 1)
         arrival_guess = float(reach.lookup(target_xy[None])[0][0])
         final_heading = None if facing is None else lattice[-1, 2] + _wrap(facing - lattice[-1, 2])
         start_clearance = self.min_distance(start_pose)
@@ -200,6 +199,7 @@ class RobotMotionPlanner:
             durations.insert(0, max(arrival_guess, 0.5))
         for duration in durations:
             try:
+                guess = self._initial_guess(lattice, knots + 1, duration)
                 plan = self._plan_with_duration(start_pose, target_xy, duration, knots, guess, final_heading,
                                                 start_velocity, start_clearance)
             except InfeasibleError as failure:
@@ -331,10 +331,15 @@ class RobotMotionPlanner:
             program.AddConstraint(near_start if k == 1 else clearance, q[k]).evaluator().set_description(f"clearance[{k}]")
         return program, q
 
-    def _initial_guess(self, lattice: np.ndarray, n: int) -> np.ndarray:
-        """Plant positions (n, nq) spread evenly along a lattice path of base poses (arm at zero)."""
+    def _initial_guess(self, lattice: np.ndarray, n: int, duration: float) -> np.ndarray:
+        """Plant positions (n, nq) along a lattice path of base poses, timed by a trapezoidal speed profile.
+
+        The knots are h = duration / (n - 1) apart in time; accelerating from rest and braking to
+        rest puts them closer together at the ends, so the trust region around them admits the
+        acceleration limit.
+        """
         arc = np.concatenate([[0.0], np.cumsum(_step_lengths(lattice))])
-        s = np.linspace(0.0, arc[-1], n)
+        s = arc[-1] * _trapezoid_fraction(np.linspace(0.0, 1.0, n), duration, arc[-1], self.config.max_acceleration)
         guess = np.zeros((n, self.nq))
         for column, index in enumerate(self.base_index):
             guess[:, index] = np.interp(s, arc, lattice[:, column])
@@ -378,6 +383,24 @@ class RobotMotionPlanner:
 def _step_lengths(poses: np.ndarray) -> np.ndarray:
     """Walker-equivalent length of each step of a base-pose path: translation plus d * |turn|."""
     return np.linalg.norm(np.diff(poses[:, :2], axis=0), axis=1) + WALKER_OFFSET_M * np.abs(np.diff(poses[:, 2]))
+
+
+def _trapezoid_fraction(tau: np.ndarray, duration: float, length: float, acceleration: float) -> np.ndarray:
+    """Fraction of the path covered at times tau * duration by the rest-to-rest profile of the lowest peak speed.
+
+    Accelerate at ``acceleration`` to the peak speed, cruise, brake; when the path is too long for
+    the duration at that acceleration, the triangle profile (the best it can do) is used.
+    """
+    if length <= 0:
+        return np.ones_like(tau)
+    t = tau * duration
+    discriminant = (acceleration * duration) ** 2 - 4 * acceleration * length
+    peak = 0.5 * (acceleration * duration - np.sqrt(max(discriminant, 0.0)))
+    ramp = peak / acceleration
+    s = np.where(t < ramp, 0.5 * acceleration * t**2,
+                 np.where(t > duration - ramp, length - 0.5 * acceleration * (duration - t) ** 2,
+                          0.5 * acceleration * ramp**2 + peak * (t - ramp)))
+    return np.clip(s / s.max() if discriminant < 0 else s / length, 0.0, 1.0)
 
 
 def _equivalent_length(poses: np.ndarray) -> float:

@@ -4,7 +4,7 @@ The true patient is a held-out test walk of the chosen start (its goal drawn fro
 prior), never one of the predictor's samples. Every dt the robot observes the patient's
 position, replans (:class:`Replanner`) and executes its MathematicalProgram plan until the next
 observation. When the placed walker (the robot has arrived) is within ``handoff_distance_m`` of
-the patient, the patient takes it and from then on follows a newly generated aided trajectory
+the patient at any moment between two observations, the patient takes it at the next one and from then on follows a newly generated aided trajectory
 from that pose to the same goal. Fall scores are taken along the executed path with its
 activities and the aided flag.
 """
@@ -84,6 +84,21 @@ class ScenarioResult:
         return ScenarioResult(summary, arrays)
 
 
+def _takes_walker(plan, start_s: float, dt: float, patient_from, patient_to, distance_m: float, substeps: int = 10) -> bool:
+    """Whether, during the next dt, the patient comes within ``distance_m`` of the placed walker.
+
+    The walker is placed once the robot has arrived; the patient moves linearly between observations.
+    """
+    for f in np.arange(1, substeps + 1) / substeps:
+        time_in_plan = start_s + f * dt
+        if time_in_plan < plan.arrival_time - 1e-9:
+            continue
+        patient = (1 - f) * np.asarray(patient_from) + f * np.asarray(patient_to)
+        if np.linalg.norm(plan.walker_at(time_in_plan) - patient) <= distance_m:
+            return True
+    return False
+
+
 def choose_patient(dataset, room, start: str, rng: np.random.Generator) -> Trajectory:
     """A held-out unaided walk of ``start``, its goal drawn from the start's prior."""
     priors = room.goals_of(start)
@@ -154,9 +169,7 @@ class ScenarioRunner:
                 break
             if plan is not None:
                 robot_pose = plan.base_at(t + dt - plan_t0)
-                placed = t + dt - plan_t0 >= plan.arrival_time - 1e-9
-                walker = plan.walker_at(t + dt - plan_t0)
-                if placed and np.linalg.norm(walker - patient.xy[i + 1]) <= config.handoff_distance_m:
+                if _takes_walker(plan, t - plan_t0, dt, patient.xy[i], patient.xy[i + 1], config.handoff_distance_m):
                     handoff = i + 1
                     break
         executed, handoff_error = self._executed_path(patient, handoff, aided_seed)
