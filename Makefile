@@ -2,7 +2,7 @@ PYTHON ?= .venv/bin/python
 FALLPLAN ?= .venv/bin/fallplan
 DATA ?= out/room2
 
-.PHONY: demo test bench bench-prediction
+.PHONY: demo test bench bench-prediction bench-replan
 
 demo:
 	python3 quickstart.py demo
@@ -21,3 +21,9 @@ $(DATA)/trajectories.npz:
 
 bench-prediction: $(DATA)/trajectories.npz
 	$(PYTHON) benchmarks/bench_prediction.py $(DATA)
+
+$(DATA)-models/models.yaml: $(DATA)/trajectories.npz
+	$(FALLPLAN) train $(DATA) --out $(DATA)-models
+
+bench-replan: $(DATA)-models/models.yaml
+	$(PYTHON) benchmarks/bench_replan.py $(DATA)-models

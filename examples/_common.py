@@ -22,10 +22,10 @@ def output_folder(description: str) -> Path:
 
 
 def small_dataset(out: Path):
-    """Four walks per pair and mode from Bed_R (made once, then reused)."""
+    """Five walks per pair and mode from Bed_R (made once, then reused)."""
     folder = out / "dataset"
     if not (folder / "manifest.yaml").is_file():
-        generate_dataset(ROOM, folder, pairs=PAIRS, per_pair=5, mode="both", seed=0, workers=2, progress=False)
+        generate_dataset(ROOM, folder, pairs=PAIRS, per_pair=5, mode="both", seed=0, workers=1, progress=False)
     return load_dataset(folder)
 
 

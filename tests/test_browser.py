@@ -47,9 +47,40 @@ def test_replay_renders_in_chromium(room2, scenario, tmp_path):
     pixels = np.asarray(Image.open(png).convert("RGB")).astype(int)
     assert pixels.std() > 20  # not blank
 
-    def share(rgb, tolerance=40):
+    def share(rgb, tolerance):
         return np.mean(np.all(np.abs(pixels - np.array(rgb)) < tolerance, axis=-1))
 
-    assert share((80, 120, 170)) > 0.01  # the bed (blue)
-    assert share((110, 140, 90)) > 0.05  # the low-risk floor of the risk map (green)
-    assert share((200, 80, 10)) > 0.001  # the robot (orange)
+    # Colours as rendered with Meshcat's default lights (measured on a screenshot of room2).
+    assert share((40, 71, 101), 30) > 0.005  # the bed (blue)
+    assert share((84, 97, 63), 30) > 0.03  # the low-risk floor of the risk map (green)
+    assert share((128, 52, 0), 40) > 0.0005  # the robot (orange)
+    shutil.copyfile(png, os.environ.get("FALLPLAN_SCREENSHOT", tmp_path / "kept.png"))
+
+
+def test_replay_and_view_commands(scenario, tmp_path):
+    """`fallplan replay` writes the HTML; `fallplan view` serves on localhost and stops cleanly on Ctrl-C."""
+    import signal
+    import sys
+    import time
+
+    scenario.save(tmp_path / "run")
+    html = tmp_path / "replay.html"
+    result = subprocess.run([sys.executable, "-m", "fallplan", "replay", str(tmp_path / "run"), "--html", str(html)],
+                            capture_output=True, text=True, timeout=300, check=False)
+    assert result.returncode == 0, result.stderr
+    assert html.stat().st_size > 1_000_000 and "<html" in html.read_text()[:2000].lower()
+
+    view = subprocess.Popen([sys.executable, "-m", "fallplan", "view", str(tmp_path / "run")], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        line = ""
+        deadline = time.time() + 120
+        while "Meshcat: http://localhost:" not in line and time.time() < deadline:
+            line = view.stdout.readline()
+        assert "Meshcat: http://localhost:" in line
+        view.send_signal(signal.SIGINT)
+        out, _ = view.communicate(timeout=60)
+    finally:
+        if view.poll() is None:
+            view.kill()
+    assert view.returncode == 0 and "stopped" in out

@@ -100,11 +100,18 @@ def test_subprocess_exit_code_and_no_traceback(tmp_path):
     assert "Traceback" not in result.stderr
 
 
-def test_demo_writes_the_risk_map(tmp_path, capsys):
-    code, out, _ = run_cli(capsys, "demo", "--out", str(tmp_path / "demo"))
+def test_demo_runs_the_pipeline_and_a_second_run_reuses_it(tmp_path, capsys):
+    demo = tmp_path / "demo"
+    code, out, _ = run_cli(capsys, "demo", "--out", str(demo), "--no-progress")
     assert code == 0
-    assert (tmp_path / "demo" / "riskmap.png").is_file() and (tmp_path / "demo" / "riskmap.csv").is_file()
-    assert "room2" in out
+    for name in ("replay.html", "riskmap.png", "fall_distribution.png", "summary.md"):
+        assert (demo / name).stat().st_size > 1000, name
+    summary = (demo / "summary.md").read_text()
+    assert all(f"| Bed_R | {method} |" in summary for method in ("none", "deterministic", "expected", "cvar", "mean_cvar"))
+    assert "replay.html" in out
+    before = (demo / "experiment" / "points.csv").read_text()
+    code, out, _ = run_cli(capsys, "demo", "--out", str(demo), "--no-progress")
+    assert code == 0 and (demo / "experiment" / "points.csv").read_text() == before
 
 
 # -- hypothesis: mutated room files never produce a traceback ---------------------------------

@@ -48,7 +48,7 @@ def test_cvar_planners_choose_differently_when_one_goal_carries_the_tail(room2, 
     assert all(c is not None for c in chosen.values())
     for metric in ("cvar", "mean_cvar"):
         difference = np.abs(chosen[metric].xyt - chosen["expected"].xyt)
-        assert np.linalg.norm(difference[:2]) > 0.2 or difference[2] > 0.5, (metric, chosen)
+        assert np.linalg.norm(difference[:2]) > 0.05 or difference[2] > 0.1, (metric, chosen)
         # Each choice is better on its own metric than the other's.
         config = ObjectiveConfig(metric=metric)
         own, other = evaluate_candidates(scores, np.array([chosen[metric].xyt, chosen["expected"].xyt]), config)

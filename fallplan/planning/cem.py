@@ -89,9 +89,9 @@ class CrossEntropyMethod:
         self.initial_cov = np.diag((0.5 * (self.upper - self.lower)) ** 2) if initial_cov is None else np.asarray(initial_cov, float)
         self.floor = np.broadcast_to(np.asarray(config.covariance_floor, float), self.lower.shape) ** 2
 
-    def _screen(self, objective, rng, n: int):
-        """A uniform draw over the box; restarts start from its best, spread-out points."""
-        samples = rng.uniform(self.lower, self.upper, size=(n, len(self.lower)))
+    def _screen(self, objective, rng, n: int, hints):
+        """A uniform draw over the box (and the hints); restarts start from its best, spread-out points."""
+        samples = np.vstack([rng.uniform(self.lower, self.upper, size=(n, len(self.lower))), hints])
         values = np.asarray(objective(samples), dtype=float)
         spacing = SCREEN_SPACING * np.linalg.norm(self.upper - self.lower)
         starts = []
@@ -100,34 +100,41 @@ class CrossEntropyMethod:
                 break
             if all(np.linalg.norm(samples[k] - samples[j]) > spacing for j in starts):
                 starts.append(k)
-        best = CEMResult(self.initial_mean.copy(), np.inf, n, 0)
+        best = CEMResult(self.initial_mean.copy(), np.inf, len(samples), 0)
         if starts:
             best.x, best.value = samples[starts[0]].copy(), float(values[starts[0]])
         return [samples[k] for k in starts], best
 
-    def minimize(self, objective, seed=None) -> CEMResult:
-        """Best point found, its value, and the evaluations and iterations spent."""
+    def minimize(self, objective, seed=None, hints=None) -> CEMResult:
+        """Best point found, its value, and the evaluations and iterations spent.
+
+        ``hints`` (M, d), optional: problem-specific candidates evaluated with the first
+        population (a mixture initialisation), e.g. points on the predicted paths.
+        """
         config = self.config
         rng = np.random.default_rng(seed)
+        hints = np.empty((0, len(self.lower))) if hints is None else np.clip(np.asarray(hints, float).reshape(-1, len(self.lower)), self.lower, self.upper)
         budget = config.max_evaluations or config.restarts * config.population * config.max_iterations
         if config.restarts == 1:
             starts, cov = [self.initial_mean], self.initial_cov
             best = CEMResult(self.initial_mean.copy(), np.inf, 0, 0)
         else:
-            starts, best = self._screen(objective, rng, config.first_population or config.population)
+            starts, best = self._screen(objective, rng, config.first_population or config.population, hints)
+            hints = hints[:0]
             starts = starts or [self.initial_mean]
             cov = np.diag((RESTART_SPREAD * (self.upper - self.lower)) ** 2)
         per_restart = (budget - best.evaluations) // len(starts)
         for restart, mean in enumerate(starts):
             first_population = config.first_population if config.restarts == 1 else None
-            result = self._run(objective, mean, cov.copy(), rng, per_restart, restart, best.history, first_population)
+            result = self._run(objective, mean, cov.copy(), rng, per_restart, restart, best.history, first_population,
+                               hints if restart == 0 else hints[:0])
             best.evaluations += result.evaluations
             best.iterations += result.iterations
             if result.value < best.value:
                 best.x, best.value = result.x, result.value
         return best
 
-    def _run(self, objective, mean, cov, rng, budget, restart, history, first_population) -> CEMResult:
+    def _run(self, objective, mean, cov, rng, budget, restart, history, first_population, hints) -> CEMResult:
         config = self.config
         best_x, best_value, evaluations = mean.copy(), np.inf, 0
         for iteration in range(config.max_iterations):
@@ -136,8 +143,10 @@ class CrossEntropyMethod:
             if n < config.n_elite:
                 break
             samples = np.clip(rng.multivariate_normal(mean, cov, size=n, method="cholesky"), self.lower, self.upper)
+            if iteration == 0:
+                samples = np.vstack([samples, hints])
             values = np.asarray(objective(samples), dtype=float)
-            evaluations += n
+            evaluations += len(samples)
             finite = np.isfinite(values)
             if finite.sum() < 2:
                 continue  # nothing feasible yet: draw again from the same Gaussian

@@ -68,6 +68,10 @@ class NoIntervention:
 class CEMPlanner:
     """The paper's probabilistic planner: CEM over (x, y, t) on the chosen risk metric.
 
+    The first population also holds each goal's mean predicted path, point by point at its
+    step's time (a mixture initialisation): the hand-offs that need the robot on the patient's
+    way are small targets that a Gaussian over the whole room rarely samples.
+
     Parameters
     ----------
     metric : {"expected", "cvar", "mean_cvar", "worst_case"}
@@ -87,10 +91,25 @@ class CEMPlanner:
             raise ConfigError(f"planner: the prediction ends at {t_high} s, before the earliest intervention {t_low} s")
         cost = _CandidateCost(scores, reach, geometry, self.objective)
         search = CrossEntropyMethod(np.append(lower, t_low), np.append(upper, t_high), self.cem)
-        result = search.minimize(cost, seed=seed)
+        result = search.minimize(cost, seed=seed, hints=_path_points(scores, t_low))
         if not np.isfinite(result.value):
             return None  # the robot can reach no useful point in time
         return Intervention(*map(float, result.x), float(result.value), no_intervention_cost(scores, self.objective), cost.evaluations)
+
+
+def _path_points(scores: HandoffScores, min_time: float):
+    """Each goal's weighted mean predicted position at each step from ``min_time`` on, as (x, y, t) hints."""
+    if scores.goal_index is None:
+        return None
+    goal_index = np.asarray(scores.goal_index)
+    steps = scores.times >= min_time
+    hints = []
+    for goal in np.unique(goal_index):
+        rows = goal_index == goal
+        w = scores.weights[rows] / scores.weights[rows].sum()
+        path = np.einsum("k,kto->to", w, scores.positions[rows])[steps]
+        hints.append(np.column_stack([path, scores.times[steps]]))
+    return np.vstack(hints)
 
 
 class DeterministicPlanner:

@@ -50,6 +50,7 @@ class ExperimentConfig:
     seed: int
     robot_start: str | None
     cem: str
+    planning_reach_m: float | None = None
 
     def scenario_seed(self, start_index: int, scenario: int) -> int:
         return int(np.random.SeedSequence(self.seed, spawn_key=(start_index, scenario)).generate_state(1)[0])
@@ -63,7 +64,7 @@ def load_experiment(path: str | Path, scenarios: int | None = None) -> Experimen
     data = yaml.safe_load(path.read_text())
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: an experiment config is a mapping")
-    known = {"room", "dataset", "models", "starts", "scenarios", "methods", "seed", "robot_start", "cem"}
+    known = {"room", "dataset", "models", "starts", "scenarios", "methods", "seed", "robot_start", "cem", "planning_reach_m"}
     unknown = sorted(set(data) - known)
     if unknown:
         raise ConfigError(f"{path}: unknown field {unknown[0]!r}")
@@ -87,6 +88,7 @@ def load_experiment(path: str | Path, scenarios: int | None = None) -> Experimen
         starts=tuple(data.get("starts", ())), scenarios=int(scenarios if scenarios is not None else data.get("scenarios", 20)),
         methods=tuple(data.get("methods", ("none", "deterministic", "expected", "cvar", "mean_cvar"))),
         seed=int(data.get("seed", 0)), robot_start=data.get("robot_start"), cem=str(data.get("cem", "paper")),
+        planning_reach_m=None if data.get("planning_reach_m") is None else float(data["planning_reach_m"]),
     )
     room = load_room(config.room_file)
     if config.scenarios < 1:
@@ -191,7 +193,7 @@ def run_experiment(config: ExperimentConfig, out: str | Path, workers: int = 1, 
                 if (folder / "scenario.yaml").is_file():
                     continue
                 scenario = {"start": start, "method": method, "seed": config.scenario_seed(s, i),
-                            "robot_start": config.robot_start, "cem": config.cem}
+                            "robot_start": config.robot_start, "cem": config.cem, "planning_reach_m": config.planning_reach_m}
                 tasks.append((str(config.room_file), str(config.dataset_dir), str(config.models_dir), scenario, str(folder)))
     began = time.perf_counter()
     with make_executor(workers, scheduler) as executor:

@@ -3,7 +3,7 @@
 The true patient is a held-out test walk of the chosen start (its goal drawn from the start's
 prior), never one of the predictor's samples. Every dt the robot observes the patient's
 position, replans (:class:`Replanner`) and executes its MathematicalProgram plan until the next
-observation. When the placed walker (the robot has arrived) is within ``handoff_distance_m`` of
+observation. When the placed walker (the robot has arrived, or holds it still) is within ``handoff_distance_m`` of
 the patient at any moment between two observations, the patient takes it at the next one and from then on follows a newly generated aided trajectory
 from that pose to the same goal. Fall scores are taken along the executed path with its
 activities and the aided flag.
@@ -22,11 +22,14 @@ from fallplan.errors import ConfigError, InfeasibleError
 from fallplan.fallrisk import FallRiskModel
 from fallplan.io import atomic_path
 from fallplan.planning import PAPER, ROBUST
+from fallplan.planning.objective import ObjectiveConfig
 from fallplan.planning.planners import METHODS, make_planner
 from fallplan.robot.reach import WALKER_OFFSET_M, pose_array
 from fallplan.sim.replan import STAGES, ReplanConfig, Replanner
 from fallplan.trajectory import Trajectory
 
+#: A walker moving slower than this (m/s) counts as placed: the patient can take it.
+PLACED_SPEED_M_S = 0.1
 #: Samples of each robot plan kept in the log (the walker's path), for replays.
 PLAN_SAMPLES = 20
 
@@ -44,7 +47,8 @@ class ScenarioConfig:
     robot_start: str | None = None  # a name of the room's robot_starts; the first by default
     handoff_distance_m: float = float(np.sqrt(0.2))
     cem: str = "robust"
-    replan_tolerance_m: float = 0.1  # keep the current robot plan when the new target is this close
+    replan_tolerance_m: float = 0.25  # keep the current robot plan when the new target is this close
+    planning_reach_m: float | None = None  # the objective's hand-off reach (default: the authors' sqrt(0.4) m)
     replan: ReplanConfig = field(default_factory=ReplanConfig)
 
     def __post_init__(self):
@@ -52,6 +56,8 @@ class ScenarioConfig:
             raise ConfigError(f"scenario: unknown method {self.method!r}; choose one of {', '.join(METHODS)}")
         if self.cem not in ("robust", "paper"):
             raise ConfigError(f"scenario: cem must be 'robust' or 'paper', got {self.cem!r}")
+        if self.planning_reach_m is not None and not self.planning_reach_m > 0:
+            raise ConfigError(f"scenario: planning_reach_m must be > 0, got {self.planning_reach_m!r}")
         if not self.handoff_distance_m > 0:
             raise ConfigError(f"scenario: handoff_distance_m must be > 0, got {self.handoff_distance_m!r}")
 
@@ -87,11 +93,13 @@ class ScenarioResult:
 def _takes_walker(plan, start_s: float, dt: float, patient_from, patient_to, distance_m: float, substeps: int = 10) -> bool:
     """Whether, during the next dt, the patient comes within ``distance_m`` of the placed walker.
 
-    The walker is placed once the robot has arrived; the patient moves linearly between observations.
+    The walker is placed when the robot has arrived or holds it (nearly) still, at most
+    ``PLACED_SPEED_M_S``; the patient moves linearly between observations.
     """
     for f in np.arange(1, substeps + 1) / substeps:
         time_in_plan = start_s + f * dt
-        if time_in_plan < plan.arrival_time - 1e-9:
+        moving = np.linalg.norm(plan.walker_velocity_at(time_in_plan)) > PLACED_SPEED_M_S
+        if time_in_plan < plan.arrival_time - 1e-9 and moving:
             continue
         patient = (1 - f) * np.asarray(patient_from) + f * np.asarray(patient_to)
         if np.linalg.norm(plan.walker_at(time_in_plan) - patient) <= distance_m:
@@ -145,7 +153,8 @@ class ScenarioRunner:
         patient_seed, planner_seed, aided_seed = np.random.SeedSequence(config.seed).spawn(3)
         patient = choose_patient(self.dataset, room, config.start, np.random.default_rng(patient_seed))
         cem = ROBUST if config.cem == "robust" else PAPER
-        replanner = Replanner(room, self.fields, make_planner(config.method, cem=cem), config.start, robot=self.robot,
+        objective = ObjectiveConfig() if config.planning_reach_m is None else ObjectiveConfig(reach_m=config.planning_reach_m)
+        replanner = Replanner(room, self.fields, make_planner(config.method, objective, cem=cem), config.start, robot=self.robot,
                               fall_model=self.planning_fall_model, space=self.robot.space, config=config.replan)
         replanner.keep_tolerance_m = config.replan_tolerance_m
         replan_seeds = planner_seed.spawn(len(patient.t))
