@@ -91,7 +91,8 @@ class CrossEntropyMethod:
 
     def _screen(self, objective, rng, n: int, hints):
         """A uniform draw over the box (and the hints); restarts start from its best, spread-out points."""
-        samples = np.vstack([rng.uniform(self.lower, self.upper, size=(n, len(self.lower))), hints])
+        draws = max(n - len(hints), self.config.n_elite)
+        samples = np.vstack([rng.uniform(self.lower, self.upper, size=(draws, len(self.lower))), hints])
         values = np.asarray(objective(samples), dtype=float)
         spacing = SCREEN_SPACING * np.linalg.norm(self.upper - self.lower)
         starts = []
@@ -108,7 +109,7 @@ class CrossEntropyMethod:
     def minimize(self, objective, seed=None, hints=None) -> CEMResult:
         """Best point found, its value, and the evaluations and iterations spent.
 
-        ``hints`` (M, d), optional: problem-specific candidates evaluated with the first
+        ``hints`` (M, d), optional: problem-specific candidates that take M places of the first
         population (a mixture initialisation), e.g. points on the predicted paths.
         """
         config = self.config
@@ -142,9 +143,10 @@ class CrossEntropyMethod:
             n = min(n, budget - evaluations)
             if n < config.n_elite:
                 break
-            samples = np.clip(rng.multivariate_normal(mean, cov, size=n, method="cholesky"), self.lower, self.upper)
-            if iteration == 0:
-                samples = np.vstack([samples, hints])
+            extra = hints if iteration == 0 else hints[:0]
+            draws = max(n - len(extra), config.n_elite)  # the hints take part of the first population
+            samples = np.clip(rng.multivariate_normal(mean, cov, size=draws, method="cholesky"), self.lower, self.upper)
+            samples = np.vstack([samples, extra])
             values = np.asarray(objective(samples), dtype=float)
             evaluations += len(samples)
             finite = np.isfinite(values)

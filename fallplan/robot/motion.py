@@ -13,12 +13,12 @@ the turn bounds u_k:
           ||p_{k+1} - p_k|| + d u_k <= v_max h                        (walker speed, Lorentz cones)
           ||p_{k+1} - 2 p_k + p_{k-1}|| <= a_max h^2, from the current velocity, to rest
                                                                       (acceleration, Lorentz cones)
-          signed distance(robot + walker, room) >= clearance at every knot
+          signed distance(robot + walker, room) >= clearance at every knot and segment midpoint
                                                   (MinimumDistanceLowerBoundConstraint)
           |q_k - warm start_k| within a trust region                  (near the reach lattice's path)
 
 p is the base position and d the walker's offset, so the walker moves at most v_max. The motion
-takes T = the reach field's arrival time when that is before t_I, else T = t_I; a plan that
+takes T = 1.1 x the reach field's arrival time when that is well before t_I, else T = t_I; a plan that
 cannot arrive by t_I is infeasible. The plan's robot cost c_M is the walker's path length (m)
 plus the arrival time (s), the same definition as :class:`RobotReach` uses for every candidate.
 The solver is warm-started from the reach lattice's shortest path; a plan is accepted only after
@@ -52,6 +52,10 @@ from fallplan.room.scene import build_scene
 from fallplan.room.spec import Room
 
 
+#: The motion takes this multiple of the reach field's arrival time when the deadline allows.
+ARRIVAL_SLACK = 1.1
+
+
 @dataclass(frozen=True)
 class RobotMotionConfig:
     """Limits and discretisation of the robot's motion (metres, seconds, radians)."""
@@ -60,7 +64,7 @@ class RobotMotionConfig:
     max_acceleration: float = 0.5  # the walker's, m/s^2
     max_yaw_rate: float = 1.0  # rad/s
     clearance: float = 0.03  # robot and walker to the room, at every knot
-    knot_spacing: float = 0.35  # m along the warm-start path
+    knot_spacing: float = 0.3  # m along the warm-start path
     min_knots: int = 6
     max_knots: int = 16
     target_tolerance: float = 0.01  # m, walker position at the end
@@ -193,10 +197,11 @@ class RobotMotionPlanner:
         arrival_guess = float(reach.lookup(target_xy[None])[0][0])
         final_heading = None if facing is None else lattice[-1, 2] + _wrap(facing - lattice[-1, 2])
         start_clearance = self.min_distance(start_pose)
-        # Arrive when the reach field says the robot can; failing that, use all the time there is.
+        # Arrive soon after the reach field says the robot can (10 % slack keeps the speed limit from
+        # binding at every knot); failing that, use all the time there is.
         durations = [deadline_s]
-        if np.isfinite(arrival_guess) and arrival_guess < 0.9 * deadline_s:
-            durations.insert(0, max(arrival_guess, 0.5))
+        if np.isfinite(arrival_guess) and ARRIVAL_SLACK * arrival_guess < 0.9 * deadline_s:
+            durations.insert(0, max(ARRIVAL_SLACK * arrival_guess, 0.5))
         for duration in durations:
             try:
                 guess = self._initial_guess(lattice, knots + 1, duration)
@@ -210,9 +215,10 @@ class RobotMotionPlanner:
 
     def _plan_with_duration(self, start_pose, target_xy, duration, knots, guess, final_heading, start_velocity, start_clearance):
         for _refinement in range(3):
-            program, q = self._program(start_pose, target_xy, duration, knots, final_heading, start_velocity, start_clearance)
+            program, q, middle = self._program(start_pose, target_xy, duration, knots, final_heading, start_velocity, start_clearance)
             self._add_trust_region(program, q, guess)
             program.SetInitialGuess(q, guess)
+            program.SetInitialGuess(middle, 0.5 * (guess[:-1] + guess[1:]))
             result = self._solve(program)
             if not (result.is_success() or self._feasible_iterate(program, result)):
                 raise self._failure(program, result, target_xy, duration)
@@ -329,7 +335,14 @@ class RobotMotionPlanner:
         clearance = MinimumDistanceLowerBoundConstraint(plant, cfg.clearance, self.plant_context, None, 0.05)
         for k in range(1, n):
             program.AddConstraint(near_start if k == 1 else clearance, q[k]).evaluator().set_description(f"clearance[{k}]")
-        return program, q
+        # Segment midpoints too: knots at the bound on either side of a corner would cut it.
+        middle = program.NewContinuousVariables((n - 1) * self.nq, "q_mid").reshape(n - 1, self.nq)
+        halves = np.hstack([np.eye(self.nq), -0.5 * np.eye(self.nq), -0.5 * np.eye(self.nq)])
+        for k in range(n - 1):
+            program.AddLinearEqualityConstraint(halves, np.zeros(self.nq), np.concatenate([middle[k], q[k], q[k + 1]])
+                                                ).evaluator().set_description(f"midpoint[{k}]")
+            program.AddConstraint(near_start if k == 0 else clearance, middle[k]).evaluator().set_description(f"clearance_mid[{k}]")
+        return program, q, middle
 
     def _initial_guess(self, lattice: np.ndarray, n: int, duration: float) -> np.ndarray:
         """Plant positions (n, nq) along a lattice path of base poses, timed by a trapezoidal speed profile.

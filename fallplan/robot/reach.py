@@ -57,14 +57,14 @@ class ConfigurationSpace:
     margin : float, m -- clearance of the footprints from the room
     resolution : float, m -- walker cell size
     headings : int -- number of headings, 2 pi / headings apart
-    turn_length : float, m per radian -- what a turn in place counts as in path length. Turning
-        at the yaw-rate limit (1 rad/s) takes as long as 0.4 m at full speed, but the planned
-        motion turns while it translates; half of that matched the planned arrival times best on
-        room2 (``benchmarks/bench_robot.py``).
+    turn_length : float, m per radian -- what a turn in place counts as in path length: the arc
+        the walker sweeps when the base turns, d * dtheta, the same bound the planned motion puts
+        on the walker's speed (||dp|| + d |dtheta| <= v h), so that a reachable candidate is one
+        the motion planner can also reach in time
     """
 
     def __init__(self, geometry: RoomGeometry, margin: float = DEFAULT_MARGIN_M, resolution: float = 0.05, headings: int = 24,
-                 turn_length: float = 0.2):
+                 turn_length: float = WALKER_OFFSET_M):
         if not (margin >= 0 and resolution > 0 and headings >= 4 and turn_length > 0):
             raise ConfigError("configuration space: need margin >= 0, resolution > 0, turn_length > 0 and at least 4 headings")
         self.turn_length = turn_length * 2 * np.pi / headings
