@@ -26,11 +26,10 @@ from scipy.optimize import minimize
 
 from fallplan import room_path
 from fallplan.fallrisk import WALKING
-from fallplan.patient import GeneratorConfig, PatientMotionGenerator
+from fallplan.patient import GeneratorConfig, PatientMotionGenerator, optimization
 from fallplan.patient.dataset import load_dataset
 from fallplan.patient.generate import generate_dataset
 from fallplan.patient.generator import SceneGraphClearance
-from fallplan.patient import optimization
 from fallplan.room import load_room
 from fallplan.trajectory import densify
 

@@ -18,7 +18,12 @@ import time
 import numpy as np
 
 from fallplan.patient.dataset import load_dataset
-from fallplan.prediction import CachedField, IntentEstimator, MotionModel, TrajectorySampler
+from fallplan.prediction import (
+    CachedField,
+    IntentEstimator,
+    MotionModel,
+    TrajectorySampler,
+)
 from fallplan.prediction.evaluation import COLUMNS, constant_velocity_noise, evaluate
 from fallplan.room import RoomGeometry, load_room
 

@@ -8,7 +8,12 @@ from fallplan.prediction.training import load_models
 from fallplan.robot import RobotMotionPlanner
 from fallplan.room import load_room
 from fallplan.sim.scenario import ScenarioConfig, ScenarioRunner
-from fallplan.viz.meshcat import RoomView, record_scenario, start_meshcat, write_replay_html
+from fallplan.viz.meshcat import (
+    RoomView,
+    record_scenario,
+    start_meshcat,
+    write_replay_html,
+)
 
 out = output_folder(__doc__)
 room = load_room(ROOM)

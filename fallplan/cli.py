@@ -72,7 +72,12 @@ def _cmd_demo(args) -> int:
 def _cmd_replay(args) -> int:
     from fallplan.room.spec import load_room
     from fallplan.sim.scenario import ScenarioResult
-    from fallplan.viz.meshcat import RoomView, record_scenario, start_meshcat, write_replay_html
+    from fallplan.viz.meshcat import (
+        RoomView,
+        record_scenario,
+        start_meshcat,
+        write_replay_html,
+    )
 
     result = ScenarioResult.load(args.scenario)
     room = load_room(args.room) if args.room else _room_of(result)

@@ -34,7 +34,12 @@ def demo_config(out: Path) -> ExperimentConfig:
 def run_demo(out: str | Path, workers: int = 2, progress: bool = True, say=print) -> dict:
     """Run the demo into ``out``; returns the paths it wrote."""
     from fallplan.viz.figures import experiment_figures
-    from fallplan.viz.meshcat import RoomView, record_scenario, start_meshcat, write_replay_html
+    from fallplan.viz.meshcat import (
+        RoomView,
+        record_scenario,
+        start_meshcat,
+        write_replay_html,
+    )
     from fallplan.viz.riskmap import plot_risk_map
 
     out = Path(out)

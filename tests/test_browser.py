@@ -2,17 +2,24 @@
 
 import os
 import shutil
+import signal
 import subprocess
 import tempfile
 
 import numpy as np
 import pytest
 
-from fallplan.viz.meshcat import RoomView, record_scenario, start_meshcat, write_replay_html
+from fallplan.viz.meshcat import (
+    RoomView,
+    record_scenario,
+    start_meshcat,
+    write_replay_html,
+)
 
 CHROMIUM = shutil.which("chromium")
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
-         "--disable-component-update", "--disable-sync", "--window-size=800,600", "--virtual-time-budget=8000"]
+         "--disable-component-update", "--disable-sync", "--disable-dev-shm-usage", "--window-size=800,600",
+         "--virtual-time-budget=8000"]
 
 
 @pytest.fixture(scope="module")
@@ -27,10 +34,19 @@ def scenario(room2, bed_r_fields):
     return runner.run(ScenarioConfig("Bed_R", "mean_cvar", seed=2, cem="paper"))
 
 
-def screenshot(html, png):
-    with tempfile.TemporaryDirectory() as profile:
-        subprocess.run([CHROMIUM, *FLAGS, f"--user-data-dir={profile}", f"--screenshot={png}", html.as_uri()],
-                       check=True, capture_output=True, timeout=120)
+def screenshot(html, png, attempts=3):
+    """Headless Chromium's screenshot; a run that hangs (it happens now and then) is killed and retried."""
+    for _ in range(attempts):
+        with tempfile.TemporaryDirectory() as profile:
+            browser = subprocess.Popen([CHROMIUM, *FLAGS, f"--user-data-dir={profile}", f"--screenshot={png}", html.as_uri()],
+                                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+            try:
+                if browser.wait(timeout=60) == 0 and png.is_file():
+                    return
+            except subprocess.TimeoutExpired:
+                os.killpg(browser.pid, signal.SIGKILL)
+                browser.wait()
+    pytest.fail(f"chromium made no screenshot of {html} in {attempts} attempts")
 
 
 @pytest.mark.skipif(CHROMIUM is None and not os.environ.get("CI"), reason="Debian's chromium is not installed (.ci/run installs it)")
@@ -59,7 +75,6 @@ def test_replay_renders_in_chromium(room2, scenario, tmp_path):
 
 def test_replay_and_view_commands(scenario, tmp_path):
     """`fallplan replay` writes the HTML; `fallplan view` serves on localhost and stops cleanly on Ctrl-C."""
-    import signal
     import sys
     import time
 

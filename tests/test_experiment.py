@@ -9,7 +9,13 @@ import yaml
 
 from fallplan import room_path
 from fallplan.cli import main
-from fallplan.sim.experiment import POINT_COLUMNS, SUMMARY_COLUMNS, TIMING_COLUMNS, load_experiment, run_experiment
+from fallplan.sim.experiment import (
+    POINT_COLUMNS,
+    SUMMARY_COLUMNS,
+    TIMING_COLUMNS,
+    load_experiment,
+    run_experiment,
+)
 
 
 @pytest.fixture(scope="module")

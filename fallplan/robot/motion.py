@@ -51,7 +51,6 @@ from fallplan.room.occupancy import path_length
 from fallplan.room.scene import build_scene
 from fallplan.room.spec import Room
 
-
 #: The motion takes this multiple of the reach field's arrival time when the deadline allows.
 ARRIVAL_SLACK = 1.1
 
