@@ -11,7 +11,7 @@ activities and the aided flag.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -221,7 +221,7 @@ class ScenarioRunner:
         return {
             "room": self.room.name,
             "room_sha256": self.room.sha256,
-            "config": _plain(asdict(replace(config, replan=config.replan))),
+            "config": _plain(asdict(config)),
             "patient": {"start": patient.start, "goal": patient.goal, "duration_s": float(patient.t[-1] - patient.t[0])},
             "handoff": None if handoff is None else {"time_s": float(handoff * dt), "xy": patient.xy[handoff].tolist(),
                                                      "aided_walk_failed": handoff_error},
