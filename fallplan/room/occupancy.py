@@ -1,7 +1,6 @@
-"""An occupancy grid of a room: free cells, shortest collision-free paths and distance fields.
+"""An occupancy grid of a room: free cells at a clearance and shortest collision-free paths.
 
-Patients' trajectory optimisation is warm-started from its shortest paths; the robot's reach
-field is its distance field from the robot's position.
+Patients' trajectory optimisation is warm-started from its shortest paths.
 """
 
 from __future__ import annotations
@@ -64,13 +63,6 @@ class OccupancyGrid:
             if np.all(self.geometry.min_signed_distance(line) > 0):
                 return int(cell)
         raise InfeasibleError(f"no free cell within {max_distance} m in sight of {np.round(xy, 3).tolist()}")
-
-    def distances_from(self, xy) -> np.ndarray:
-        """Shortest collision-free path length (m) from ``xy`` to every cell, ``shape``; inf where unreachable."""
-        start_cell = self.nearest_free_cell(xy)
-        distances = dijkstra(self._graph, directed=False, indices=start_cell)
-        offset = float(np.linalg.norm(self.points[start_cell] - np.asarray(xy, float)))
-        return (distances + offset).reshape(self.shape)
 
     def cell_of(self, points) -> tuple[np.ndarray, np.ndarray]:
         """Grid indices (i, j) of the cells nearest to points (P, 2), clipped to the grid."""

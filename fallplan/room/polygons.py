@@ -49,14 +49,6 @@ def first_self_intersection(vertices: np.ndarray) -> tuple[int, int] | None:
     return None
 
 
-def point_segment_distance(points: np.ndarray, start: np.ndarray, end: np.ndarray) -> np.ndarray:
-    """Euclidean distance from each point (P, 2) to the segment start-end."""
-    direction = end - start
-    t = np.clip(((points - start) @ direction) / (direction @ direction), 0.0, 1.0)
-    offset = points - (start + t[:, None] * direction)
-    return np.sqrt(offset[:, 0] ** 2 + offset[:, 1] ** 2)
-
-
 def contains(polygon: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Whether each point (P, 2) lies strictly inside the polygon (boundary points do not)."""
     points = np.asarray(points, dtype=float).reshape(-1, 2)
