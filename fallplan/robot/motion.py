@@ -45,11 +45,13 @@ from fallplan.robot.reach import (
     ConfigurationSpace,
     RobotReach,
     pose_array,
+    walker_position,
 )
 from fallplan.room.geometry import RoomGeometry
 from fallplan.room.occupancy import path_length
 from fallplan.room.scene import build_scene
 from fallplan.room.spec import Room
+from fallplan.trajectory import wrap_angle
 
 #: The motion takes this multiple of the reach field's arrival time when the deadline allows.
 ARRIVAL_SLACK = 1.1
@@ -156,10 +158,6 @@ class RobotMotionPlanner:
         p = self.walker_frame.CalcPoseInWorld(self.plant_context).translation()
         return float(p[0])
 
-    def walker_position(self, base_pose) -> np.ndarray:
-        x, y, theta = base_pose
-        return np.array([x + self.walker_offset * np.cos(theta), y + self.walker_offset * np.sin(theta)])
-
     def base_pose_for(self, walker_xy, heading: float) -> np.ndarray:
         """The base pose that puts the walker at ``walker_xy`` with the robot facing ``heading``."""
         return np.array([walker_xy[0] - self.walker_offset * np.cos(heading),
@@ -194,7 +192,7 @@ class RobotMotionPlanner:
         length = _equivalent_length(lattice)
         knots = int(np.clip(np.ceil(length / cfg.knot_spacing), cfg.min_knots, cfg.max_knots))
         arrival_guess = float(reach.lookup(target_xy[None])[0][0])
-        final_heading = None if facing is None else lattice[-1, 2] + _wrap(facing - lattice[-1, 2])
+        final_heading = None if facing is None else lattice[-1, 2] + float(wrap_angle(facing - lattice[-1, 2]))
         start_clearance = self.min_distance(start_pose)
         # Arrive soon after the reach field says the robot can (10 % slack keeps the speed limit from
         # binding at every knot); failing that, use all the time there is.
@@ -225,7 +223,7 @@ class RobotMotionPlanner:
             if self._touching_segment(solution) is None:
                 base = solution[:, self.base_index]
                 return RobotPlan(np.linspace(0.0, duration, knots + 1), base,
-                                 np.array([self.walker_position(p) for p in base]), 0.0)
+                                 walker_position(base), 0.0)
             # Knots clear the room but the motion between two of them does not: halve the spacing.
             guess = np.empty((2 * knots + 1, self.nq))
             guess[0::2], guess[1::2] = solution, 0.5 * (solution[:-1] + solution[1:])
@@ -419,9 +417,6 @@ def _equivalent_length(poses: np.ndarray) -> float:
     return float(np.sum(_step_lengths(poses)))
 
 
-
-def _wrap(angle: float) -> float:
-    return float((angle + np.pi) % (2 * np.pi) - np.pi)
 
 
 def _ignore_floor(scene) -> None:

@@ -26,6 +26,7 @@ from scipy.sparse.csgraph import dijkstra
 from fallplan.errors import ConfigError
 from fallplan.room.geometry import RoomGeometry
 from fallplan.room.spec import Room
+from fallplan.trajectory import wrap_angle
 
 #: Where the welded walker's origin sits ahead of the base, m (models/robot, models/walker).
 WALKER_OFFSET_M = 0.49
@@ -131,10 +132,8 @@ class ConfigurationSpace:
 
     def nearest_free_node(self, base_pose, max_distance: float = 0.2) -> tuple[int, float]:
         """The free node closest to a base pose (within ``max_distance`` of its walker) and the distance to it (m)."""
-        x, y, theta = base_pose
-        walker = np.array([x + WALKER_OFFSET_M * np.cos(theta), y + WALKER_OFFSET_M * np.sin(theta)])
-        offset = np.linalg.norm(self.cells - walker, axis=1)
-        turn = np.abs((self.headings - theta + np.pi) % (2 * np.pi) - np.pi) * WALKER_OFFSET_M
+        offset = np.linalg.norm(self.cells - walker_position(base_pose), axis=1)
+        turn = np.abs(wrap_angle(self.headings - base_pose[2])) * WALKER_OFFSET_M
         cost = offset[:, None] + turn[None, :]
         cost[~self.free | (offset[:, None] > max_distance)] = np.inf
         node = int(np.argmin(cost))
@@ -162,7 +161,7 @@ class RobotReach:
             raise ConfigError(f"reach: the robot's start must be a finite pose (x, y, theta), got {start_pose.tolist()}")
         self.space = space or ConfigurationSpace(RoomGeometry(room))
         self.start_pose = start_pose
-        self.start_xy = start_pose[:2] + WALKER_OFFSET_M * np.array([np.cos(start_pose[2]), np.sin(start_pose[2])])
+        self.start_xy = walker_position(start_pose)
         self.max_speed, self.max_acceleration = max_speed, max_acceleration
         self.start_node, offset = self.space.nearest_free_node(start_pose)
         if not np.isfinite(offset):
@@ -207,16 +206,23 @@ class RobotReach:
         if heading is None:
             k = int(np.argmin(lengths))
         else:
-            turn = np.abs((self.space.headings - heading + np.pi) % (2 * np.pi) - np.pi)
+            turn = np.abs(wrap_angle(self.space.headings - heading))
             k = int(np.argmin(np.where(np.isfinite(lengths), turn, np.inf)))
         node = int(cell[0]) * len(self.space.headings) + k
         nodes = [node]
         while nodes[-1] != self.start_node:
             nodes.append(int(self._predecessors[nodes[-1]]))
         poses = self.space.base_poses(nodes[::-1])
-        poses[:, 2] = self.start_pose[2] + np.concatenate([[0.0], np.cumsum(_wrap(np.diff(poses[:, 2])))]) \
-            + _wrap(poses[0, 2] - self.start_pose[2])
+        poses[:, 2] = self.start_pose[2] + np.concatenate([[0.0], np.cumsum(wrap_angle(np.diff(poses[:, 2])))]) \
+            + wrap_angle(poses[0, 2] - self.start_pose[2])
         return np.vstack([self.start_pose, poses])
+
+
+def walker_position(base_poses) -> np.ndarray:
+    """Where the held walker is, (..., 2), for base poses (x, y, theta) (..., 3)."""
+    poses = np.asarray(base_poses, dtype=float)
+    heading = poses[..., 2]
+    return poses[..., :2] + WALKER_OFFSET_M * np.stack([np.cos(heading), np.sin(heading)], axis=-1)
 
 
 def pose_array(pose) -> np.ndarray:
@@ -225,6 +231,3 @@ def pose_array(pose) -> np.ndarray:
         return np.array([pose.x, pose.y, pose.heading], dtype=float)
     return np.asarray(pose, dtype=float).reshape(-1)
 
-
-def _wrap(angle):
-    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi

@@ -24,7 +24,7 @@ from fallplan.io import atomic_path
 from fallplan.planning import PAPER, ROBUST
 from fallplan.planning.objective import ObjectiveConfig
 from fallplan.planning.planners import METHODS, make_planner
-from fallplan.robot.reach import WALKER_OFFSET_M, pose_array
+from fallplan.robot.reach import pose_array, walker_position
 from fallplan.sim.replan import STAGES, ReplanConfig, Replanner
 from fallplan.trajectory import Trajectory
 
@@ -217,7 +217,7 @@ class ScenarioRunner:
 
     def _summary(self, config, patient, handoff, handoff_error, scores, executed, log, dt) -> dict:
         latency = log.latency_ms()
-        robot_path = log.robot_pose[:, :2] + WALKER_OFFSET_M * np.column_stack([np.cos(log.robot_pose[:, 2]), np.sin(log.robot_pose[:, 2])])
+        robot_path = walker_position(log.robot_pose)
         return {
             "room": self.room.name,
             "room_sha256": self.room.sha256,
