@@ -69,21 +69,23 @@ def _cmd_demo(args) -> int:
     return 0
 
 
-def _cmd_replay(args) -> int:
+def _recorded_scenario(args, port: int = 0):
+    """A Meshcat server holding the scenario folder ``args.scenario`` as a recording."""
     from fallplan.room.spec import load_room
     from fallplan.sim.scenario import ScenarioResult
-    from fallplan.viz.meshcat import (
-        RoomView,
-        record_scenario,
-        start_meshcat,
-        write_replay_html,
-    )
+    from fallplan.viz.meshcat import RoomView, record_scenario, start_meshcat
 
     result = ScenarioResult.load(args.scenario)
     room = load_room(args.room) if args.room else _room_of(result)
-    meshcat = start_meshcat()
+    meshcat = start_meshcat(port)
     record_scenario(RoomView(meshcat, room, top_view=args.top), result.arrays, [str(g) for g in result.arrays["goals"]])
-    write_replay_html(meshcat, args.html)
+    return meshcat
+
+
+def _cmd_replay(args) -> int:
+    from fallplan.viz.meshcat import write_replay_html
+
+    write_replay_html(_recorded_scenario(args), args.html)
     print(f"wrote {args.html}")
     return 0
 
@@ -91,14 +93,7 @@ def _cmd_replay(args) -> int:
 def _cmd_view(args) -> int:
     import time
 
-    from fallplan.room.spec import load_room
-    from fallplan.sim.scenario import ScenarioResult
-    from fallplan.viz.meshcat import RoomView, record_scenario, start_meshcat
-
-    result = ScenarioResult.load(args.scenario)
-    room = load_room(args.room) if args.room else _room_of(result)
-    meshcat = start_meshcat(args.port)
-    record_scenario(RoomView(meshcat, room, top_view=args.top), result.arrays, [str(g) for g in result.arrays["goals"]])
+    meshcat = _recorded_scenario(args, args.port)
     print(f"Meshcat: {meshcat.web_url()} (the scenario plays as an animation; Ctrl-C to stop)", flush=True)
     try:
         while True:

@@ -59,7 +59,6 @@ def run_demo(out: str | Path, workers: int = 2, progress: bool = True, say=print
     view = RoomView(meshcat, room, fall_model, top_view=True)
     record_scenario(view, result.arrays, [str(g) for g in result.arrays["goals"]])
     write_replay_html(meshcat, out / "replay.html")
-    del meshcat
     say(f"3/3 done in {time.perf_counter() - began:.0f} s")
     return {"timings": timings, "files": [out / n for n in ("replay.html", "riskmap.png", "fall_distribution.png", "summary.md")],
             "figures": figures}

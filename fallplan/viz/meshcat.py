@@ -24,6 +24,7 @@ import numpy as np
 from matplotlib import colormaps
 from pydrake.geometry import (
     Box,
+    Cylinder,
     Meshcat,
     MeshcatParams,
     MeshcatVisualizer,
@@ -183,7 +184,7 @@ def record_scenario(view: RoomView, arrays: dict, goals: list[str], seconds_per_
         view.draw_frame(f"frames/{r}", *_frame_contents(arrays, r, goals))
         meshcat.SetProperty(f"frames/{r}", "visible", False)
     # The patient: a cylinder that walks the executed path.
-    meshcat.SetObject("patient", _patient_shape(), Rgba(0.2, 0.4, 0.9, 1.0))
+    meshcat.SetObject("patient", Cylinder(0.18, 1.7), Rgba(0.2, 0.4, 0.9, 1.0))
     meshcat.StartRecording(frames_per_second=1.0 / seconds_per_replan, set_visualizations_while_recording=False)
     for r in range(replans):
         time_s = r * seconds_per_replan
@@ -196,12 +197,6 @@ def record_scenario(view: RoomView, arrays: dict, goals: list[str], seconds_per_
         meshcat.SetTransform("patient", RigidTransform([xy[0], xy[1], 0.85]), time_in_recording=time_s)
     meshcat.StopRecording()
     meshcat.PublishRecording()
-
-
-def _patient_shape():
-    from pydrake.geometry import Cylinder
-
-    return Cylinder(0.18, 1.7)
 
 
 def write_replay_html(meshcat: Meshcat, path: str | Path) -> Path:
