@@ -14,11 +14,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from loop_fallrisk import baseline_grid_loop  # noqa: E402
+from loop_fallrisk import baseline_grid_loop
 
-from fallplan import room_path  # noqa: E402
-from fallplan.fallrisk import FallRiskModel  # noqa: E402
-from fallplan.room import load_room  # noqa: E402
+from fallplan import room_path
+from fallplan.fallrisk import FallRiskModel
+from fallplan.room import load_room
 
 
 def best_time(function, repeats):

@@ -99,16 +99,26 @@ def solve_with_slsqp(program, z):
             if len(rows) == 0:
                 continue
             sign = 1.0 if side == "lower" else -1.0
-            constraints.append({
-                "type": "ineq",
-                "fun": lambda x, b=binding, r=rows, bd=bound, s=sign: s * (evaluate(b, x, False)[0][r] - bd[r]),
-                "jac": lambda x, b=binding, r=rows, s=sign: s * evaluate(b, x, True)[1][r],
-            })
+            constraints.append(
+                {
+                    "type": "ineq",
+                    "fun": lambda x, b=binding, r=rows, bd=bound, s=sign: s * (evaluate(b, x, False)[0][r] - bd[r]),
+                    "jac": lambda x, b=binding, r=rows, s=sign: s * evaluate(b, x, True)[1][r],
+                }
+            )
     fixed = lower == upper
     x0 = np.clip(program.GetInitialGuess(z), lower, upper)
     bounds = [(lo if np.isfinite(lo) else None, hi if np.isfinite(hi) else None) for lo, hi in zip(lower, upper)]
     bounds = [(lo, hi + 1e-12) if f else (lo, hi) for (lo, hi), f in zip(bounds, fixed)]
-    result = minimize(objective, x0, jac=True, method="SLSQP", bounds=bounds, constraints=constraints, options={"maxiter": 300, "ftol": 1e-8})
+    result = minimize(
+        objective,
+        x0,
+        jac=True,
+        method="SLSQP",
+        bounds=bounds,
+        constraints=constraints,
+        options={"maxiter": 300, "ftol": 1e-8},
+    )
     violation = 0.0
     for c in constraints:
         violation = max(violation, float(-np.min(c["fun"](result.x), initial=0.0)))
@@ -136,7 +146,9 @@ def time_solvers(room, n_seeds):
                     ok = False
             times.append(time.perf_counter() - began)
             solved += ok
-        print(f"{solver:>8} {solved:>4}/{len(problems):<3} {np.percentile(times, 50):>9.3f} {np.percentile(times, 95):>9.3f}")
+        print(
+            f"{solver:>8} {solved:>4}/{len(problems):<3} {np.percentile(times, 50):>9.3f} {np.percentile(times, 95):>9.3f}"
+        )
 
 
 def recheck(dataset, room, config):
@@ -163,7 +175,9 @@ def recheck(dataset, room, config):
 
 def full_dataset(room_file, per_pair, workers, out):
     began = time.perf_counter()
-    manifest = generate_dataset(room_file, out, pairs="all", per_pair=per_pair, mode="both", seed=2021, workers=workers, progress=False)
+    manifest = generate_dataset(
+        room_file, out, pairs="all", per_pair=per_pair, mode="both", seed=2021, workers=workers, progress=False
+    )
     return manifest, time.perf_counter() - began
 
 
@@ -184,21 +198,38 @@ def main():
         for mode in ("unaided", "aided"):
             c = counts[mode]
             print(f"   {mode:>8}: {c['solved']}/{c['requested']} solved ({100 * c['solved'] / c['requested']:.1f} %)")
-        print(f"   all: {counts['solved']}/{counts['requested']} ({100 * counts['solved'] / counts['requested']:.1f} %)")
+        print(
+            f"   all: {counts['solved']}/{counts['requested']} ({100 * counts['solved'] / counts['requested']:.1f} %)"
+        )
         collisions, violations, worst = recheck(load_dataset(work / "full"), room, GeneratorConfig())
-        print(f"   dense re-check against SceneGraph: {collisions} trajectories with a collision, "
-              f"{violations} over a speed or acceleration limit; smallest clearance {worst:.3f} m")
+        print(
+            f"   dense re-check against SceneGraph: {collisions} trajectories with a collision, "
+            f"{violations} over a speed or acceleration limit; smallest clearance {worst:.3f} m"
+        )
         for failure in manifest["failures"][:10]:
-            print(f"   failed: {failure['start']} -> {failure['goal']} aided={failure['aided']}: {failure['reason'][:100]}")
+            print(
+                f"   failed: {failure['start']} -> {failure['goal']} aided={failure['aided']}: {failure['reason'][:100]}"
+            )
 
         n = 2 if args.quick else 4
         timings = {}
         for workers in (1, 2):
             began = time.perf_counter()
-            generate_dataset(room_file, work / f"speedup{workers}", pairs="all", per_pair=n, mode="unaided", seed=7, workers=workers, progress=False)
+            generate_dataset(
+                room_file,
+                work / f"speedup{workers}",
+                pairs="all",
+                per_pair=n,
+                mode="unaided",
+                seed=7,
+                workers=workers,
+                progress=False,
+            )
             timings[workers] = time.perf_counter() - began
-        print(f"\n3. {18 * n} unaided trajectories: 1 worker {timings[1]:.1f} s, 2 workers {timings[2]:.1f} s, "
-              f"speed-up {timings[1] / timings[2]:.2f}x")
+        print(
+            f"\n3. {18 * n} unaided trajectories: 1 worker {timings[1]:.1f} s, 2 workers {timings[2]:.1f} s, "
+            f"speed-up {timings[1] / timings[2]:.2f}x"
+        )
     finally:
         shutil.rmtree(work, ignore_errors=True)
 

@@ -71,21 +71,29 @@ def main():
     print(f"dataset {args.dataset}: {len(train)} train / {len(test)} test unaided trajectories, goals {goals}")
     for prior_mean in ("zero", "goal_directed"):
         began = time.perf_counter()
-        model = MotionModel(prior_mean=prior_mean, seed=0).fit({g: [t for t in train if t.goal == g] for g in goals}, goal_xy)
+        model = MotionModel(prior_mean=prior_mean, seed=0).fit(
+            {g: [t for t in train if t.goal == g] for g in goals}, goal_xy
+        )
         fit_time = time.perf_counter() - began
         began = time.perf_counter()
         field = CachedField(model, lower, upper, resolution=0.05)
         field_time = time.perf_counter() - began
         error, relative, variance_error, n = field_accuracy(model, field, room, steps, rng)
         p50, p95 = replan_prediction_time(field, room, goal_xy, rng)
-        print(f"\nprior mean {prior_mean}: fit {fit_time:.1f} s ({len(goals)} goals x 2 GPs), field {field.shape} at 0.05 m in {field_time:.2f} s")
-        print(f"  field vs exact GP on {n} free points: mean error {error * 1000:.2f} mm = {100 * relative:.2f} % of the "
-              f"median step ({np.median(steps):.3f} m); variance error {100 * variance_error:.2f} % relative")
+        print(
+            f"\nprior mean {prior_mean}: fit {fit_time:.1f} s ({len(goals)} goals x 2 GPs), field {field.shape} at 0.05 m in {field_time:.2f} s"
+        )
+        print(
+            f"  field vs exact GP on {n} free points: mean error {error * 1000:.2f} mm = {100 * relative:.2f} % of the "
+            f"median step ({np.median(steps):.3f} m); variance error {100 * variance_error:.2f} % relative"
+        )
         print(f"  intent update + 5 goals x 20 samples x 20 steps: p50 {p50:.2f} ms, p95 {p95:.2f} ms")
         rows = evaluate(field, test, room.goal_sets, goal_xy, cv_variance)
         print("  " + " ".join(f"{c[:13]:>13}" for c in COLUMNS))
         for row in rows:
-            print("  " + " ".join(f"{row[c]:>13.3f}" if isinstance(row[c], float) else f"{row[c]:>13}" for c in COLUMNS))
+            print(
+                "  " + " ".join(f"{row[c]:>13.3f}" if isinstance(row[c], float) else f"{row[c]:>13}" for c in COLUMNS)
+            )
 
 
 if __name__ == "__main__":

@@ -108,13 +108,16 @@ def main():
     print(f"room2, start {START}: {len(room.goals_of(START))} goals x 20 samples x 20 steps; {args.replans} replans")
     header = " ".join(f"{s:>14}" for s in (*STAGES, "total"))
     for name, cem in (("paper CEM (N = 100)", PAPER), ("robust CEM (2,000 evaluations)", ROBUST)):
-        replanner = Replanner(room, fields, CEMPlanner("mean_cvar", cem=cem), START, robot=robot, fall_model=fall_model,
-                              space=robot.space)
+        replanner = Replanner(
+            room, fields, CEMPlanner("mean_cvar", cem=cem), START, robot=robot, fall_model=fall_model, space=robot.space
+        )
         rows, records = replay(replanner, walks, robot_pose, args.replans)
         rows = np.column_stack([rows, rows.sum(axis=1)])
         failures = sum(r.intervention is not None and r.robot_plan is None for r in records)
         evaluations = np.median([r.intervention.evaluations for r in records if r.intervention is not None])
-        print(f"\n{name}: median {evaluations:.0f} evaluations; robot plan failed on {failures} of {len(records)} replans")
+        print(
+            f"\n{name}: median {evaluations:.0f} evaluations; robot plan failed on {failures} of {len(records)} replans"
+        )
         print(f"{'ms':>4} {header}")
         for q in (50, 95):
             print(f"p{q:<3} " + " ".join(f"{v:14.2f}" for v in np.percentile(rows, q, axis=0)))
@@ -130,8 +133,10 @@ def main():
     began = time.perf_counter()
     naive_population_cost(record, candidates, fall_model, fields["aided"], replanner.goal_xy, config, 0.5, rng)
     naive = time.perf_counter() - began
-    print(f"\none population of 100 candidates: vectorised on shared hand-off scores {1000 * vectorised:.2f} ms; "
-          f"per-candidate loop with fresh aided predictions {1000 * naive:.0f} ms; ratio {naive / vectorised:.0f}x")
+    print(
+        f"\none population of 100 candidates: vectorised on shared hand-off scores {1000 * vectorised:.2f} ms; "
+        f"per-candidate loop with fresh aided predictions {1000 * naive:.0f} ms; ratio {naive / vectorised:.0f}x"
+    )
 
 
 if __name__ == "__main__":

@@ -9,5 +9,7 @@ print(f"{len(dataset)} trajectories in {out / 'dataset'}")
 for aided in (False, True):
     walks = dataset.trajectories(aided=aided)
     speeds = np.concatenate([w.speed for w in walks])
-    print(f"{'aided' if aided else 'unaided'}: {len(walks)} walks, goals {sorted({w.goal for w in walks})}, "
-          f"mean duration {np.mean([w.t[-1] - w.t[0] for w in walks]):.1f} s, top speed {speeds.max():.2f} m/s")
+    print(
+        f"{'aided' if aided else 'unaided'}: {len(walks)} walks, goals {sorted({w.goal for w in walks})}, "
+        f"mean duration {np.mean([w.t[-1] - w.t[0] for w in walks]):.1f} s, top speed {speeds.max():.2f} m/s"
+    )

@@ -20,10 +20,14 @@ for previous, current in zip(walk.xy[:8], walk.xy[1:9]):
     intent.update_from_field(field, previous, current)
 print(f"true goal {walk.goal}; intent after 8 steps: " + ", ".join(f"{g} {p:.2f}" for g, p in intent.as_dict().items()))
 
-prediction = TrajectorySampler(field, goal_xy, samples_per_goal=20, horizon=10).sample(walk.xy[8], intent.as_dict(), seed=0)
+prediction = TrajectorySampler(field, goal_xy, samples_per_goal=20, horizon=10).sample(
+    walk.xy[8], intent.as_dict(), seed=0
+)
 truth = walk.xy[8 : 8 + prediction.horizon + 1]
 error = np.linalg.norm(prediction.positions[:, : len(truth)] - truth, axis=2).mean(axis=1)
-print(f"{prediction.n_samples} sampled futures; best sample's mean error {error.min():.2f} m, "
-      f"weighted mean {np.sum(prediction.weights * error):.2f} m")
+print(
+    f"{prediction.n_samples} sampled futures; best sample's mean error {error.min():.2f} m, "
+    f"weighted mean {np.sum(prediction.weights * error):.2f} m"
+)
 np.savez(out / "prediction.npz", positions=prediction.positions, weights=prediction.weights)
 print(f"wrote {out / 'prediction.npz'}")

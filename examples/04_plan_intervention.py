@@ -22,9 +22,13 @@ for method in ("expected", "mean_cvar"):
     replanner.observe(patient)
     decision = replanner.replan(room.robot_starts[0].robot, seed=0)
     i, plan = decision.intervention, decision.robot_plan
-    print(f"{method:>9}: walker at ({i.x:.2f}, {i.y:.2f}) m by {i.t:.1f} s; objective {i.cost:.1f} "
-          f"(no walker {i.no_intervention_cost:.1f}); replan {1000 * decision.total_latency_s:.0f} ms")
+    print(
+        f"{method:>9}: walker at ({i.x:.2f}, {i.y:.2f}) m by {i.t:.1f} s; objective {i.cost:.1f} "
+        f"(no walker {i.no_intervention_cost:.1f}); replan {1000 * decision.total_latency_s:.0f} ms"
+    )
     if plan is not None:
-        print(f"{'':>11}robot arrives after {plan.arrival_time:.1f} s along {plan.path_length:.2f} m (c_M {plan.cost:.1f})")
+        print(
+            f"{'':>11}robot arrives after {plan.arrival_time:.1f} s along {plan.path_length:.2f} m (c_M {plan.cost:.1f})"
+        )
 (out / "decision.txt").write_text(f"{i.x} {i.y} {i.t}\n")
 print(f"wrote {out / 'decision.txt'}")

@@ -32,7 +32,9 @@ def _cmd_room_check(args) -> int:
     print(f"room {room.name!r} ({args.room}) is valid")
     print(f"  areas: {', '.join(f'{a.name} (floor {a.floor_risk:g})' for a in room.areas)}")
     print(f"  extent: x {lower[0]:.2f}..{upper[0]:.2f} m, y {lower[1]:.2f}..{upper[1]:.2f} m")
-    print(f"  furniture: {len(room.furniture)}; walls: {len(room.walls)}; doors: {len(room.doors)}; lights: {len(room.lights)}")
+    print(
+        f"  furniture: {len(room.furniture)}; walls: {len(room.walls)}; doors: {len(room.doors)}; lights: {len(room.lights)}"
+    )
     print(f"  places: {', '.join(p.name for p in room.places)}")
     for start, goals in room.goal_sets.items():
         print(f"  goals from {start}: {', '.join(f'{g} {p:.2f}' for g, p in goals.items())}")
@@ -112,7 +114,9 @@ def _room_of(result):
     except FileNotFoundError as missing:
         raise ConfigError(f"{missing}; pass --room") from None
     if room.sha256 != result.summary.get("room_sha256"):
-        raise ConfigError(f"the scenario was run in another room than the bundled {result.summary['room']}; pass --room")
+        raise ConfigError(
+            f"the scenario was run in another room than the bundled {result.summary['room']}; pass --room"
+        )
     return room
 
 
@@ -120,19 +124,32 @@ def _cmd_generate(args) -> int:
     from fallplan.patient.config import GeneratorConfig
     from fallplan.patient.generate import generate_dataset
 
-    config = GeneratorConfig.from_dict(_read_yaml_mapping(args.config, "--config")) if args.config else GeneratorConfig()
+    config = (
+        GeneratorConfig.from_dict(_read_yaml_mapping(args.config, "--config")) if args.config else GeneratorConfig()
+    )
     if args.solver:
         from dataclasses import replace
 
         config = replace(config, solver=args.solver)
     manifest = generate_dataset(
-        args.room, args.out, pairs=args.pairs, per_pair=args.per_pair, mode=args.mode, seed=args.seed,
-        workers=args.workers, scheduler=args.scheduler, resume=args.resume, config=config,
-        test_fraction=args.test_fraction, progress=not args.no_progress,
+        args.room,
+        args.out,
+        pairs=args.pairs,
+        per_pair=args.per_pair,
+        mode=args.mode,
+        seed=args.seed,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        resume=args.resume,
+        config=config,
+        test_fraction=args.test_fraction,
+        progress=not args.no_progress,
     )
     counts = manifest["counts"]
-    print(f"{counts['solved']} of {counts['requested']} trajectories solved ({counts['failed']} failed), "
-          f"{manifest['split']['train']} train / {manifest['split']['test']} test")
+    print(
+        f"{counts['solved']} of {counts['requested']} trajectories solved ({counts['failed']} failed), "
+        f"{manifest['split']['train']} train / {manifest['split']['test']} test"
+    )
     print(f"wrote {Path(args.out) / 'trajectories.npz'} and {Path(args.out) / 'manifest.yaml'}")
     return 0
 
@@ -158,8 +175,9 @@ def _cmd_train(args) -> int:
 
         raise ConfigError(f"{room.source}: not the room the dataset {args.dataset} was generated in (SHA-256 differs)")
     goal_positions = {p.name: p.goal.pose.xy for p in room.places if p.goal is not None}
-    description = train_models(dataset, goal_positions, args.out, max_points=args.max_points,
-                               prior_mean=args.prior_mean, seed=args.seed)
+    description = train_models(
+        dataset, goal_positions, args.out, max_points=args.max_points, prior_mean=args.prior_mean, seed=args.seed
+    )
     for mode, goals in description["modes"].items():
         print(f"{mode}: one GP pair per goal for {', '.join(goals)}")
     print(f"wrote {args.out}")
@@ -190,16 +208,19 @@ def _cmd_evaluate_prediction(args) -> int:
     field = CachedField(models["unaided"], lower, upper, resolution=args.field_resolution)
     goal_positions = {p.name: p.goal.pose.xy for p in room.places if p.goal is not None}
     cv_variance = constant_velocity_noise(dataset.trajectories(split="train", aided=False))
-    rows = evaluate(field, dataset.trajectories(split=args.split, aided=False), room.goal_sets, goal_positions, cv_variance)
+    rows = evaluate(
+        field, dataset.trajectories(split=args.split, aided=False), room.goal_sets, goal_positions, cv_variance
+    )
     header = " ".join(f"{c:>14}" for c in COLUMNS)
     print(header)
     for row in rows:
         print(" ".join(f"{row[c]:>14.3f}" if isinstance(row[c], float) else f"{row[c]:>14}" for c in COLUMNS))
-    with atomic_path(args.out) as temporary:
-        with open(temporary, "w") as handle:
-            handle.write(",".join(COLUMNS) + "\n")
-            for row in rows:
-                handle.write(",".join(f"{row[c]:.6f}" if isinstance(row[c], float) else str(row[c]) for c in COLUMNS) + "\n")
+    with atomic_path(args.out) as temporary, open(temporary, "w") as handle:
+        handle.write(",".join(COLUMNS) + "\n")
+        for row in rows:
+            handle.write(
+                ",".join(f"{row[c]:.6f}" if isinstance(row[c], float) else str(row[c]) for c in COLUMNS) + "\n"
+            )
     print(f"wrote {args.out}")
     return 0
 
@@ -246,8 +267,10 @@ def _cmd_simulate(args) -> int:
     result.save(args.out)
     s = result.summary
     handoff = "no hand-off" if s["handoff"] is None else f"hand-off at {s['handoff']['time_s']:.1f} s"
-    print(f"{args.start} -> {s['patient']['goal']}, {args.method}: {handoff}; fall score mean {s['scores']['mean']:.2f}, "
-          f"CVaR 30 % {s['scores']['cvar_30']:.2f}; wrote {args.out}/scenario.npz and scenario.yaml")
+    print(
+        f"{args.start} -> {s['patient']['goal']}, {args.method}: {handoff}; fall score mean {s['scores']['mean']:.2f}, "
+        f"CVaR 30 % {s['scores']['cvar_30']:.2f}; wrote {args.out}/scenario.npz and scenario.yaml"
+    )
     return 0
 
 
@@ -256,7 +279,9 @@ def _cmd_experiment(args) -> int:
     from fallplan.viz.figures import experiment_figures
 
     config = load_experiment(args.config, scenarios=args.scenarios)
-    timings = run_experiment(config, args.out, workers=args.workers, scheduler=args.scheduler, progress=not args.no_progress)
+    timings = run_experiment(
+        config, args.out, workers=args.workers, scheduler=args.scheduler, progress=not args.no_progress
+    )
     for name in ("dataset_s", "models_s"):
         if name in timings:
             print(f"built the {name.removesuffix('_s')} in {timings[name]:.0f} s")
@@ -268,7 +293,9 @@ def _cmd_experiment(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="fallplan", description="Risk-aware walker delivery to prevent patient falls.")
+    parser = argparse.ArgumentParser(
+        prog="fallplan", description="Risk-aware walker delivery to prevent patient falls."
+    )
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     room = commands.add_parser("room", help="inspect room files")
@@ -280,14 +307,18 @@ def build_parser() -> argparse.ArgumentParser:
     riskmap = commands.add_parser("riskmap", help="compute a room's baseline fall-score grid")
     riskmap.add_argument("room", help="room YAML file")
     riskmap.add_argument("--resolution", type=_positive_float, default=0.2, help="grid spacing in metres (default 0.2)")
-    riskmap.add_argument("--out", required=True, help="CSV file: row i, column j = value at origin + (i, j) * resolution")
+    riskmap.add_argument(
+        "--out", required=True, help="CSV file: row i, column j = value at origin + (i, j) * resolution"
+    )
     riskmap.add_argument("--png", help="also save a heat map as PNG")
     riskmap.set_defaults(handler=_cmd_riskmap)
 
     generate = commands.add_parser("generate", help="generate a synthetic patient dataset")
     generate.add_argument("--room", required=True, help="room YAML file")
     generate.add_argument("--pairs", default="all", help='"all" or "START:GOAL,START:GOAL" (default all)')
-    generate.add_argument("--per-pair", type=_positive_int, default=20, help="trajectories per pair and mode (default 20)")
+    generate.add_argument(
+        "--per-pair", type=_positive_int, default=20, help="trajectories per pair and mode (default 20)"
+    )
     generate.add_argument("--mode", choices=("unaided", "aided", "both"), default="both")
     generate.add_argument("--seed", type=int, default=0)
     generate.add_argument("--workers", type=_positive_int, default=1, help="local worker processes (default 1)")
@@ -295,7 +326,9 @@ def build_parser() -> argparse.ArgumentParser:
     generate.add_argument("--resume", action="store_true", help="finish an interrupted run in --out")
     generate.add_argument("--config", help="YAML file of generator settings (see fallplan.patient.GeneratorConfig)")
     generate.add_argument("--solver", choices=("snopt", "ipopt"), help="override the solver")
-    generate.add_argument("--test-fraction", type=float, default=0.2, help="share of each pair held out as test (default 0.2)")
+    generate.add_argument(
+        "--test-fraction", type=float, default=0.2, help="share of each pair held out as test (default 0.2)"
+    )
     generate.add_argument("--no-progress", action="store_true", help="no progress bar")
     generate.add_argument("--out", required=True, help="output folder (must be empty unless --resume)")
     generate.set_defaults(handler=_cmd_generate)
@@ -330,7 +363,9 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--models", required=True, help="model folder (from fallplan train)")
     simulate.add_argument("--dataset", help="dataset whose test walks are the true patients (default: the models')")
     simulate.add_argument("--start", required=True, help="the patient's start place, e.g. Bed_R")
-    simulate.add_argument("--method", default="mean_cvar", help="none, deterministic, expected, cvar, mean_cvar or worst_case")
+    simulate.add_argument(
+        "--method", default="mean_cvar", help="none, deterministic, expected, cvar, mean_cvar or worst_case"
+    )
     simulate.add_argument("--seed", type=int, default=0)
     simulate.add_argument("--robot-start", help="one of the room's robot_starts (default the first)")
     simulate.add_argument("--cem", choices=("robust", "paper"), default="robust")
@@ -346,7 +381,10 @@ def build_parser() -> argparse.ArgumentParser:
     experiment.add_argument("--out", required=True, help="output folder (a rerun resumes)")
     experiment.set_defaults(handler=_cmd_experiment)
 
-    for name, text in (("replay", "write a scenario's Meshcat replay as one HTML file"), ("view", "show a scenario in Meshcat, live")):
+    for name, text in (
+        ("replay", "write a scenario's Meshcat replay as one HTML file"),
+        ("view", "show a scenario in Meshcat, live"),
+    ):
         command = commands.add_parser(name, help=text)
         command.add_argument("scenario", help="scenario folder (from fallplan simulate or an experiment)")
         command.add_argument("--room", help="room YAML file (default: the bundled room the scenario names)")
@@ -355,7 +393,9 @@ def build_parser() -> argparse.ArgumentParser:
             command.add_argument("--html", required=True, help="HTML file to write")
             command.set_defaults(handler=_cmd_replay)
         else:
-            command.add_argument("--port", type=int, default=0, help="Meshcat port on localhost (default 0: any free port)")
+            command.add_argument(
+                "--port", type=int, default=0, help="Meshcat port on localhost (default 0: any free port)"
+            )
             command.set_defaults(handler=_cmd_view)
 
     demo = commands.add_parser("demo", help="run the main pipeline on the bundled room")

@@ -24,10 +24,17 @@ DEMO_METHODS = ("none", "deterministic", "expected", "cvar", "mean_cvar")
 
 def demo_config(out: Path) -> ExperimentConfig:
     return ExperimentConfig(
-        room_file=room_path("room2"), dataset_dir=out / "dataset",
+        room_file=room_path("room2"),
+        dataset_dir=out / "dataset",
         dataset={"pairs": "Bed_R:Toilet,Bed_R:Main Door", "per_pair": 8, "mode": "both", "seed": 0},
-        models_dir=out / "models", models={"max_points": 400, "seed": 0},
-        starts=(DEMO_START,), scenarios=1, methods=DEMO_METHODS, seed=1, robot_start=None, cem="robust",
+        models_dir=out / "models",
+        models={"max_points": 400, "seed": 0},
+        starts=(DEMO_START,),
+        scenarios=1,
+        methods=DEMO_METHODS,
+        seed=1,
+        robot_start=None,
+        cem="robust",
     )
 
 
@@ -60,5 +67,8 @@ def run_demo(out: str | Path, workers: int = 2, progress: bool = True, say=print
     record_scenario(view, result.arrays, [str(g) for g in result.arrays["goals"]])
     write_replay_html(meshcat, out / "replay.html")
     say(f"3/3 done in {time.perf_counter() - began:.0f} s")
-    return {"timings": timings, "files": [out / n for n in ("replay.html", "riskmap.png", "fall_distribution.png", "summary.md")],
-            "figures": figures}
+    return {
+        "timings": timings,
+        "files": [out / n for n in ("replay.html", "riskmap.png", "fall_distribution.png", "summary.md")],
+        "figures": figures,
+    }

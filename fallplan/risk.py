@@ -101,4 +101,3 @@ def entropic(z, theta=1.0, w=None):
     with np.errstate(divide="ignore"):
         log_terms = np.log(w) + theta * (z - top)
     return top[..., 0] + np.log(np.sum(np.exp(log_terms), axis=-1)) / theta
-

@@ -50,8 +50,16 @@ def bed_r_fields(tmp_path_factory, room2):
     from fallplan.prediction.training import load_models, train_models
 
     work = tmp_path_factory.mktemp("bed_r")
-    generate_dataset(room_path("room2"), work / "data", pairs="Bed_R:Toilet,Bed_R:Main Door", per_pair=6, mode="both",
-                     seed=2, workers=2, progress=False)
+    generate_dataset(
+        room_path("room2"),
+        work / "data",
+        pairs="Bed_R:Toilet,Bed_R:Main Door",
+        per_pair=6,
+        mode="both",
+        seed=2,
+        workers=2,
+        progress=False,
+    )
     goal_xy = {p.name: p.goal.pose.xy for p in room2.places if p.goal is not None}
     train_models(load_dataset(work / "data"), goal_xy, work / "models")
     _, models = load_models(work / "models")

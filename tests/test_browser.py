@@ -17,9 +17,19 @@ from fallplan.viz.meshcat import (
 )
 
 CHROMIUM = shutil.which("chromium")
-FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
-         "--disable-component-update", "--disable-sync", "--disable-dev-shm-usage", "--window-size=800,600",
-         "--virtual-time-budget=8000"]
+FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--disable-dev-shm-usage",
+    "--window-size=800,600",
+    "--virtual-time-budget=8000",
+]
 
 
 @pytest.fixture(scope="module")
@@ -30,7 +40,9 @@ def scenario(room2, bed_r_fields):
     from fallplan.sim.scenario import ScenarioConfig, ScenarioRunner
 
     models, fields, _ = bed_r_fields
-    runner = ScenarioRunner(room2, load_dataset(models.parent / "data"), fields, RobotMotionPlanner(room2), PatientMotionGenerator(room2))
+    runner = ScenarioRunner(
+        room2, load_dataset(models.parent / "data"), fields, RobotMotionPlanner(room2), PatientMotionGenerator(room2)
+    )
     return runner.run(ScenarioConfig("Bed_R", "mean_cvar", seed=2, cem="paper"))
 
 
@@ -38,8 +50,12 @@ def screenshot(html, png, attempts=3):
     """Headless Chromium's screenshot; a run that hangs (it happens now and then) is killed and retried."""
     for _ in range(attempts):
         with tempfile.TemporaryDirectory() as profile:
-            browser = subprocess.Popen([CHROMIUM, *FLAGS, f"--user-data-dir={profile}", f"--screenshot={png}", html.as_uri()],
-                                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+            browser = subprocess.Popen(
+                [CHROMIUM, *FLAGS, f"--user-data-dir={profile}", f"--screenshot={png}", html.as_uri()],
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+                start_new_session=True,
+            )
             try:
                 if browser.wait(timeout=60) == 0 and png.is_file():
                     return
@@ -49,13 +65,17 @@ def screenshot(html, png, attempts=3):
     pytest.fail(f"chromium made no screenshot of {html} in {attempts} attempts")
 
 
-@pytest.mark.skipif(CHROMIUM is None and not os.environ.get("CI"), reason="Debian's chromium is not installed (.ci/run installs it)")
+@pytest.mark.skipif(
+    CHROMIUM is None and not os.environ.get("CI"), reason="Debian's chromium is not installed (.ci/run installs it)"
+)
 def test_replay_renders_in_chromium(room2, scenario, tmp_path):
     from PIL import Image  # matplotlib's dependency
 
     meshcat = start_meshcat()
     assert meshcat.web_url().startswith("http://localhost:")
-    record_scenario(RoomView(meshcat, room2, top_view=True), scenario.arrays, [str(g) for g in scenario.arrays["goals"]])
+    record_scenario(
+        RoomView(meshcat, room2, top_view=True), scenario.arrays, [str(g) for g in scenario.arrays["goals"]]
+    )
     html = write_replay_html(meshcat, tmp_path / "replay.html")
     assert html.stat().st_size > 1_000_000
     png = tmp_path / "replay.png"
@@ -80,13 +100,22 @@ def test_replay_and_view_commands(scenario, tmp_path):
 
     scenario.save(tmp_path / "run")
     html = tmp_path / "replay.html"
-    result = subprocess.run([sys.executable, "-m", "fallplan", "replay", str(tmp_path / "run"), "--html", str(html)],
-                            capture_output=True, text=True, timeout=300, check=False)
+    result = subprocess.run(
+        [sys.executable, "-m", "fallplan", "replay", str(tmp_path / "run"), "--html", str(html)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
     assert result.returncode == 0, result.stderr
     assert html.stat().st_size > 1_000_000 and "<html" in html.read_text()[:2000].lower()
 
-    view = subprocess.Popen([sys.executable, "-m", "fallplan", "view", str(tmp_path / "run")], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    view = subprocess.Popen(
+        [sys.executable, "-m", "fallplan", "view", str(tmp_path / "run")],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         line = ""
         deadline = time.time() + 120

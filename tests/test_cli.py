@@ -35,7 +35,9 @@ def test_room_check(capsys):
 
 def test_riskmap_equals_the_authors_grid(tmp_path, capsys, reference_dir):
     out_csv, out_png = tmp_path / "map.csv", tmp_path / "map.png"
-    code, out, _ = run_cli(capsys, "riskmap", str(room_path("room2")), "--resolution", "0.2", "--out", str(out_csv), "--png", str(out_png))
+    code, out, _ = run_cli(
+        capsys, "riskmap", str(room_path("room2")), "--resolution", "0.2", "--out", str(out_csv), "--png", str(out_png)
+    )
     assert code == 0
     ours = np.loadtxt(out_csv, delimiter=",")
     theirs = np.loadtxt(reference_dir / "room2_baseline_scores_50x50.csv", delimiter=",")
@@ -94,7 +96,9 @@ def test_truncated_and_missing_keys(tmp_path, capsys):
 def test_subprocess_exit_code_and_no_traceback(tmp_path):
     path = tmp_path / "broken.yaml"
     path.write_text("- not\n- a mapping\n")
-    result = subprocess.run([sys.executable, "-m", "fallplan", "room", "check", str(path)], capture_output=True, text=True)
+    result = subprocess.run(
+        [sys.executable, "-m", "fallplan", "room", "check", str(path)], capture_output=True, text=True
+    )
     assert result.returncode == 2
     assert result.stderr.startswith("error: ") and result.stderr.count("\n") == 1
     assert "Traceback" not in result.stderr
@@ -107,7 +111,9 @@ def test_demo_runs_the_pipeline_and_a_second_run_reuses_it(tmp_path, capsys):
     for name in ("replay.html", "riskmap.png", "fall_distribution.png", "summary.md"):
         assert (demo / name).stat().st_size > 1000, name
     summary = (demo / "summary.md").read_text()
-    assert all(f"| Bed_R | {method} |" in summary for method in ("none", "deterministic", "expected", "cvar", "mean_cvar"))
+    assert all(
+        f"| Bed_R | {method} |" in summary for method in ("none", "deterministic", "expected", "cvar", "mean_cvar")
+    )
     assert "replay.html" in out
     before = (demo / "experiment" / "points.csv").read_text()
     code, out, _ = run_cli(capsys, "demo", "--out", str(demo), "--no-progress")
@@ -119,7 +125,11 @@ def test_demo_runs_the_pipeline_and_a_second_run_reuses_it(tmp_path, capsys):
 ROOM2_DATA = yaml.safe_load(room_path("room2").read_text())
 
 junk = st.recursive(
-    st.none() | st.booleans() | st.integers(-10**6, 10**6) | st.floats(allow_nan=True, allow_infinity=True) | st.text(max_size=8),
+    st.none()
+    | st.booleans()
+    | st.integers(-(10**6), 10**6)
+    | st.floats(allow_nan=True, allow_infinity=True)
+    | st.text(max_size=8),
     lambda children: st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=6), children, max_size=3),
     max_leaves=8,
 )

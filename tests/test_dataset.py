@@ -91,7 +91,22 @@ def test_failures_are_recorded(tmp_path):
 def test_cli_generate_and_bad_input(tmp_path, capsys):
     room = str(room_path("room2"))
     out = tmp_path / "cli"
-    code = main(["generate", "--room", room, "--pairs", "Bed_R:Main Door", "--per-pair", "1", "--mode", "unaided", "--no-progress", "--out", str(out)])
+    code = main(
+        [
+            "generate",
+            "--room",
+            room,
+            "--pairs",
+            "Bed_R:Main Door",
+            "--per-pair",
+            "1",
+            "--mode",
+            "unaided",
+            "--no-progress",
+            "--out",
+            str(out),
+        ]
+    )
     assert code == 0 and (out / "trajectories.npz").is_file()
     capsys.readouterr()
     negative = tmp_path / "negative.yaml"
@@ -102,7 +117,10 @@ def test_cli_generate_and_bad_input(tmp_path, capsys):
         (["--pairs", "Bed_R:Kitchen", "--out", str(tmp_path / "a")], "Kitchen"),
         (["--pairs", "Bed_R:Bed_R", "--out", str(tmp_path / "b")], "same place"),
         (["--pairs", "Bed_R-Toilet", "--out", str(tmp_path / "c")], "START:GOAL"),
-        (["--pairs", "Bed_R:Main Door", "--per-pair", "1", "--resume", "--seed", "9", "--out", str(out)], "different settings"),
+        (
+            ["--pairs", "Bed_R:Main Door", "--per-pair", "1", "--resume", "--seed", "9", "--out", str(out)],
+            "different settings",
+        ),
     ]:
         code = main(["generate", "--room", room, "--no-progress", *args])
         err = capsys.readouterr().err
@@ -140,7 +158,10 @@ def test_exports(reference_run, tmp_path, capsys):
     agents = ethucy_agents(tmp_path / "eth.txt")
     assert len(agents) == len(dataset)
     np.testing.assert_allclose(agents[0], dataset.trajectory(0).xy, atol=1e-4)
-    assert main(["export-csv", str(out), "--format", "points", "--split", "train", "--out", str(tmp_path / "points.csv")]) == 0
+    assert (
+        main(["export-csv", str(out), "--format", "points", "--split", "train", "--out", str(tmp_path / "points.csv")])
+        == 0
+    )
     lines = (tmp_path / "points.csv").read_text().splitlines()
     assert lines[0].startswith("trajectory,task,start,goal,aided,split,t,x,y")
     assert all(",train," in line for line in lines[1:])
@@ -154,11 +175,25 @@ def test_killed_cli_run_resumes_to_the_same_result(tmp_path):
     import sys
     import time
 
-    common = ["--room", str(room_path("room2")), "--pairs", "Bed_R:Main Door,Bed_R:Toilet,Main Door:Toilet",
-              "--per-pair", "3", "--mode", "unaided", "--seed", "3", "--no-progress"]
+    common = [
+        "--room",
+        str(room_path("room2")),
+        "--pairs",
+        "Bed_R:Main Door,Bed_R:Toilet,Main Door:Toilet",
+        "--per-pair",
+        "3",
+        "--mode",
+        "unaided",
+        "--seed",
+        "3",
+        "--no-progress",
+    ]
     killed, whole = tmp_path / "killed", tmp_path / "whole"
-    process = subprocess.Popen([sys.executable, "-m", "fallplan", "generate", *common, "--out", str(killed)],
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    process = subprocess.Popen(
+        [sys.executable, "-m", "fallplan", "generate", *common, "--out", str(killed)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     deadline = time.monotonic() + 120
     while not list((killed / "chunks").glob("chunk_*.npz")) and time.monotonic() < deadline:
         time.sleep(0.02)

@@ -25,8 +25,14 @@ def out(tmp_path_factory):
 @pytest.mark.parametrize("name", sorted(OUTPUTS))
 def test_example(name, out):
     env = dict(os.environ, MPLBACKEND="Agg")
-    result = subprocess.run([sys.executable, str(EXAMPLES / name), "--out", str(out)], capture_output=True, text=True,
-                            env=env, timeout=300, check=False)
+    result = subprocess.run(
+        [sys.executable, str(EXAMPLES / name), "--out", str(out)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+        check=False,
+    )
     assert result.returncode == 0, result.stderr[-2000:]
     assert result.stdout.strip()
     for relative in OUTPUTS[name]:

@@ -22,8 +22,16 @@ from fallplan.sim.experiment import (
 def small_config(tmp_path_factory, bed_r_fields):
     models, _, _ = bed_r_fields
     folder = tmp_path_factory.mktemp("experiment")
-    config = {"room": str(room_path("room2")), "dataset": {"out": str(models.parent / "data")}, "models": {"out": str(models)},
-              "starts": ["Bed_R"], "scenarios": 2, "methods": ["none", "mean_cvar"], "seed": 3, "cem": "paper"}
+    config = {
+        "room": str(room_path("room2")),
+        "dataset": {"out": str(models.parent / "data")},
+        "models": {"out": str(models)},
+        "starts": ["Bed_R"],
+        "scenarios": 2,
+        "methods": ["none", "mean_cvar"],
+        "seed": 3,
+        "cem": "paper",
+    }
     path = folder / "small.yaml"
     path.write_text(yaml.safe_dump(config))
     return path
@@ -37,7 +45,9 @@ def read(path):
 @pytest.fixture(scope="module")
 def one_worker(small_config, tmp_path_factory):
     out = tmp_path_factory.mktemp("w1")
-    assert main(["experiment", "--config", str(small_config), "--workers", "1", "--no-progress", "--out", str(out)]) == 0
+    assert (
+        main(["experiment", "--config", str(small_config), "--workers", "1", "--no-progress", "--out", str(out)]) == 0
+    )
     return out
 
 
@@ -48,21 +58,31 @@ def test_files_and_columns(one_worker):
     summary = read(one_worker / "summary.csv")
     assert list(summary[0]) == list(SUMMARY_COLUMNS) and len(summary) == 2
     none = next(r for r in summary if r["method"] == "none")
-    assert float(none["handoff_rate"]) == 0.0 and float(none["mean_low"]) <= float(none["mean"]) <= float(none["mean_high"])
+    assert float(none["handoff_rate"]) == 0.0 and float(none["mean_low"]) <= float(none["mean"]) <= float(
+        none["mean_high"]
+    )
     text = (one_worker / "summary.md").read_text()
     assert "| Bed_R | mean_cvar |" in text and "Paired differences" in text
     assert (one_worker / "figures" / "mean_and_cvar.png").stat().st_size > 10_000
     assert (one_worker / "figures" / "distribution_Bed_R.png").is_file()
     # The same patients for both methods (common random numbers).
-    runs = [yaml.safe_load((one_worker / "scenarios" / "Bed_R" / "000" / m / "scenario.yaml").read_text()) for m in ("none", "mean_cvar")]
+    runs = [
+        yaml.safe_load((one_worker / "scenarios" / "Bed_R" / "000" / m / "scenario.yaml").read_text())
+        for m in ("none", "mean_cvar")
+    ]
     assert runs[0]["patient"] == runs[1]["patient"]
 
 
 def test_two_workers_give_the_same_summary(one_worker, small_config, tmp_path):
-    assert main(["experiment", "--config", str(small_config), "--workers", "2", "--no-progress", "--out", str(tmp_path)]) == 0
+    assert (
+        main(["experiment", "--config", str(small_config), "--workers", "2", "--no-progress", "--out", str(tmp_path)])
+        == 0
+    )
     first, second = read(one_worker / "summary.csv"), read(tmp_path / "summary.csv")
     for a, b in zip(first, second, strict=True):
-        assert {k: v for k, v in a.items() if k not in TIMING_COLUMNS} == {k: v for k, v in b.items() if k not in TIMING_COLUMNS}
+        assert {k: v for k, v in a.items() if k not in TIMING_COLUMNS} == {
+            k: v for k, v in b.items() if k not in TIMING_COLUMNS
+        }
     assert (one_worker / "points.csv").read_text() == (tmp_path / "points.csv").read_text()
 
 
@@ -73,12 +93,15 @@ def test_resume_runs_only_what_is_missing(one_worker, small_config, tmp_path):
     assert (tmp_path / "out" / "points.csv").read_text() == (one_worker / "points.csv").read_text()
 
 
-@pytest.mark.parametrize(("change", "match"), [
-    ({"starts": ["Attic"]}, "unknown start"),
-    ({"methods": ["hope"]}, "unknown method"),
-    ({"scenarios": 0}, "scenarios"),
-    ({"colour": "red"}, "unknown field"),
-])
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        ({"starts": ["Attic"]}, "unknown start"),
+        ({"methods": ["hope"]}, "unknown method"),
+        ({"scenarios": 0}, "scenarios"),
+        ({"colour": "red"}, "unknown field"),
+    ],
+)
 def test_bad_configs_exit_2(small_config, tmp_path, capsys, change, match):
     config = yaml.safe_load(small_config.read_text())
     config.update(change)
@@ -91,17 +114,67 @@ def test_bad_configs_exit_2(small_config, tmp_path, capsys, change, match):
 
 def test_models_of_another_room_are_refused(small_config, tmp_path, capsys, bed_r_fields):
     models, _, _ = bed_r_fields
-    assert main(["simulate", "--room", str(room_path("outboard")), "--models", str(models), "--start", "Bed_R",
-                 "--out", str(tmp_path / "s")]) == 2
+    assert (
+        main(
+            [
+                "simulate",
+                "--room",
+                str(room_path("outboard")),
+                "--models",
+                str(models),
+                "--start",
+                "Bed_R",
+                "--out",
+                str(tmp_path / "s"),
+            ]
+        )
+        == 2
+    )
     assert "another room" in capsys.readouterr().err
 
 
 def test_simulate_one_scenario(tmp_path, capsys, bed_r_fields):
     models, _, _ = bed_r_fields
-    assert main(["simulate", "--room", str(room_path("room2")), "--models", str(models), "--start", "Bed_R",
-                 "--method", "expected", "--seed", "1", "--cem", "paper", "--out", str(tmp_path / "s")]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "--room",
+                str(room_path("room2")),
+                "--models",
+                str(models),
+                "--start",
+                "Bed_R",
+                "--method",
+                "expected",
+                "--seed",
+                "1",
+                "--cem",
+                "paper",
+                "--out",
+                str(tmp_path / "s"),
+            ]
+        )
+        == 0
+    )
     assert "Bed_R ->" in capsys.readouterr().out
     with np.load(tmp_path / "s" / "scenario.npz", allow_pickle=False) as data:
         assert {"xy", "score", "aided", "intent", "robot_pose", "predicted"} <= set(data.files)
-    assert main(["simulate", "--room", str(room_path("room2")), "--models", str(models), "--start", "Bed_R",
-                 "--method", "hope", "--out", str(tmp_path / "t")]) == 2
+    assert (
+        main(
+            [
+                "simulate",
+                "--room",
+                str(room_path("room2")),
+                "--models",
+                str(models),
+                "--start",
+                "Bed_R",
+                "--method",
+                "hope",
+                "--out",
+                str(tmp_path / "t"),
+            ]
+        )
+        == 2
+    )

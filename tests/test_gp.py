@@ -45,7 +45,9 @@ def test_gradient_matches_finite_differences():
     for j in range(len(gp.theta_)):
         step = np.zeros(len(gp.theta_))
         step[j] = h
-        numeric = (gp.log_marginal_likelihood(gp.theta_ + step) - gp.log_marginal_likelihood(gp.theta_ - step)) / (2 * h)
+        numeric = (gp.log_marginal_likelihood(gp.theta_ + step) - gp.log_marginal_likelihood(gp.theta_ - step)) / (
+            2 * h
+        )
         assert gradient[j] == pytest.approx(numeric, rel=1e-5, abs=1e-6)
 
 
@@ -86,8 +88,9 @@ def test_fitted_attributes_and_bounds():
 def test_jitter_rescues_duplicate_inputs():
     X = np.repeat(np.array([[4.0, 3.0], [5.0, 4.0]]), 5, axis=0)
     y = np.repeat([0.1, -0.2], 5)
-    gp = ExactGP(lengthscale=1.0, signal_variance=1.0, noise_variance=1e-12, optimize=False,
-                 noise_variance_bounds=(1e-14, 1.0)).fit(X, y)
+    gp = ExactGP(
+        lengthscale=1.0, signal_variance=1.0, noise_variance=1e-12, optimize=False, noise_variance_bounds=(1e-14, 1.0)
+    ).fit(X, y)
     assert np.all(np.isfinite(gp.predict(X)))
 
 

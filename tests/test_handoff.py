@@ -19,7 +19,8 @@ def setup(bed_r_fields, room2):
     estimator = IntentEstimator(room2.goals_of("Bed_R"))
     start = room2.place("Bed_R").start.pose.xy
     prediction = TrajectorySampler(fields["unaided"], goal_xy, samples_per_goal=10, horizon=12).sample(
-        start, estimator.as_dict(), seed=0)
+        start, estimator.as_dict(), seed=0
+    )
     model = FallRiskModel(room2)
     scores = handoff_scores(prediction, model, fields["aided"], goal_xy, dt=0.5, seed=0)
     return prediction, scores, model
@@ -30,7 +31,9 @@ def test_shapes_and_the_hand_off_step(setup):
     S, H1 = prediction.positions.shape[:2]
     assert scores.unaided.shape == (S, H1) and scores.aided.shape == (S, H1, H1)
     k, i = 3, 4
-    expected = model.score_points(prediction.positions[k, i][None], aided=True, activity=0 if prediction.activities[k, i] == 0 else 3)
+    expected = model.score_points(
+        prediction.positions[k, i][None], aided=True, activity=0 if prediction.activities[k, i] == 0 else 3
+    )
     assert scores.aided[k, i, i] == pytest.approx(expected[0])
     assert np.all(np.isfinite(scores.aided)) and np.all(np.isfinite(scores.unaided))
 

@@ -51,7 +51,9 @@ def test_plan_reaches_the_target_in_time_within_the_limits(planner, start, reach
     speed = np.linalg.norm(np.diff(plan.walker, axis=0), axis=1) / dt
     assert speed.max() <= cfg.max_speed * (1 + 1e-4)
     assert np.all(np.abs(np.diff(plan.base[:, 2])) / dt <= cfg.max_yaw_rate * (1 + 1e-4))
-    velocity = np.vstack([np.zeros(2), np.diff(plan.base[:, :2], axis=0) / dt[:, None], np.zeros(2)])  # from and to rest
+    velocity = np.vstack(
+        [np.zeros(2), np.diff(plan.base[:, :2], axis=0) / dt[:, None], np.zeros(2)]
+    )  # from and to rest
     assert np.linalg.norm(np.diff(velocity, axis=0), axis=1).max() / dt[0] <= cfg.max_acceleration * (1 + 1e-3)
     # Dense check along the executed motion, with SceneGraph: no penetration anywhere.
     for t in np.linspace(0, plan.arrival_time, 60):
@@ -76,12 +78,15 @@ def test_too_early_is_infeasible_with_constraint_names(planner, start, reach):
     assert "infeasible constraints" in str(caught.value)
 
 
-@pytest.mark.parametrize(("target", "deadline", "error", "match"), [
-    ((5.56, 5.11), 10.0, InfeasibleError, "inside furniture"),
-    ((np.nan, 3.0), 10.0, ConfigError, "target must be finite"),
-    ((4.9, 3.5), -1.0, ConfigError, "deadline"),
-    ((4.9, 3.5), np.inf, ConfigError, "deadline"),
-])
+@pytest.mark.parametrize(
+    ("target", "deadline", "error", "match"),
+    [
+        ((5.56, 5.11), 10.0, InfeasibleError, "inside furniture"),
+        ((np.nan, 3.0), 10.0, ConfigError, "target must be finite"),
+        ((4.9, 3.5), -1.0, ConfigError, "deadline"),
+        ((4.9, 3.5), np.inf, ConfigError, "deadline"),
+    ],
+)
 def test_bad_requests(planner, start, target, deadline, error, match):
     with pytest.raises(error, match=match):
         planner.plan(start, target, deadline)
@@ -109,5 +114,7 @@ def test_reach_and_plan_agree_on_random_targets(room2, planner, start, reach):
         if np.isfinite(reach.lookup(target[None])[0][0]):
             reachable += 1
             reachable_agree += says_reach == says_plan
-    print(f"agreement {agree / 200:.3f}; on the {reachable} reachable targets {reachable_agree / max(reachable, 1):.3f}")
+    print(
+        f"agreement {agree / 200:.3f}; on the {reachable} reachable targets {reachable_agree / max(reachable, 1):.3f}"
+    )
     assert agree >= 190

@@ -32,7 +32,10 @@ def loop_reference(scores, candidate, config):
     costs = scores.unaided.copy()
     for k in range(S):
         for i in range(H + 1):
-            if scores.times[i] >= candidate[2] - 1e-9 and np.linalg.norm(scores.positions[k, i] - candidate[:2]) <= config.reach_m:
+            if (
+                scores.times[i] >= candidate[2] - 1e-9
+                and np.linalg.norm(scores.positions[k, i] - candidate[:2]) <= config.reach_m
+            ):
                 costs[k, i:] = scores.aided[k, i, i:]
                 break
     per_step = [risk.mean_cvar(costs[:, j], config.alpha, config.beta, scores.weights) for j in range(H + 1)]
@@ -73,8 +76,13 @@ def test_risk_metrics_choose_different_interventions():
 def test_infeasible_and_early_candidates_cost_infinity():
     scores = two_futures()
     config = ObjectiveConfig()
-    values = evaluate_candidates(scores, np.array([[1.3, 1.0, 0.2], [1.3, 1.0, 1.0], [1.3, 1.0, 1.0]]), config,
-                                 feasible=np.array([True, True, False]), robot_cost=np.array([1.0, 2.0, 3.0]))
+    values = evaluate_candidates(
+        scores,
+        np.array([[1.3, 1.0, 0.2], [1.3, 1.0, 1.0], [1.3, 1.0, 1.0]]),
+        config,
+        feasible=np.array([True, True, False]),
+        robot_cost=np.array([1.0, 2.0, 3.0]),
+    )
     assert np.isinf(values[0]) and np.isfinite(values[1]) and np.isinf(values[2])
 
 
@@ -113,7 +121,11 @@ def test_fast_objective_equals_the_direct_computation_on_random_predictions(metr
     handoff = handoff_steps(scores, candidates, config.reach_m)
     rows = aided[np.arange(S)[None], np.minimum(handoff, H1 - 1)]
     costs = np.where(np.arange(H1)[None, None] >= handoff[:, :, None], rows, unaided[None])
-    measure = {"expected": lambda z: risk.expected(z, weights), "cvar": lambda z: risk.cvar(z, 0.3, weights),
-               "mean_cvar": lambda z: risk.mean_cvar(z, 0.3, 10.0, weights), "worst_case": lambda z: risk.worst_case(z, weights)}[metric]
+    measure = {
+        "expected": lambda z: risk.expected(z, weights),
+        "cvar": lambda z: risk.cvar(z, 0.3, weights),
+        "mean_cvar": lambda z: risk.mean_cvar(z, 0.3, 10.0, weights),
+        "worst_case": lambda z: risk.worst_case(z, weights),
+    }[metric]
     direct = measure(np.swapaxes(costs, 1, 2)).sum(axis=1) if per_step else measure(costs.sum(axis=2))
     np.testing.assert_allclose(evaluate_candidates(scores, candidates, config), direct, rtol=1e-12, atol=1e-9)

@@ -63,7 +63,9 @@ def test_support_seeking_pulls_paths_toward_supports(room2):
     model = FallRiskModel(room2)
     distances = {}
     for weight in (0.0, 6.0):
-        config = GeneratorConfig(jitter=0.0, unaided=replace(GeneratorConfig().unaided, support_weight=(weight, weight), speed_std=0.0))
+        config = GeneratorConfig(
+            jitter=0.0, unaided=replace(GeneratorConfig().unaided, support_weight=(weight, weight), speed_std=0.0)
+        )
         generator = PatientMotionGenerator(room2, config, check_with_scenegraph=False)
         per_point = []
         for start, goal in (("Bed_R", "Main Door"), ("Bed_L", "Toilet"), ("Chair-Visitor", "Main Door")):
@@ -134,21 +136,32 @@ def test_bad_requests(room2, generator):
 
 def enclosed_goal_room():
     """A room whose goal sits in a pocket closed by furniture on every side."""
-    box = lambda name, center, size: {"name": name, "kind": "cabinet", "height": 1.0, "support": 1.1, "box": {"center": center, "size": size}}
-    return room_from_dict({
-        "name": "pocket",
-        "areas": [{"name": "room", "floor_risk": 1.0, "polygon": [[0, 0], [4, 0], [4, 4], [0, 4], [0, 0]]}],
-        "furniture": [
-            box("left", [2.55, 3.0], [0.1, 1.2]), box("right", [3.45, 3.0], [0.1, 1.2]),
-            box("bottom", [3.0, 2.45], [1.0, 0.1]), box("top", [3.0, 3.55], [1.0, 0.1]),
-        ],
-        "walls": [],
-        "places": [
-            {"name": "A", "start": {"pose": [0.5, 0.5, 0.0]}},
-            {"name": "B", "goal": {"pose": [3.0, 3.0, 0.0]}},
-        ],
-        "goal_sets": {"A": {"B": 1.0}},
-    }, source="pocket.yaml")
+    box = lambda name, center, size: {
+        "name": name,
+        "kind": "cabinet",
+        "height": 1.0,
+        "support": 1.1,
+        "box": {"center": center, "size": size},
+    }
+    return room_from_dict(
+        {
+            "name": "pocket",
+            "areas": [{"name": "room", "floor_risk": 1.0, "polygon": [[0, 0], [4, 0], [4, 4], [0, 4], [0, 0]]}],
+            "furniture": [
+                box("left", [2.55, 3.0], [0.1, 1.2]),
+                box("right", [3.45, 3.0], [0.1, 1.2]),
+                box("bottom", [3.0, 2.45], [1.0, 0.1]),
+                box("top", [3.0, 3.55], [1.0, 0.1]),
+            ],
+            "walls": [],
+            "places": [
+                {"name": "A", "start": {"pose": [0.5, 0.5, 0.0]}},
+                {"name": "B", "goal": {"pose": [3.0, 3.0, 0.0]}},
+            ],
+            "goal_sets": {"A": {"B": 1.0}},
+        },
+        source="pocket.yaml",
+    )
 
 
 def test_enclosed_goal_is_reported():
@@ -164,7 +177,9 @@ def test_fall_scores_along_a_trajectory(room2, bed_to_toilet):
     aided = model.score_trajectory(replace(bed_to_toilet, aided=True))
     assert np.all(aided <= scores + 1e-12) and np.any(aided < scores)
     sitting = bed_to_toilet.activity == SIT_TO_STAND
-    expected = model.score_points(bed_to_toilet.xy[sitting], activity=SIT_TO_STAND, turn_rate=bed_to_toilet.turn_rate[sitting])
+    expected = model.score_points(
+        bed_to_toilet.xy[sitting], activity=SIT_TO_STAND, turn_rate=bed_to_toilet.turn_rate[sitting]
+    )
     np.testing.assert_allclose(scores[sitting], expected)
 
 

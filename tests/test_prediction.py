@@ -20,8 +20,16 @@ GOALS = ("Toilet", "Main Door")
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory):
     out = tmp_path_factory.mktemp("prediction") / "data"
-    generate_dataset(room_path("room2"), out, pairs="Bed_R:Toilet,Bed_R:Main Door", per_pair=8, mode="unaided",
-                     seed=1, workers=2, progress=False)
+    generate_dataset(
+        room_path("room2"),
+        out,
+        pairs="Bed_R:Toilet,Bed_R:Main Door",
+        per_pair=8,
+        mode="unaided",
+        seed=1,
+        workers=2,
+        progress=False,
+    )
     return load_dataset(out)
 
 
@@ -59,7 +67,9 @@ def test_save_and_load(model, tmp_path):
     loaded = MotionModel.load(tmp_path, "unaided")
     xy = np.array([[5.0, 4.0], [4.6, 3.0]])
     for goal in GOALS:
-        np.testing.assert_allclose(loaded.predict_step(goal, xy)[0], model.predict_step(goal, xy)[0], rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(
+            loaded.predict_step(goal, xy)[0], model.predict_step(goal, xy)[0], rtol=1e-9, atol=1e-12
+        )
     assert not list(tmp_path.glob(".*"))
 
 
@@ -69,7 +79,9 @@ def test_cached_field_error(model, field, room2, dataset):
     points = rng.uniform(lower, upper, size=(10_000, 2))
     goal_index = rng.integers(0, len(GOALS), size=len(points))
     mean_error, variance_error = field.error_against(model, points, goal_index)
-    steps = np.concatenate([np.linalg.norm(np.diff(t.xy[t.activity == 0], axis=0), axis=1) for t in dataset.trajectories()])
+    steps = np.concatenate(
+        [np.linalg.norm(np.diff(t.xy[t.activity == 0], axis=0), axis=1) for t in dataset.trajectories()]
+    )
     median_step = np.median(steps[steps > 0.01])
     assert mean_error <= 0.01 * median_step
     assert variance_error <= 0.05
@@ -108,7 +120,9 @@ def test_forgetting_factor(field):
     forgetful = IntentEstimator({"Toilet": 0.5, "Main Door": 0.5}, forgetting=0.5)
     for estimator in (stubborn, forgetful):
         for _ in range(3):
-            estimator.update(np.zeros(2), np.array([0.3, 0.0]), np.array([[0.3, 0.0], [0.0, 0.3]]), np.full((2, 2), 0.01))
+            estimator.update(
+                np.zeros(2), np.array([0.3, 0.0]), np.array([[0.3, 0.0], [0.0, 0.3]]), np.full((2, 2), 0.01)
+            )
     assert stubborn.probabilities[0] > forgetful.probabilities[0] > 0.5
 
 

@@ -21,15 +21,19 @@ def half_and_half(room2, bed_r_fields, space, method, robot=None):
     """Bed_R, the patient just up, a prediction that is half Toilet and half Main Door."""
     _, fields, _ = bed_r_fields
     replanner = Replanner(room2, fields, make_planner(method), "Bed_R", robot=robot, space=space)
-    replanner.estimator.log_posterior = np.log(np.array([0.5 if g in ("Toilet", "Main Door") else 1e-12
-                                                         for g in replanner.estimator.goals]))
+    replanner.estimator.log_posterior = np.log(
+        np.array([0.5 if g in ("Toilet", "Main Door") else 1e-12 for g in replanner.estimator.goals])
+    )
     replanner.observe(room2.place("Bed_R").start.pose.xy)
     return replanner
 
 
 def test_cvar_planners_choose_differently_when_one_goal_carries_the_tail(room2, bed_r_fields, space):
     robot_start = room2.robot_starts[0].robot
-    plans = {m: half_and_half(room2, bed_r_fields, space, m).replan(robot_start, seed=3) for m in ("expected", "cvar", "mean_cvar")}
+    plans = {
+        m: half_and_half(room2, bed_r_fields, space, m).replan(robot_start, seed=3)
+        for m in ("expected", "cvar", "mean_cvar")
+    }
     scores = plans["expected"].scores  # the same seed: every planner sees the same prediction
     for plan in plans.values():
         np.testing.assert_array_equal(plan.scores.unaided, scores.unaided)

@@ -95,15 +95,18 @@ def test_duplicating_a_sample_with_split_weight_changes_nothing(sample, alpha, i
     assert risk.value_at_risk(z2, alpha, w2) == pytest.approx(risk.value_at_risk(z, alpha, w))
 
 
-@pytest.mark.parametrize("call, words", [
-    (lambda: risk.cvar([1, 2], 0.0), "alpha"),
-    (lambda: risk.cvar([1, 2], 1.5), "alpha"),
-    (lambda: risk.cvar([1, 2], 0.3, [1, -1]), ">= 0"),
-    (lambda: risk.cvar([1, np.nan], 0.3), "finite"),
-    (lambda: risk.expected([]), "at least one"),
-    (lambda: risk.cvar([1, 2], 0.3, [0, 0]), "all be 0"),
-    (lambda: risk.entropic([1, 2], 0.0), "theta"),
-])
+@pytest.mark.parametrize(
+    "call, words",
+    [
+        (lambda: risk.cvar([1, 2], 0.0), "alpha"),
+        (lambda: risk.cvar([1, 2], 1.5), "alpha"),
+        (lambda: risk.cvar([1, 2], 0.3, [1, -1]), ">= 0"),
+        (lambda: risk.cvar([1, np.nan], 0.3), "finite"),
+        (lambda: risk.expected([]), "at least one"),
+        (lambda: risk.cvar([1, 2], 0.3, [0, 0]), "all be 0"),
+        (lambda: risk.entropic([1, 2], 0.0), "theta"),
+    ],
+)
 def test_bad_input(call, words):
     with pytest.raises(ConfigError, match=words):
         call()

@@ -24,7 +24,9 @@ def test_a_mean_cvar_scenario(runner, tmp_path):
     n = len(a["t"])
     assert a["xy"].shape == (n, 2) and a["score"].shape == (n,) and np.all(np.isfinite(a["score"]))
     assert s["patient"]["start"] == "Bed_R" and s["patient"]["goal"] in ("Toilet", "Main Door")
-    held_out = [t for t in runner.dataset.trajectories(split="test", aided=False, start="Bed_R", goal=s["patient"]["goal"])]
+    held_out = [
+        t for t in runner.dataset.trajectories(split="test", aided=False, start="Bed_R", goal=s["patient"]["goal"])
+    ]
     first = int(np.argmax(a["aided"])) if a["aided"].any() else n
     assert any(len(w.t) >= first and np.allclose(w.xy[:first], a["xy"][:first]) for w in held_out)  # the true patient
     assert a["latency_ms"].shape == (len(a["replan_t"]), len(STAGES))

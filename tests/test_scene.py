@@ -42,7 +42,9 @@ def test_boxes_follow_their_polygons(room2):
         gid = by_name[item.name]
         pose = inspector.GetPoseInFrame(gid)
         box = inspector.GetShape(gid)
-        corners = polygons.box_corners(pose.translation()[:2], [box.width(), box.depth()], RollPitchYaw(pose.rotation()).yaw_angle())
+        corners = polygons.box_corners(
+            pose.translation()[:2], [box.width(), box.depth()], RollPitchYaw(pose.rotation()).yaw_angle()
+        )
         distances = np.linalg.norm(corners[:, None] - item.polygon[None], axis=-1).min(axis=1)
         assert distances.max() < 1e-9
         assert box.height() == pytest.approx(item.height)
@@ -90,7 +92,9 @@ def test_free_walker_can_be_placed(room2):
 
 def test_scene_for_the_outboard_room(room_outboard):
     scene = build_scene(room_outboard, walker="welded")
-    assert len(proximity_geometry_names(scene)) == len(room_outboard.furniture) + len(room_outboard.walls) + 1 + 2  # floor, robot base, walker
+    assert (
+        len(proximity_geometry_names(scene)) == len(room_outboard.furniture) + len(room_outboard.walls) + 1 + 2
+    )  # floor, robot base, walker
 
 
 def test_bad_scene_options(room2):

@@ -285,7 +285,10 @@ class FallRiskModel:
         if self._grid_layers is None:
             flat = self.factor_layers(self.grid.points(), occupied=self._grid_occupied)
             self._grid_layers = FactorLayers(
-                *(getattr(flat, name).reshape(self.grid.shape) for name in ("baseline", "support", "floor", "door", "light", "occupied"))
+                *(
+                    getattr(flat, name).reshape(self.grid.shape)
+                    for name in ("baseline", "support", "floor", "door", "light", "occupied")
+                )
             )
         return self._grid_layers
 

@@ -79,7 +79,14 @@ def assemble_trajectory(
     step = np.linalg.norm(np.diff(xy, axis=0), axis=1) / dt
     speed = np.append(step, 0.0)
     rate = np.append(0.0, wrap_angle(np.diff(heading)) / dt)
-    return {"t": t, "xy": xy, "heading": heading, "speed": speed, "turn_rate": rate, "activity": np.array(activity, dtype=np.int8)}
+    return {
+        "t": t,
+        "xy": xy,
+        "heading": heading,
+        "speed": speed,
+        "turn_rate": rate,
+        "activity": np.array(activity, dtype=np.int8),
+    }
 
 
 def make_trajectory(arrays: dict, start: str, goal: str, aided: bool, metadata: dict) -> Trajectory:

@@ -28,8 +28,12 @@ class ModeConfig:
     speed_max: float
 
 
-UNAIDED = ModeConfig(clearance=0.1, support_weight=(2.0, 6.0), speed_mean=0.6, speed_std=0.2, speed_min=0.2, speed_max=1.2)
-AIDED = ModeConfig(clearance=0.2, support_weight=(0.0, 0.0), speed_mean=0.5, speed_std=0.15, speed_min=0.2, speed_max=1.0)
+UNAIDED = ModeConfig(
+    clearance=0.1, support_weight=(2.0, 6.0), speed_mean=0.6, speed_std=0.2, speed_min=0.2, speed_max=1.2
+)
+AIDED = ModeConfig(
+    clearance=0.2, support_weight=(0.0, 0.0), speed_mean=0.5, speed_std=0.15, speed_min=0.2, speed_max=1.0
+)
 
 
 @dataclass(frozen=True)
@@ -91,15 +95,31 @@ class GeneratorConfig:
     aided: ModeConfig = AIDED
 
     def __post_init__(self):
-        positive = ("dt", "max_acceleration", "max_turn_rate", "support_softmin", "end_relaxation_slope", "turn_in_place_rate")
+        positive = (
+            "dt",
+            "max_acceleration",
+            "max_turn_rate",
+            "support_softmin",
+            "end_relaxation_slope",
+            "turn_in_place_rate",
+        )
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ConfigError(f"generator config: {name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("jitter", "obstacle_margin", "smoothness_weight", "end_free_radius", "sit_to_stand_duration", "stand_to_sit_duration"):
+        for name in (
+            "jitter",
+            "obstacle_margin",
+            "smoothness_weight",
+            "end_free_radius",
+            "sit_to_stand_duration",
+            "stand_to_sit_duration",
+        ):
             if not getattr(self, name) >= 0:
                 raise ConfigError(f"generator config: {name} must be >= 0, got {getattr(self, name)!r}")
         if self.horizon is not None and not 3 <= self.horizon <= self.max_horizon:
-            raise ConfigError(f"generator config: horizon must be in [3, max_horizon={self.max_horizon}], got {self.horizon!r}")
+            raise ConfigError(
+                f"generator config: horizon must be in [3, max_horizon={self.max_horizon}], got {self.horizon!r}"
+            )
         if self.samples_per_segment < 1:
             raise ConfigError(f"generator config: samples_per_segment must be >= 1, got {self.samples_per_segment!r}")
         if self.solver not in ("snopt", "ipopt"):
@@ -107,9 +127,13 @@ class GeneratorConfig:
         for mode_name in ("unaided", "aided"):
             mode = getattr(self, mode_name)
             if not mode.clearance > 0 or not 0 < mode.speed_min <= mode.speed_max:
-                raise ConfigError(f"generator config: {mode_name}: need clearance > 0 and 0 < speed_min <= speed_max, got {mode}")
+                raise ConfigError(
+                    f"generator config: {mode_name}: need clearance > 0 and 0 < speed_min <= speed_max, got {mode}"
+                )
             if mode.speed_std < 0 or min(mode.support_weight) < 0 or mode.support_weight[0] > mode.support_weight[1]:
-                raise ConfigError(f"generator config: {mode_name}: speed_std and support_weight must be >= 0 (low <= high), got {mode}")
+                raise ConfigError(
+                    f"generator config: {mode_name}: speed_std and support_weight must be >= 0 (low <= high), got {mode}"
+                )
 
     def mode(self, aided: bool) -> ModeConfig:
         return self.aided if aided else self.unaided

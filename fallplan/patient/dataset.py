@@ -56,9 +56,8 @@ def pack(records: list[dict], place_names: list[str]) -> dict[str, np.ndarray]:
 
 def write_arrays(path: Path, arrays: dict[str, np.ndarray]) -> None:
     """Save arrays as an uncompressed npz, atomically."""
-    with atomic_path(path, suffix=".npz") as temporary:
-        with open(temporary, "wb") as handle:
-            np.savez(handle, **arrays)
+    with atomic_path(path, suffix=".npz") as temporary, open(temporary, "wb") as handle:
+        np.savez(handle, **arrays)
 
 
 def read_arrays(path: Path) -> dict[str, np.ndarray]:
@@ -112,7 +111,9 @@ class Dataset:
             },
         )
 
-    def select(self, split: str | None = None, aided: bool | None = None, goal: str | None = None, start: str | None = None) -> list[int]:
+    def select(
+        self, split: str | None = None, aided: bool | None = None, goal: str | None = None, start: str | None = None
+    ) -> list[int]:
         """Indices of the trajectories matching every given filter."""
         a = self.arrays
         keep = np.ones(len(self), dtype=bool)

@@ -39,10 +39,15 @@ def export_csv(dataset: Dataset, path: str | Path, fmt: str = "ethucy", split: s
                 frame += 1
             else:
                 meta = trajectory.metadata
-                prefix = f"{k},{meta['task']},{trajectory.start},{trajectory.goal},{int(trajectory.aided)},{meta['split']}"
-                handle.writelines(f"{prefix},{trajectory.t[i]:.3f},{trajectory.xy[i, 0]:.4f},{trajectory.xy[i, 1]:.4f},"
-                        f"{trajectory.heading[i]:.4f},{trajectory.speed[i]:.4f},{trajectory.turn_rate[i]:.4f},"
-                        f"{ACTIVITY_NAMES[int(trajectory.activity[i])]}\n" for i in range(len(trajectory)))
+                prefix = (
+                    f"{k},{meta['task']},{trajectory.start},{trajectory.goal},{int(trajectory.aided)},{meta['split']}"
+                )
+                handle.writelines(
+                    f"{prefix},{trajectory.t[i]:.3f},{trajectory.xy[i, 0]:.4f},{trajectory.xy[i, 1]:.4f},"
+                    f"{trajectory.heading[i]:.4f},{trajectory.speed[i]:.4f},{trajectory.turn_rate[i]:.4f},"
+                    f"{ACTIVITY_NAMES[int(trajectory.activity[i])]}\n"
+                    for i in range(len(trajectory))
+                )
             rows += len(trajectory)
     return rows
 

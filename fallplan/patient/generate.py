@@ -124,7 +124,9 @@ def run_chunk(room_text: str, room_source: str, config: dict, seed: int, tasks: 
 # -- the driver side ------------------------------------------------------------------------------
 
 
-def _run_description(room: Room, room_file: Path, pairs, per_pair, mode, seed, test_fraction, chunk_size, config) -> dict:
+def _run_description(
+    room: Room, room_file: Path, pairs, per_pair, mode, seed, test_fraction, chunk_size, config
+) -> dict:
     return {
         "room_file": str(room_file),
         "room_sha256": room.sha256,
@@ -223,7 +225,9 @@ def generate_dataset(
             k = next(queue, None)
             if k is not None:
                 tasks_of_chunk = [asdict(t) for t in chunks[k]]
-                in_flight[executor.submit(run_chunk, room_text, str(room_file), config.to_dict(), seed, tasks_of_chunk)] = k
+                in_flight[
+                    executor.submit(run_chunk, room_text, str(room_file), config.to_dict(), seed, tasks_of_chunk)
+                ] = k
 
         for _ in range(max_in_flight):
             submit_next()
@@ -239,7 +243,10 @@ def generate_dataset(
                 submit_next()
     bar.close()
     if any(not (chunk_dir / f"chunk_{k:05d}.npz").is_file() for k in range(len(chunks))):
-        return {"complete": False, "chunks_done": sum((chunk_dir / f"chunk_{k:05d}.npz").is_file() for k in range(len(chunks)))}
+        return {
+            "complete": False,
+            "chunks_done": sum((chunk_dir / f"chunk_{k:05d}.npz").is_file() for k in range(len(chunks))),
+        }
     return _merge(out, room, description, tasks, len(chunks))
 
 
@@ -268,7 +275,22 @@ def _concatenate(parts: list[dict]) -> dict:
         offsets.append(part["offsets"][1:] + shift)
         shift += int(part["offsets"][-1])
     merged = {"offsets": np.concatenate(offsets)}
-    for key in ("t", "x", "y", "heading", "speed", "turn_rate", "activity", "task", "start", "goal", "aided", "split", "max_speed", "support_weight"):
+    for key in (
+        "t",
+        "x",
+        "y",
+        "heading",
+        "speed",
+        "turn_rate",
+        "activity",
+        "task",
+        "start",
+        "goal",
+        "aided",
+        "split",
+        "max_speed",
+        "support_weight",
+    ):
         merged[key] = np.concatenate([part[key] for part in parts])
     return merged
 
@@ -309,7 +331,14 @@ def _manifest(room: Room, description: dict, tasks: list[Task], merged: dict, fa
             "test": int(np.sum(merged["split"] == TEST)),
         },
         "failures": [
-            {"task": t, "start": tasks[t].start, "goal": tasks[t].goal, "aided": tasks[t].aided, "sample": tasks[t].sample, "reason": failed[t]}
+            {
+                "task": t,
+                "start": tasks[t].start,
+                "goal": tasks[t].goal,
+                "aided": tasks[t].aided,
+                "sample": tasks[t].sample,
+                "reason": failed[t],
+            }
             for t in sorted(failed)
         ],
     }
@@ -322,4 +351,3 @@ def _distribution_version(name: str) -> str | None:
         return metadata.version(name)
     except metadata.PackageNotFoundError:
         return None
-

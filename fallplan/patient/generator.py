@@ -76,13 +76,18 @@ class PatientMotionGenerator:
             candidate = nominal + r * np.array([np.cos(angle), np.sin(angle)])
             if zone is not None and not polygons.contains(zone, candidate[None])[0]:
                 continue
-            if self.geometry.on_floor(candidate[None])[0] and self.geometry.min_signed_distance(candidate[None])[0] >= required:
+            if (
+                self.geometry.on_floor(candidate[None])[0]
+                and self.geometry.min_signed_distance(candidate[None])[0] >= required
+            ):
                 return candidate
         return nominal
 
     # -- the walking part ----------------------------------------------------------------------
 
-    def walk(self, start_xy, goal_xy, max_speed: float, support_weight: float, aided: bool, start_velocity=None) -> np.ndarray:
+    def walk(
+        self, start_xy, goal_xy, max_speed: float, support_weight: float, aided: bool, start_velocity=None
+    ) -> np.ndarray:
         """Solve for walking waypoints from ``start_xy`` to ``goal_xy``; trimmed after arrival.
 
         Raises
@@ -106,7 +111,9 @@ class PatientMotionGenerator:
         horizon = config.horizon or self._horizon_for(path_length(path), max_speed)
         arrival = max(2, horizon - 3)
         warm_start = resample_path(path, horizon + 1, path_length(path) / arrival)
-        problem = self._problem(start_xy, goal_xy, max_speed, support_weight, mode.clearance, horizon, warm_start, start_velocity)
+        problem = self._problem(
+            start_xy, goal_xy, max_speed, support_weight, mode.clearance, horizon, warm_start, start_velocity
+        )
         waypoints = self._solve_with_retries(problem, start_clearance, goal_clearance)
         arrived = np.linalg.norm(waypoints - goal_xy, axis=1) < 1e-4
         last_away = np.flatnonzero(~arrived).max()
@@ -124,9 +131,13 @@ class PatientMotionGenerator:
         except InfeasibleError:
             return self.warm_start_grid.shortest_path(start_xy, goal_xy)
 
-    def _problem(self, start_xy, goal_xy, max_speed, support_weight, clearance, horizon, warm_start, start_velocity) -> WalkProblem:
+    def _problem(
+        self, start_xy, goal_xy, max_speed, support_weight, clearance, horizon, warm_start, start_velocity
+    ) -> WalkProblem:
         config = self.config
-        near_path = self.geometry.signed_distances(warm_start)[0].min(axis=0) <= config.obstacle_margin + max_speed * config.dt
+        near_path = (
+            self.geometry.signed_distances(warm_start)[0].min(axis=0) <= config.obstacle_margin + max_speed * config.dt
+        )
         lower, upper = self.room.bounds
         return WalkProblem(
             start=start_xy,
@@ -187,14 +198,18 @@ class PatientMotionGenerator:
             )
         return max(horizon, 4)
 
-    def check_walk(self, waypoints: np.ndarray, problem: WalkProblem, start_clearance: float, goal_clearance: float) -> None:
+    def check_walk(
+        self, waypoints: np.ndarray, problem: WalkProblem, start_clearance: float, goal_clearance: float
+    ) -> None:
         """Dense post-check of limits and clearance; :class:`InfeasibleError` on any violation."""
         dt = problem.dt
         steps = np.diff(waypoints, axis=0)
         speed = np.linalg.norm(steps, axis=1) / dt
         if speed.max() > problem.max_speed * (1 + 1e-4) + 1e-6:
             raise InfeasibleError(f"post-check: speed {speed.max():.4f} m/s over the limit {problem.max_speed:.4f}")
-        velocity = np.vstack([np.zeros((1, 2)) if problem.start_velocity is None else problem.start_velocity[None], steps / dt])
+        velocity = np.vstack(
+            [np.zeros((1, 2)) if problem.start_velocity is None else problem.start_velocity[None], steps / dt]
+        )
         acceleration = np.linalg.norm(np.diff(velocity, axis=0), axis=1) / dt
         if acceleration.max() > problem.max_acceleration * (1 + 1e-4) + 1e-6:
             raise InfeasibleError(f"post-check: acceleration {acceleration.max():.4f} m/s^2 over the limit")
@@ -211,8 +226,14 @@ class PatientMotionGenerator:
         spacing = problem.max_speed * dt / problem.samples_per_segment
         slack = problem.end_relaxation_slope * spacing
         required, _ = required_clearance(
-            dense, problem.clearance, problem.start, problem.goal, start_clearance - slack, goal_clearance - slack,
-            problem.end_relaxation_slope, problem.end_free_radius,
+            dense,
+            problem.clearance,
+            problem.start,
+            problem.goal,
+            start_clearance - slack,
+            goal_clearance - slack,
+            problem.end_relaxation_slope,
+            problem.end_free_radius,
         )
         clearance = self._checker.min_distance(dense) if self._checker else self.geometry.min_signed_distance(dense)
         worst = int(np.argmin(clearance)) if clearance.min() <= 0 else int(np.argmin(clearance - required))

@@ -190,8 +190,14 @@ class _ClearanceConstraint:
         samples = self.samples(z)
         distance, gradient = self.obstacles.signed_distances(samples)
         relaxed, relaxed_gradient = required_clearance(
-            samples, p.clearance, p.start, p.goal, self.start_clearance, self.goal_clearance,
-            p.end_relaxation_slope, p.end_free_radius,
+            samples,
+            p.clearance,
+            p.start,
+            p.goal,
+            self.start_clearance,
+            self.goal_clearance,
+            p.end_relaxation_slope,
+            p.end_free_radius,
         )
         # Inflate for the sample spacing so that whole segments keep the (relaxed) clearance.
         half_spacing = 0.5 * p.max_speed * p.dt / p.samples_per_segment
@@ -229,7 +235,9 @@ def build_program(problem: WalkProblem, start_clearance: float, goal_clearance: 
     z = program.NewContinuousVariables(2 * n, "zeta")
     waypoint = [z[2 * t : 2 * t + 2] for t in range(n)]
 
-    program.AddQuadraticErrorCost(np.eye(2 * h), np.tile(problem.goal, h), z[2:]).evaluator().set_description("goal_distance")
+    program.AddQuadraticErrorCost(np.eye(2 * h), np.tile(problem.goal, h), z[2:]).evaluator().set_description(
+        "goal_distance"
+    )
     if problem.smoothness_weight > 0:
         second = np.zeros((2 * (n - 2), 2 * n))
         for t in range(n - 2):
@@ -242,7 +250,9 @@ def build_program(problem: WalkProblem, start_clearance: float, goal_clearance: 
 
     program.AddBoundingBoxConstraint(problem.start, problem.start, waypoint[0]).evaluator().set_description("start")
     for t in (h - 1, h):
-        program.AddBoundingBoxConstraint(problem.goal, problem.goal, waypoint[t]).evaluator().set_description(f"goal_hold[{t}]")
+        program.AddBoundingBoxConstraint(problem.goal, problem.goal, waypoint[t]).evaluator().set_description(
+            f"goal_hold[{t}]"
+        )
     lower = np.minimum(problem.room_lower, np.minimum(problem.start, problem.goal))
     upper = np.maximum(problem.room_upper, np.maximum(problem.start, problem.goal))
     program.AddBoundingBoxConstraint(np.tile(lower, n), np.tile(upper, n), z).evaluator().set_description("inside_room")
@@ -250,7 +260,9 @@ def build_program(problem: WalkProblem, start_clearance: float, goal_clearance: 
     difference = np.hstack([-np.eye(2), np.eye(2)])
     speed_rows = np.vstack([np.zeros((1, 4)), difference])
     for t in range(h):
-        constraint = program.AddLorentzConeConstraint(speed_rows, [problem.max_speed * dt, 0, 0], np.concatenate([waypoint[t], waypoint[t + 1]]))
+        constraint = program.AddLorentzConeConstraint(
+            speed_rows, [problem.max_speed * dt, 0, 0], np.concatenate([waypoint[t], waypoint[t + 1]])
+        )
         constraint.evaluator().set_description(f"speed[{t}]")
     accel_bound = problem.max_acceleration * dt**2
     initial_velocity = np.zeros(2) if problem.start_velocity is None else np.asarray(problem.start_velocity)

@@ -36,7 +36,9 @@ class CEMConfig:
 
     def __post_init__(self):
         if self.population < 2 or not 0 < self.elite_fraction <= 1 or self.max_iterations < 1 or self.restarts < 1:
-            raise ConfigError(f"CEM: population >= 2, 0 < elite_fraction <= 1, max_iterations >= 1, restarts >= 1; got {self}")
+            raise ConfigError(
+                f"CEM: population >= 2, 0 < elite_fraction <= 1, max_iterations >= 1, restarts >= 1; got {self}"
+            )
 
     @property
     def n_elite(self) -> int:
@@ -86,7 +88,9 @@ class CrossEntropyMethod:
             raise ConfigError(f"CEM: need lower < upper, got {self.lower.tolist()} and {self.upper.tolist()}")
         self.config = config
         self.initial_mean = 0.5 * (self.lower + self.upper) if initial_mean is None else np.asarray(initial_mean, float)
-        self.initial_cov = np.diag((0.5 * (self.upper - self.lower)) ** 2) if initial_cov is None else np.asarray(initial_cov, float)
+        self.initial_cov = (
+            np.diag((0.5 * (self.upper - self.lower)) ** 2) if initial_cov is None else np.asarray(initial_cov, float)
+        )
         self.floor = np.broadcast_to(np.asarray(config.covariance_floor, float), self.lower.shape) ** 2
 
     def _screen(self, objective, rng, n: int, hints):
@@ -114,7 +118,11 @@ class CrossEntropyMethod:
         """
         config = self.config
         rng = np.random.default_rng(seed)
-        hints = np.empty((0, len(self.lower))) if hints is None else np.clip(np.asarray(hints, float).reshape(-1, len(self.lower)), self.lower, self.upper)
+        hints = (
+            np.empty((0, len(self.lower)))
+            if hints is None
+            else np.clip(np.asarray(hints, float).reshape(-1, len(self.lower)), self.lower, self.upper)
+        )
         budget = config.max_evaluations or config.restarts * config.population * config.max_iterations
         if config.restarts == 1:
             starts, cov = [self.initial_mean], self.initial_cov
@@ -127,8 +135,17 @@ class CrossEntropyMethod:
         per_restart = (budget - best.evaluations) // len(starts)
         for restart, mean in enumerate(starts):
             first_population = config.first_population if config.restarts == 1 else None
-            result = self._run(objective, mean, cov.copy(), rng, per_restart, restart, best.history, first_population,
-                               hints if restart == 0 else hints[:0])
+            result = self._run(
+                objective,
+                mean,
+                cov.copy(),
+                rng,
+                per_restart,
+                restart,
+                best.history,
+                first_population,
+                hints if restart == 0 else hints[:0],
+            )
             best.evaluations += result.evaluations
             best.iterations += result.iterations
             if result.value < best.value:
@@ -152,12 +169,18 @@ class CrossEntropyMethod:
             finite = np.isfinite(values)
             if finite.sum() < 2:
                 continue  # nothing feasible yet: draw again from the same Gaussian
-            order = np.argsort(np.where(finite, values, np.inf), kind="stable")[: min(config.n_elite, int(finite.sum()))]
+            order = np.argsort(np.where(finite, values, np.inf), kind="stable")[
+                : min(config.n_elite, int(finite.sum()))
+            ]
             elites = samples[order]
             if values[order[0]] < best_value:
                 best_x, best_value = samples[order[0]].copy(), float(values[order[0]])
             new_mean = elites.mean(axis=0)
-            new_cov = np.cov(elites, rowvar=False).reshape(len(mean), len(mean)) + np.diag(self.floor) + 1e-12 * np.eye(len(mean))
+            new_cov = (
+                np.cov(elites, rowvar=False).reshape(len(mean), len(mean))
+                + np.diag(self.floor)
+                + 1e-12 * np.eye(len(mean))
+            )
             kl = gaussian_kl(mean, cov, new_mean, new_cov)
             history.append((restart, iteration, best_value, kl))
             mean, cov = new_mean, new_cov

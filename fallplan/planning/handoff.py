@@ -17,8 +17,15 @@ from fallplan.prediction.field import CachedField
 from fallplan.prediction.sampler import Prediction, step_kinematics
 
 
-def handoff_scores(prediction: Prediction, fall_model: FallRiskModel, aided_field: CachedField, goal_positions: dict,
-                   dt: float, seed=None, goal_radius: float = 0.2) -> HandoffScores:
+def handoff_scores(
+    prediction: Prediction,
+    fall_model: FallRiskModel,
+    aided_field: CachedField,
+    goal_positions: dict,
+    dt: float,
+    seed=None,
+    goal_radius: float = 0.2,
+) -> HandoffScores:
     """Unaided scores (S, H+1) of the prediction and aided scores (S, H+1, H+1) of every hand-off."""
     S, H1 = prediction.positions.shape[:2]
     goal_names = [prediction.goals[g] for g in prediction.goal_index]
@@ -26,7 +33,9 @@ def handoff_scores(prediction: Prediction, fall_model: FallRiskModel, aided_fiel
     if missing:
         raise ConfigError(f"hand-off: the aided motion model has no goals {missing}")
     unaided = fall_model.score_points(
-        prediction.positions.reshape(-1, 2), aided=False, activity=prediction.activities.ravel(),
+        prediction.positions.reshape(-1, 2),
+        aided=False,
+        activity=prediction.activities.ravel(),
         turn_rate=prediction.turn_rates.ravel(),
     ).reshape(S, H1)
 
@@ -54,7 +63,9 @@ def handoff_scores(prediction: Prediction, fall_model: FallRiskModel, aided_fiel
     continuation = continuation.reshape(S, H1, H1)
     index_i, index_j = np.nonzero(valid)
     aided[:, index_i, index_j] = continuation[:, index_i, relative[index_i, index_j]]
-    scores = HandoffScores(prediction.positions, prediction.times, prediction.weights, unaided, aided, prediction.goal_index)
+    scores = HandoffScores(
+        prediction.positions, prediction.times, prediction.weights, unaided, aided, prediction.goal_index
+    )
     scores.ranks, scores.prefix_sums, scores.flat_positions  # noqa: B018 - what every candidate's evaluation reuses, computed once here
     return scores
 
@@ -62,5 +73,6 @@ def handoff_scores(prediction: Prediction, fall_model: FallRiskModel, aided_fiel
 def _scores_along(positions: np.ndarray, standing: np.ndarray, fall_model: FallRiskModel, dt: float) -> np.ndarray:
     _, _, turn_rate = step_kinematics(positions, dt, heading=None)
     activity = np.where(standing, STANDING, WALKING)
-    return fall_model.score_points(positions.reshape(-1, 2), aided=True, activity=activity.ravel(),
-                                   turn_rate=turn_rate.ravel()).reshape(positions.shape[:2])
+    return fall_model.score_points(
+        positions.reshape(-1, 2), aided=True, activity=activity.ravel(), turn_rate=turn_rate.ravel()
+    ).reshape(positions.shape[:2])

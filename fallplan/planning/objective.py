@@ -52,7 +52,11 @@ class HandoffScores:
             raise ConfigError("objective: sample weights must be finite, >= 0 and not all zero")
         if self.goal_index is not None and np.shape(self.goal_index) != (S,):
             raise ConfigError("objective: goal_index must have one entry per sample")
-        if not (np.all(np.isfinite(self.unaided)) and np.all(np.isfinite(self.aided)) and np.all(np.isfinite(self.positions))):
+        if not (
+            np.all(np.isfinite(self.unaided))
+            and np.all(np.isfinite(self.aided))
+            and np.all(np.isfinite(self.positions))
+        ):
             raise ConfigError("objective: the prediction's scores and positions must be finite")
 
     @cached_property
@@ -139,7 +143,9 @@ def handoff_steps(scores: HandoffScores, candidates: np.ndarray, reach_m: float)
     return np.where(np.take_along_axis(possible, first[..., None], 2)[..., 0], first, H1)
 
 
-def evaluate_candidates(scores: HandoffScores, candidates, config: ObjectiveConfig, feasible=None, robot_cost=None) -> np.ndarray:
+def evaluate_candidates(
+    scores: HandoffScores, candidates, config: ObjectiveConfig, feasible=None, robot_cost=None
+) -> np.ndarray:
     """J for each candidate (x, y, t) (N, 3); +inf for early or infeasible ones (not evaluated).
 
     Parameters

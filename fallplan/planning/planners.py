@@ -94,7 +94,9 @@ class CEMPlanner:
         result = search.minimize(cost, seed=seed, hints=_path_points(scores, t_low))
         if not np.isfinite(result.value):
             return None  # the robot can reach no useful point in time
-        return Intervention(*map(float, result.x), float(result.value), no_intervention_cost(scores, self.objective), cost.evaluations)
+        return Intervention(
+            *map(float, result.x), float(result.value), no_intervention_cost(scores, self.objective), cost.evaluations
+        )
 
 
 def _path_points(scores: HandoffScores, min_time: float):
@@ -133,15 +135,23 @@ class DeterministicPlanner:
         goals = np.unique(goal_index)
         totals = [scores.weights[goal_index == g].sum() for g in goals]
         likely = goal_index == goals[int(np.argmax(totals))]
-        certain = HandoffScores(scores.positions[likely], scores.times, scores.weights[likely] / scores.weights[likely].sum(),
-                                scores.unaided[likely], scores.aided[likely], goal_index[likely])
+        certain = HandoffScores(
+            scores.positions[likely],
+            scores.times,
+            scores.weights[likely] / scores.weights[likely].sum(),
+            scores.unaided[likely],
+            scores.aided[likely],
+            goal_index[likely],
+        )
         weights = certain.weights[:, None, None]
         mean_path = np.sum(weights * certain.positions, axis=0)
         steps = np.flatnonzero(scores.times >= self.objective.min_time_s)
         # Each path point and a ring around it inside the patient's reach: the robot may not fit
         # exactly on the path, but the walker only has to be within reach of it.
         angles = np.linspace(0, 2 * np.pi, 8, endpoint=False)
-        offsets = np.vstack([[0.0, 0.0], 0.5 * self.objective.reach_m * np.column_stack([np.cos(angles), np.sin(angles)])])
+        offsets = np.vstack(
+            [[0.0, 0.0], 0.5 * self.objective.reach_m * np.column_stack([np.cos(angles), np.sin(angles)])]
+        )
         points = (mean_path[steps][:, None, :] + offsets[None]).reshape(-1, 2)
         candidates = np.column_stack([points, np.repeat(scores.times[steps], len(offsets))])
         cost = _CandidateCost(certain, reach, geometry, self.objective)
@@ -149,7 +159,12 @@ class DeterministicPlanner:
         if not np.any(np.isfinite(values)):
             return None
         best = int(np.argmin(values))
-        return Intervention(*map(float, candidates[best]), float(values[best]), no_intervention_cost(certain, self.objective), cost.evaluations)
+        return Intervention(
+            *map(float, candidates[best]),
+            float(values[best]),
+            no_intervention_cost(certain, self.objective),
+            cost.evaluations,
+        )
 
 
 #: The planners by method name, as experiments and the CLI name them.

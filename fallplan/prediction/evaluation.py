@@ -18,8 +18,20 @@ from fallplan.prediction.intent import IntentEstimator
 from fallplan.prediction.sampler import TrajectorySampler
 
 FRACTIONS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
-COLUMNS = ("fraction", "trajectories", "intent_top1", "intent_top1_cv", "ade_mean", "fde_mean", "ade_best_of_k",
-           "fde_best_of_k", "ade_cv", "fde_cv", "nll_next_step", "nll_next_step_cv")
+COLUMNS = (
+    "fraction",
+    "trajectories",
+    "intent_top1",
+    "intent_top1_cv",
+    "ade_mean",
+    "fde_mean",
+    "ade_best_of_k",
+    "fde_best_of_k",
+    "ade_cv",
+    "fde_cv",
+    "nll_next_step",
+    "nll_next_step_cv",
+)
 
 
 def constant_velocity_noise(trajectories) -> float:
@@ -48,9 +60,19 @@ def _mean_rollout(field: CachedField, goal_index: int, start, steps: int, goal_x
     return np.array(path[1:])
 
 
-def evaluate(field: CachedField, trajectories, goal_sets: dict, goal_positions: dict, cv_variance: float,
-             horizon: int = 20, samples_per_goal: int = 20, forgetting: float = 0.1, obs_cov: float = 0.01,
-             goal_radius: float = 0.2, seed: int = 0) -> list[dict]:
+def evaluate(
+    field: CachedField,
+    trajectories,
+    goal_sets: dict,
+    goal_positions: dict,
+    cv_variance: float,
+    horizon: int = 20,
+    samples_per_goal: int = 20,
+    forgetting: float = 0.1,
+    obs_cov: float = 0.01,
+    goal_radius: float = 0.2,
+    seed: int = 0,
+) -> list[dict]:
     """One row per observed fraction (see ``COLUMNS``), averaged over the trajectories."""
     sampler = TrajectorySampler(field, goal_positions, samples_per_goal, horizon, goal_radius=goal_radius)
     rng = np.random.default_rng(seed)
@@ -68,8 +90,20 @@ def evaluate(field: CachedField, trajectories, goal_sets: dict, goal_positions: 
                 estimator.update_from_field(field, walk[observed_until], walk[observed_until + 1])
                 observed_until += 1
             per_fraction[fraction].append(
-                _score_one(field, sampler, estimator, walk, n_obs, trajectory.goal, goal_positions, cv_variance,
-                           horizon, obs_cov, goal_radius, rng)
+                _score_one(
+                    field,
+                    sampler,
+                    estimator,
+                    walk,
+                    n_obs,
+                    trajectory.goal,
+                    goal_positions,
+                    cv_variance,
+                    horizon,
+                    obs_cov,
+                    goal_radius,
+                    rng,
+                )
             )
     rows = []
     for fraction in FRACTIONS:
@@ -81,21 +115,28 @@ def evaluate(field: CachedField, trajectories, goal_sets: dict, goal_positions: 
     return rows
 
 
-def _score_one(field, sampler, estimator, walk, n_obs, true_goal, goal_positions, cv_variance, horizon, obs_cov, goal_radius, rng):
+def _score_one(
+    field, sampler, estimator, walk, n_obs, true_goal, goal_positions, cv_variance, horizon, obs_cov, goal_radius, rng
+):
     probabilities = estimator.as_dict()
     current, previous = walk[n_obs], walk[n_obs - 1]
     velocity_step = current - previous
     goals = estimator.goals
     best_goal = goals[int(np.argmax(estimator.probabilities))]
     directions = {g: goal_positions[g] - current for g in goals}
-    cosine = {g: np.dot(d, velocity_step) / (np.linalg.norm(d) * np.linalg.norm(velocity_step) + 1e-12) for g, d in directions.items()}
+    cosine = {
+        g: np.dot(d, velocity_step) / (np.linalg.norm(d) * np.linalg.norm(velocity_step) + 1e-12)
+        for g, d in directions.items()
+    }
     cv_goal = max(cosine, key=cosine.get)
 
     future = walk[n_obs + 1 : n_obs + 1 + horizon]
     if len(future) == 0:
         future = walk[-1:]
     steps = len(future)
-    mean_path = _mean_rollout(field, field.goals.index(best_goal), current, steps, goal_positions[best_goal], goal_radius)
+    mean_path = _mean_rollout(
+        field, field.goals.index(best_goal), current, steps, goal_positions[best_goal], goal_radius
+    )
     prediction = sampler.sample(current, probabilities, seed=rng)
     samples = prediction.positions[:, 1 : steps + 1]
     sample_errors = np.linalg.norm(samples - future[None], axis=2)

@@ -40,12 +40,20 @@ class CachedField:
         i0 = np.floor(u).astype(int)
         f = u - i0
         i, j = i0[:, 0], i0[:, 1]
-        w = [((1 - f[:, 0]) * (1 - f[:, 1]))[:, None], (f[:, 0] * (1 - f[:, 1]))[:, None],
-             ((1 - f[:, 0]) * f[:, 1])[:, None], (f[:, 0] * f[:, 1])[:, None]]
+        w = [
+            ((1 - f[:, 0]) * (1 - f[:, 1]))[:, None],
+            (f[:, 0] * (1 - f[:, 1]))[:, None],
+            ((1 - f[:, 0]) * f[:, 1])[:, None],
+            (f[:, 0] * f[:, 1])[:, None],
+        ]
 
         def interpolate(table):
-            return (w[0] * table[goal_index, i, j] + w[1] * table[goal_index, i + 1, j]
-                    + w[2] * table[goal_index, i, j + 1] + w[3] * table[goal_index, i + 1, j + 1])
+            return (
+                w[0] * table[goal_index, i, j]
+                + w[1] * table[goal_index, i + 1, j]
+                + w[2] * table[goal_index, i, j + 1]
+                + w[3] * table[goal_index, i + 1, j + 1]
+            )
 
         return interpolate(self.mean), interpolate(self.variance)
 
@@ -63,4 +71,6 @@ class CachedField:
             rows = goal_index == g
             step_mean, step_std = model.predict_step(goal, points[rows])
             exact_mean[rows], exact_variance[rows] = step_mean, step_std**2
-        return float(np.mean(np.abs(mean - exact_mean))), float(np.mean(np.abs(variance - exact_variance) / exact_variance))
+        return float(np.mean(np.abs(mean - exact_mean))), float(
+            np.mean(np.abs(variance - exact_variance) / exact_variance)
+        )

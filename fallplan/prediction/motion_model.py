@@ -81,9 +81,14 @@ class MotionModel:
             self.mean_step_[goal] = float(np.mean(np.linalg.norm(Y, axis=1)))
             residual = Y - self._prior(goal, X)
             self.gps_[goal] = tuple(
-                ExactGP(lengthscale=[0.5, 0.5], signal_variance=max(np.var(residual[:, k]), 1e-4), noise_variance=1e-3,
-                        n_restarts=self.n_restarts, seed=int(rng.integers(2**31)),
-                        lengthscale_bounds=LENGTHSCALE_BOUNDS_M).fit(X, residual[:, k])
+                ExactGP(
+                    lengthscale=[0.5, 0.5],
+                    signal_variance=max(np.var(residual[:, k]), 1e-4),
+                    noise_variance=1e-3,
+                    n_restarts=self.n_restarts,
+                    seed=int(rng.integers(2**31)),
+                    lengthscale_bounds=LENGTHSCALE_BOUNDS_M,
+                ).fit(X, residual[:, k])
                 for k in range(2)
             )
         return self
@@ -132,9 +137,8 @@ class MotionModel:
             "seed": self.seed,
             **(extra or {}),
         }
-        with atomic_path(directory / f"{name}.npz") as temporary:
-            with open(temporary, "wb") as handle:
-                np.savez(handle, **arrays)
+        with atomic_path(directory / f"{name}.npz") as temporary, open(temporary, "wb") as handle:
+            np.savez(handle, **arrays)
         with atomic_path(directory / f"{name}.yaml") as temporary:
             temporary.write_text(yaml.safe_dump(json.loads(json.dumps(description)), sort_keys=False))
 
@@ -146,7 +150,9 @@ class MotionModel:
             data = np.load(directory / f"{name}.npz", allow_pickle=False)
         except (OSError, yaml.YAMLError, ValueError) as error:
             raise FallplanError(f"{directory}: cannot read motion model {name!r} ({error})") from None
-        model = MotionModel(description["max_points"], description["prior_mean"], description["n_restarts"], description["seed"])
+        model = MotionModel(
+            description["max_points"], description["prior_mean"], description["n_restarts"], description["seed"]
+        )
         model.goals_ = list(description["goals"])
         model.goal_xy_ = {g: np.array(v) for g, v in description["goal_xy"].items()}
         model.mean_step_ = {g: float(v) for g, v in description["mean_step"].items()}

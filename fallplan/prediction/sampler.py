@@ -52,8 +52,15 @@ class TrajectorySampler:
     goal_radius : float (m, default 0.2)
     """
 
-    def __init__(self, field: CachedField, goal_positions: dict, samples_per_goal: int = 20, horizon: int = 20,
-                 dt: float = 0.5, goal_radius: float = 0.2):
+    def __init__(
+        self,
+        field: CachedField,
+        goal_positions: dict,
+        samples_per_goal: int = 20,
+        horizon: int = 20,
+        dt: float = 0.5,
+        goal_radius: float = 0.2,
+    ):
         if samples_per_goal < 1 or horizon < 1 or not dt > 0 or not goal_radius > 0:
             raise ConfigError("sampler: samples_per_goal and horizon must be >= 1, dt and goal_radius > 0")
         self.field = field
@@ -92,12 +99,23 @@ class TrajectorySampler:
             step = mean + np.sqrt(variance) * noise[h]
             step[arrived[:, h]] = 0.0
             positions[:, h + 1] = positions[:, h] + step
-            arrived[:, h + 1] = arrived[:, h] | (np.linalg.norm(positions[:, h + 1] - target, axis=1) < self.goal_radius)
+            arrived[:, h + 1] = arrived[:, h] | (
+                np.linalg.norm(positions[:, h + 1] - target, axis=1) < self.goal_radius
+            )
         headings, speeds, turn_rates = step_kinematics(positions, self.dt, heading)
         activities = np.where(arrived, STANDING, WALKING).astype(np.int8)
         goal_names = tuple(self.field.goals)
-        return Prediction(positions, t0 + self.dt * np.arange(H + 1), weights, goal_of_sample, goal_names,
-                          headings, speeds, turn_rates, activities)
+        return Prediction(
+            positions,
+            t0 + self.dt * np.arange(H + 1),
+            weights,
+            goal_of_sample,
+            goal_names,
+            headings,
+            speeds,
+            turn_rates,
+            activities,
+        )
 
 
 def step_kinematics(positions: np.ndarray, dt: float, heading: float | None):

@@ -16,8 +16,14 @@ from fallplan.patient.dataset import Dataset
 from fallplan.prediction.motion_model import MotionModel
 
 
-def train_models(dataset: Dataset, goal_positions: dict, out: str | Path, max_points: int = 600,
-                 prior_mean: str = "zero", seed: int = 0) -> dict:
+def train_models(
+    dataset: Dataset,
+    goal_positions: dict,
+    out: str | Path,
+    max_points: int = 600,
+    prior_mean: str = "zero",
+    seed: int = 0,
+) -> dict:
     """Fit and save one MotionModel per mode present in the dataset's training split."""
     out = Path(out)
     trained = {}

@@ -75,8 +75,17 @@ class RobotMotionConfig:
     major_iterations: int = 100
 
     def __post_init__(self):
-        positive = ("max_speed", "max_acceleration", "max_yaw_rate", "clearance", "knot_spacing", "target_tolerance",
-                    "facing_tolerance", "trust_radius", "trust_angle")
+        positive = (
+            "max_speed",
+            "max_acceleration",
+            "max_yaw_rate",
+            "clearance",
+            "knot_spacing",
+            "target_tolerance",
+            "facing_tolerance",
+            "trust_radius",
+            "trust_angle",
+        )
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ConfigError(f"robot motion: {name} must be > 0, got {getattr(self, name)!r}")
@@ -150,7 +159,9 @@ class RobotMotionPlanner:
         self.walker_frame = plant.GetBodyByName("walker", self.scene.walker).body_frame()
         self.walker_offset = self._walker_offset()
         if abs(self.walker_offset - WALKER_OFFSET_M) > 1e-9:
-            raise ConfigError(f"robot motion: the models put the walker {self.walker_offset} m ahead, the reach field {WALKER_OFFSET_M} m")
+            raise ConfigError(
+                f"robot motion: the models put the walker {self.walker_offset} m ahead, the reach field {WALKER_OFFSET_M} m"
+            )
 
     def _walker_offset(self) -> float:
         q = np.zeros(self.nq)
@@ -160,11 +171,23 @@ class RobotMotionPlanner:
 
     def base_pose_for(self, walker_xy, heading: float) -> np.ndarray:
         """The base pose that puts the walker at ``walker_xy`` with the robot facing ``heading``."""
-        return np.array([walker_xy[0] - self.walker_offset * np.cos(heading),
-                         walker_xy[1] - self.walker_offset * np.sin(heading), heading])
+        return np.array(
+            [
+                walker_xy[0] - self.walker_offset * np.cos(heading),
+                walker_xy[1] - self.walker_offset * np.sin(heading),
+                heading,
+            ]
+        )
 
-    def plan(self, start_pose, target_xy, deadline_s: float, facing_xy=None, start_velocity=(0.0, 0.0),
-             reach: RobotReach | None = None) -> RobotPlan:
+    def plan(
+        self,
+        start_pose,
+        target_xy,
+        deadline_s: float,
+        facing_xy=None,
+        start_velocity=(0.0, 0.0),
+        reach: RobotReach | None = None,
+    ) -> RobotPlan:
         """Plan the motion from ``start_pose`` (x, y, theta) that puts the walker at ``target_xy`` by ``deadline_s``.
 
         Parameters
@@ -187,7 +210,9 @@ class RobotMotionPlanner:
         try:
             lattice = reach.path_to(target_xy, heading=facing)
         except ConfigError as error:
-            raise InfeasibleError(f"robot motion: {error}", status="unreachable", infeasible_constraints=["walker_at_target"]) from None
+            raise InfeasibleError(
+                f"robot motion: {error}", status="unreachable", infeasible_constraints=["walker_at_target"]
+            ) from None
         lattice[-1] = self.base_pose_for(target_xy, lattice[-1, 2])
         length = _equivalent_length(lattice)
         knots = int(np.clip(np.ceil(length / cfg.knot_spacing), cfg.min_knots, cfg.max_knots))
@@ -202,17 +227,22 @@ class RobotMotionPlanner:
         for duration in durations:
             try:
                 guess = self._initial_guess(lattice, knots + 1, duration)
-                plan = self._plan_with_duration(start_pose, target_xy, duration, knots, guess, final_heading,
-                                                start_velocity, start_clearance)
+                plan = self._plan_with_duration(
+                    start_pose, target_xy, duration, knots, guess, final_heading, start_velocity, start_clearance
+                )
             except InfeasibleError as failure:
                 error = failure
                 continue
             return replace(plan, solve_time=time.perf_counter() - started)
         raise error
 
-    def _plan_with_duration(self, start_pose, target_xy, duration, knots, guess, final_heading, start_velocity, start_clearance):
+    def _plan_with_duration(
+        self, start_pose, target_xy, duration, knots, guess, final_heading, start_velocity, start_clearance
+    ):
         for _refinement in range(3):
-            program, q, middle = self._program(start_pose, target_xy, duration, knots, final_heading, start_velocity, start_clearance)
+            program, q, middle = self._program(
+                start_pose, target_xy, duration, knots, final_heading, start_velocity, start_clearance
+            )
             self._add_trust_region(program, q, guess)
             program.SetInitialGuess(q, guess)
             program.SetInitialGuess(middle, 0.5 * (guess[:-1] + guess[1:]))
@@ -222,15 +252,16 @@ class RobotMotionPlanner:
             solution = result.GetSolution(q)
             if self._touching_segment(solution) is None:
                 base = solution[:, self.base_index]
-                return RobotPlan(np.linspace(0.0, duration, knots + 1), base,
-                                 walker_position(base), 0.0)
+                return RobotPlan(np.linspace(0.0, duration, knots + 1), base, walker_position(base), 0.0)
             # Knots clear the room but the motion between two of them does not: halve the spacing.
             guess = np.empty((2 * knots + 1, self.nq))
             guess[0::2], guess[1::2] = solution, 0.5 * (solution[:-1] + solution[1:])
             knots *= 2
         raise InfeasibleError(
             f"robot motion to {np.round(target_xy, 3).tolist()} in {duration:.2f} s: the motion between knots "
-            "touches the room even at a finer spacing", solver="snopt", status="dense_check",
+            "touches the room even at a finer spacing",
+            solver="snopt",
+            status="dense_check",
             infeasible_constraints=["clearance_between_knots"],
         )
 
@@ -240,13 +271,16 @@ class RobotMotionPlanner:
         radius = np.array([cfg.trust_radius, cfg.trust_radius, cfg.trust_angle])
         for k in range(1, len(guess)):
             center = guess[k, self.base_index]
-            program.AddBoundingBoxConstraint(center - radius, center + radius, q[k, self.base_index]).evaluator().set_description(
-                f"near_warm_start[{k}]")
+            program.AddBoundingBoxConstraint(
+                center - radius, center + radius, q[k, self.base_index]
+            ).evaluator().set_description(f"near_warm_start[{k}]")
 
     @staticmethod
     def _feasible_iterate(program, result) -> bool:
         """SNOPT stopped at its iteration limit on a point that satisfies every constraint: a usable, if not optimal, plan."""
-        return result.get_solution_result().name == "kIterationLimit" and not result.GetInfeasibleConstraintNames(program, tol=1e-6)
+        return result.get_solution_result().name == "kIterationLimit" and not result.GetInfeasibleConstraintNames(
+            program, tol=1e-6
+        )
 
     def _failure(self, program, result, target_xy, deadline_s) -> InfeasibleError:
         names = sorted(set(result.GetInfeasibleConstraintNames(program, tol=1e-4)))
@@ -254,7 +288,9 @@ class RobotMotionPlanner:
         return InfeasibleError(
             f"robot motion to {np.round(target_xy, 3).tolist()} by {deadline_s:.2f} s: snopt failed ({status}); "
             f"infeasible constraints: {', '.join(names[:8]) or 'none reported'}",
-            solver="snopt", status=status, infeasible_constraints=names,
+            solver="snopt",
+            status=status,
+            infeasible_constraints=names,
         )
 
     def _check_inputs(self, start_pose, target_xy, deadline_s, facing_xy, start_velocity):
@@ -273,7 +309,9 @@ class RobotMotionPlanner:
         if not self.geometry.in_free_space(target_xy[None], 0.0)[0]:
             raise InfeasibleError(f"robot motion: target {target_xy.tolist()} is inside furniture or off the floor")
         if self.min_distance(start_pose) < 0:
-            raise InfeasibleError(f"robot motion: the robot's start {start_pose.tolist()} is in collision with the room")
+            raise InfeasibleError(
+                f"robot motion: the robot's start {start_pose.tolist()} is in collision with the room"
+            )
         return start_pose, target_xy
 
     def _program(self, start_pose, target_xy, duration, knots, facing, start_velocity, start_clearance):
@@ -293,52 +331,76 @@ class RobotMotionPlanner:
         q_start[self.base_index] = start_pose
         program.AddBoundingBoxConstraint(q_start, q_start, q[0]).evaluator().set_description("start")
         arm = np.setdiff1d(np.arange(self.nq), self.base_index)
-        program.AddBoundingBoxConstraint(np.zeros((n - 1) * arm.size), np.zeros((n - 1) * arm.size),
-                                         q[1:, arm].ravel()).evaluator().set_description("arm_holds_walker")
+        program.AddBoundingBoxConstraint(
+            np.zeros((n - 1) * arm.size), np.zeros((n - 1) * arm.size), q[1:, arm].ravel()
+        ).evaluator().set_description("arm_holds_walker")
         tolerance = np.array([cfg.target_tolerance, cfg.target_tolerance, 1.0])
         target = np.array([target_xy[0], target_xy[1], 0.0])
-        at_target = PositionConstraint(plant, plant.world_frame(), target - tolerance, target + tolerance,
-                                       self.walker_frame, np.zeros(3), self.plant_context)
+        at_target = PositionConstraint(
+            plant,
+            plant.world_frame(),
+            target - tolerance,
+            target + tolerance,
+            self.walker_frame,
+            np.zeros(3),
+            self.plant_context,
+        )
         program.AddConstraint(at_target, q[-1]).evaluator().set_description("walker_at_target")
         if facing is not None:
-            program.AddBoundingBoxConstraint(facing - cfg.facing_tolerance, facing + cfg.facing_tolerance,
-                                             thetas[-1]).evaluator().set_description("facing_patient")
+            program.AddBoundingBoxConstraint(
+                facing - cfg.facing_tolerance, facing + cfg.facing_tolerance, thetas[-1]
+            ).evaluator().set_description("facing_patient")
 
         # Yaw rate: |dtheta| <= turn_k <= omega h.
         program.AddBoundingBoxConstraint(0.0, cfg.max_yaw_rate * h, turn).evaluator().set_description("yaw_rate")
         for sign in (1.0, -1.0):
-            program.AddLinearConstraint(np.hstack([np.eye(n - 1), -sign * difference]), np.zeros(n - 1),
-                                        np.full(n - 1, np.inf), np.concatenate([turn, thetas])).evaluator().set_description("turn")
+            program.AddLinearConstraint(
+                np.hstack([np.eye(n - 1), -sign * difference]),
+                np.zeros(n - 1),
+                np.full(n - 1, np.inf),
+                np.concatenate([turn, thetas]),
+            ).evaluator().set_description("turn")
         # Walker speed: ||dp|| + d |dtheta| <= v h (the walker moves with the base and swings with its turn).
         for k in range(n - 1):
             rows = np.array([[0, 0, 0, 0, -self.walker_offset], [-1, 1, 0, 0, 0], [0, 0, -1, 1, 0]], dtype=float)
-            program.AddLorentzConeConstraint(rows, [cfg.max_speed * h, 0, 0], [xs[k], xs[k + 1], ys[k], ys[k + 1], turn[k]]
-                                             ).evaluator().set_description(f"walker_speed[{k}]")
+            program.AddLorentzConeConstraint(
+                rows, [cfg.max_speed * h, 0, 0], [xs[k], xs[k + 1], ys[k], ys[k + 1], turn[k]]
+            ).evaluator().set_description(f"walker_speed[{k}]")
         # Acceleration of the base's translation, from the current velocity, to rest at the end.
         bound = cfg.max_acceleration * h * h
         v0 = np.asarray(start_velocity, dtype=float) * h
         first = np.array([[0, 0, 0, 0], [-1, 1, 0, 0], [0, 0, -1, 1]], dtype=float)
-        program.AddLorentzConeConstraint(first, [bound, -v0[0], -v0[1]], [xs[0], xs[1], ys[0], ys[1]]
-                                         ).evaluator().set_description("acceleration[0]")
-        program.AddLorentzConeConstraint(first, [bound, 0, 0], [xs[-2], xs[-1], ys[-2], ys[-1]]
-                                         ).evaluator().set_description(f"acceleration[{n - 1}]")
+        program.AddLorentzConeConstraint(
+            first, [bound, -v0[0], -v0[1]], [xs[0], xs[1], ys[0], ys[1]]
+        ).evaluator().set_description("acceleration[0]")
+        program.AddLorentzConeConstraint(
+            first, [bound, 0, 0], [xs[-2], xs[-1], ys[-2], ys[-1]]
+        ).evaluator().set_description(f"acceleration[{n - 1}]")
         second = np.array([[0, 0, 0, 0, 0, 0], [1, -2, 1, 0, 0, 0], [0, 0, 0, 1, -2, 1]], dtype=float)
         for k in range(1, n - 1):
-            program.AddLorentzConeConstraint(second, [bound, 0, 0], [xs[k - 1], xs[k], xs[k + 1], ys[k - 1], ys[k], ys[k + 1]]
-                                             ).evaluator().set_description(f"acceleration[{k}]")
+            program.AddLorentzConeConstraint(
+                second, [bound, 0, 0], [xs[k - 1], xs[k], xs[k + 1], ys[k - 1], ys[k], ys[k + 1]]
+            ).evaluator().set_description(f"acceleration[{k}]")
 
         # A robot that starts closer to the room than the bound may keep that distance for the first knot.
-        near_start = MinimumDistanceLowerBoundConstraint(plant, min(cfg.clearance, 0.5 * start_clearance), self.plant_context, None, 0.05)
+        near_start = MinimumDistanceLowerBoundConstraint(
+            plant, min(cfg.clearance, 0.5 * start_clearance), self.plant_context, None, 0.05
+        )
         clearance = MinimumDistanceLowerBoundConstraint(plant, cfg.clearance, self.plant_context, None, 0.05)
         for k in range(1, n):
-            program.AddConstraint(near_start if k == 1 else clearance, q[k]).evaluator().set_description(f"clearance[{k}]")
+            program.AddConstraint(near_start if k == 1 else clearance, q[k]).evaluator().set_description(
+                f"clearance[{k}]"
+            )
         # Segment midpoints too: knots at the bound on either side of a corner would cut it.
         middle = program.NewContinuousVariables((n - 1) * self.nq, "q_mid").reshape(n - 1, self.nq)
         halves = np.hstack([np.eye(self.nq), -0.5 * np.eye(self.nq), -0.5 * np.eye(self.nq)])
         for k in range(n - 1):
-            program.AddLinearEqualityConstraint(halves, np.zeros(self.nq), np.concatenate([middle[k], q[k], q[k + 1]])
-                                                ).evaluator().set_description(f"midpoint[{k}]")
-            program.AddConstraint(near_start if k == 0 else clearance, middle[k]).evaluator().set_description(f"clearance_mid[{k}]")
+            program.AddLinearEqualityConstraint(
+                halves, np.zeros(self.nq), np.concatenate([middle[k], q[k], q[k + 1]])
+            ).evaluator().set_description(f"midpoint[{k}]")
+            program.AddConstraint(near_start if k == 0 else clearance, middle[k]).evaluator().set_description(
+                f"clearance_mid[{k}]"
+            )
         return program, q, middle
 
     def _initial_guess(self, lattice: np.ndarray, n: int, duration: float) -> np.ndarray:
@@ -407,9 +469,15 @@ def _trapezoid_fraction(tau: np.ndarray, duration: float, length: float, acceler
     discriminant = (acceleration * duration) ** 2 - 4 * acceleration * length
     peak = 0.5 * (acceleration * duration - np.sqrt(max(discriminant, 0.0)))
     ramp = peak / acceleration
-    s = np.where(t < ramp, 0.5 * acceleration * t**2,
-                 np.where(t > duration - ramp, length - 0.5 * acceleration * (duration - t) ** 2,
-                          0.5 * acceleration * ramp**2 + peak * (t - ramp)))
+    s = np.where(
+        t < ramp,
+        0.5 * acceleration * t**2,
+        np.where(
+            t > duration - ramp,
+            length - 0.5 * acceleration * (duration - t) ** 2,
+            0.5 * acceleration * ramp**2 + peak * (t - ramp),
+        ),
+    )
     return np.clip(s / s.max() if discriminant < 0 else s / length, 0.0, 1.0)
 
 
@@ -417,13 +485,17 @@ def _equivalent_length(poses: np.ndarray) -> float:
     return float(np.sum(_step_lengths(poses)))
 
 
-
-
 def _ignore_floor(scene) -> None:
     """The robot and walker stand on the floor; only furniture and walls count for clearance."""
     plant, scene_graph = scene.plant, scene.scene_graph
-    floor = [g for g in plant.GetCollisionGeometriesForBody(plant.world_body())
-             if scene_graph.model_inspector().GetName(g) == "floor"]
-    moving = plant.CollectRegisteredGeometries([plant.get_body(b) for m in (scene.robot, scene.walker)
-                                                for b in plant.GetBodyIndices(m)])
-    scene_graph.collision_filter_manager().Apply(CollisionFilterDeclaration().ExcludeBetween(GeometrySet(floor), moving))
+    floor = [
+        g
+        for g in plant.GetCollisionGeometriesForBody(plant.world_body())
+        if scene_graph.model_inspector().GetName(g) == "floor"
+    ]
+    moving = plant.CollectRegisteredGeometries(
+        [plant.get_body(b) for m in (scene.robot, scene.walker) for b in plant.GetBodyIndices(m)]
+    )
+    scene_graph.collision_filter_manager().Apply(
+        CollisionFilterDeclaration().ExcludeBetween(GeometrySet(floor), moving)
+    )

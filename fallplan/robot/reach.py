@@ -64,10 +64,18 @@ class ConfigurationSpace:
         the motion planner can also reach in time
     """
 
-    def __init__(self, geometry: RoomGeometry, margin: float = DEFAULT_MARGIN_M, resolution: float = 0.05, headings: int = 24,
-                 turn_length: float = WALKER_OFFSET_M):
+    def __init__(
+        self,
+        geometry: RoomGeometry,
+        margin: float = DEFAULT_MARGIN_M,
+        resolution: float = 0.05,
+        headings: int = 24,
+        turn_length: float = WALKER_OFFSET_M,
+    ):
         if not (margin >= 0 and resolution > 0 and headings >= 4 and turn_length > 0):
-            raise ConfigError("configuration space: need margin >= 0, resolution > 0, turn_length > 0 and at least 4 headings")
+            raise ConfigError(
+                "configuration space: need margin >= 0, resolution > 0, turn_length > 0 and at least 4 headings"
+            )
         self.turn_length = turn_length * 2 * np.pi / headings
         self.geometry = geometry
         lower, upper = geometry.room.bounds
@@ -84,7 +92,9 @@ class ConfigurationSpace:
         cell, k = np.divmod(np.asarray(nodes), len(self.headings))
         theta = self.headings[k]
         walker = self.cells[cell]
-        return np.column_stack([walker[:, 0] - WALKER_OFFSET_M * np.cos(theta), walker[:, 1] - WALKER_OFFSET_M * np.sin(theta), theta])
+        return np.column_stack(
+            [walker[:, 0] - WALKER_OFFSET_M * np.cos(theta), walker[:, 1] - WALKER_OFFSET_M * np.sin(theta), theta]
+        )
 
     def _free_nodes(self) -> np.ndarray:
         body = footprint_points() - [WALKER_OFFSET_M, 0.0]  # relative to the walker
@@ -96,7 +106,9 @@ class ConfigurationSpace:
             c, s = np.cos(theta), np.sin(theta)
             rotated = body @ np.array([[c, s], [-s, c]])
             points = (self.cells[candidates, None, :] + rotated[None]).reshape(-1, 2)
-            free[candidates, k] = self.geometry.in_free_space(points, self.margin).reshape(len(candidates), -1).all(axis=1)
+            free[candidates, k] = (
+                self.geometry.in_free_space(points, self.margin).reshape(len(candidates), -1).all(axis=1)
+            )
         return free
 
     def _build_graph(self):
@@ -152,13 +164,21 @@ class RobotReach:
     space : ConfigurationSpace, optional -- built for the room when not given (reuse it across replans)
     """
 
-    def __init__(self, room: Room, start_pose, max_speed: float = 0.4, max_acceleration: float = 0.5,
-                 space: ConfigurationSpace | None = None):
+    def __init__(
+        self,
+        room: Room,
+        start_pose,
+        max_speed: float = 0.4,
+        max_acceleration: float = 0.5,
+        space: ConfigurationSpace | None = None,
+    ):
         if not (max_speed > 0 and max_acceleration > 0):
             raise ConfigError("reach: max_speed and max_acceleration must be > 0")
         start_pose = pose_array(start_pose)
         if start_pose.shape != (3,) or not np.all(np.isfinite(start_pose)):
-            raise ConfigError(f"reach: the robot's start must be a finite pose (x, y, theta), got {start_pose.tolist()}")
+            raise ConfigError(
+                f"reach: the robot's start must be a finite pose (x, y, theta), got {start_pose.tolist()}"
+            )
         self.space = space or ConfigurationSpace(RoomGeometry(room))
         self.start_pose = start_pose
         self.start_xy = walker_position(start_pose)
@@ -169,7 +189,9 @@ class RobotReach:
                 f"reach: the robot's start {np.round(start_pose, 3).tolist()} is inside furniture, off the floor or "
                 f"closer than {self.space.margin} m to the room"
             )
-        distances, self._predecessors = dijkstra(self.space.graph, directed=False, indices=self.start_node, return_predecessors=True)
+        distances, self._predecessors = dijkstra(
+            self.space.graph, directed=False, indices=self.start_node, return_predecessors=True
+        )
         self.node_length = (distances + offset).reshape(self.space.free.shape)
         self.node_length[self.start_node // len(self.space.headings), self.start_node % len(self.space.headings)] = 0.0
         self.path_length = self.node_length.min(axis=1).reshape(self.space.shape)
@@ -213,8 +235,11 @@ class RobotReach:
         while nodes[-1] != self.start_node:
             nodes.append(int(self._predecessors[nodes[-1]]))
         poses = self.space.base_poses(nodes[::-1])
-        poses[:, 2] = self.start_pose[2] + np.concatenate([[0.0], np.cumsum(wrap_angle(np.diff(poses[:, 2])))]) \
+        poses[:, 2] = (
+            self.start_pose[2]
+            + np.concatenate([[0.0], np.cumsum(wrap_angle(np.diff(poses[:, 2])))])
             + wrap_angle(poses[0, 2] - self.start_pose[2])
+        )
         return np.vstack([self.start_pose, poses])
 
 
@@ -230,4 +255,3 @@ def pose_array(pose) -> np.ndarray:
     if hasattr(pose, "heading"):
         return np.array([pose.x, pose.y, pose.heading], dtype=float)
     return np.asarray(pose, dtype=float).reshape(-1)
-

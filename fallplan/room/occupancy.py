@@ -75,7 +75,9 @@ class OccupancyGrid:
         goal_cell = self.nearest_free_cell(goal_xy)
         distances, predecessors = dijkstra(self._graph, directed=False, indices=start_cell, return_predecessors=True)
         if not np.isfinite(distances[goal_cell]):
-            raise InfeasibleError(f"no collision-free path from {np.round(start_xy, 3).tolist()} to {np.round(goal_xy, 3).tolist()}")
+            raise InfeasibleError(
+                f"no collision-free path from {np.round(start_xy, 3).tolist()} to {np.round(goal_xy, 3).tolist()}"
+            )
         cells = [goal_cell]
         while cells[-1] != start_cell:
             cells.append(predecessors[cells[-1]])

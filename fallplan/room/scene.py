@@ -86,11 +86,15 @@ def add_room(plant: MultibodyPlant, room: Room) -> list[str]:
     for item in room.furniture:
         center, size, yaw = item.box
         color = KIND_COLORS.get(item.kind, DEFAULT_FURNITURE_COLOR)
-        _register_box(plant, item.name, _box_pose(center, yaw, 0.5 * item.height), (size[0], size[1], item.height), color)
+        _register_box(
+            plant, item.name, _box_pose(center, yaw, 0.5 * item.height), (size[0], size[1], item.height), color
+        )
         names.append(item.name)
     for i, wall in enumerate(room.walls):
         center, size, yaw = polygons.rectangle_to_box(wall.polygon)
-        _register_box(plant, f"wall_{i}", _box_pose(center, yaw, 0.5 * wall.height), (size[0], size[1], wall.height), WALL_COLOR)
+        _register_box(
+            plant, f"wall_{i}", _box_pose(center, yaw, 0.5 * wall.height), (size[0], size[1], wall.height), WALL_COLOR
+        )
         names.append(f"wall_{i}")
     return names
 

@@ -231,12 +231,20 @@ def room_from_dict(data: Any, source: str = "<memory>", sha256: str | None = Non
         required=("name", "areas", "furniture", "walls", "places"),
         optional=("description", "doors", "lights", "goal_sets", "robot_starts", "fall_map"),
     )
-    areas = tuple(_area(reader, a, f"areas[{i}]") for i, a in enumerate(reader.sequence(top["areas"], "areas", min_len=1)))
-    furniture = tuple(_furniture(reader, o, f"furniture[{i}]") for i, o in enumerate(reader.sequence(top["furniture"], "furniture")))
+    areas = tuple(
+        _area(reader, a, f"areas[{i}]") for i, a in enumerate(reader.sequence(top["areas"], "areas", min_len=1))
+    )
+    furniture = tuple(
+        _furniture(reader, o, f"furniture[{i}]") for i, o in enumerate(reader.sequence(top["furniture"], "furniture"))
+    )
     walls = tuple(_wall(reader, w, f"walls[{i}]") for i, w in enumerate(reader.sequence(top["walls"], "walls")))
     doors = tuple(_door(reader, d, f"doors[{i}]") for i, d in enumerate(reader.sequence(top.get("doors", []), "doors")))
-    lights = tuple(_light(reader, l, f"lights[{i}]") for i, l in enumerate(reader.sequence(top.get("lights", []), "lights")))
-    places = tuple(_place(reader, p, f"places[{i}]") for i, p in enumerate(reader.sequence(top["places"], "places", min_len=1)))
+    lights = tuple(
+        _light(reader, l, f"lights[{i}]") for i, l in enumerate(reader.sequence(top.get("lights", []), "lights"))
+    )
+    places = tuple(
+        _place(reader, p, f"places[{i}]") for i, p in enumerate(reader.sequence(top["places"], "places", min_len=1))
+    )
     goal_sets = _goal_sets(reader, top.get("goal_sets", {}), places)
     robot_starts = tuple(
         _robot_start(reader, r, f"robot_starts[{i}]")
@@ -327,10 +335,14 @@ class _Reader:
         """A closed polygon (first vertex repeated last), returned open and counter-clockwise."""
         items = self.sequence(value, path)
         if len(items) < 4:
-            raise self.fail(path, f"a closed polygon needs at least 4 vertices (3 + the first repeated), got {len(items)}")
+            raise self.fail(
+                path, f"a closed polygon needs at least 4 vertices (3 + the first repeated), got {len(items)}"
+            )
         vertices = np.array([self.vector(v, f"{path}[{i}]", 2) for i, v in enumerate(items)])
         if not np.array_equal(vertices[0], vertices[-1]):
-            raise self.fail(path, f"polygon is not closed: first vertex {vertices[0].tolist()} != last {vertices[-1].tolist()}")
+            raise self.fail(
+                path, f"polygon is not closed: first vertex {vertices[0].tolist()} != last {vertices[-1].tolist()}"
+            )
         vertices = vertices[:-1]
         crossing = polygons.first_self_intersection(vertices)
         if crossing is not None:
@@ -358,7 +370,9 @@ def _area(reader: _Reader, value, path) -> Area:
     if "floor_type" in entry:
         floor_type = entry["floor_type"]
         if floor_type not in FLOOR_TYPE_RISK:
-            raise reader.fail(f"{path}.floor_type", f"unknown floor type {floor_type!r} (known: {', '.join(FLOOR_TYPE_RISK)})")
+            raise reader.fail(
+                f"{path}.floor_type", f"unknown floor type {floor_type!r} (known: {', '.join(FLOOR_TYPE_RISK)})"
+            )
         risk = FLOOR_TYPE_RISK[floor_type]
     else:
         risk = reader.number(entry["floor_risk"], f"{path}.floor_risk", positive=True)

@@ -29,8 +29,23 @@ from fallplan.planning.planners import METHODS
 from fallplan.room.spec import load_room
 from fallplan.sim.scenario import ScenarioConfig, ScenarioResult
 
-SUMMARY_COLUMNS = ("start", "method", "scenarios", "points", "mean", "mean_low", "mean_high", "cvar_30", "cvar_low",
-                   "cvar_high", "handoff_rate", "time_to_handoff_s", "robot_path_m", "latency_p50_ms", "latency_p95_ms")
+SUMMARY_COLUMNS = (
+    "start",
+    "method",
+    "scenarios",
+    "points",
+    "mean",
+    "mean_low",
+    "mean_high",
+    "cvar_30",
+    "cvar_low",
+    "cvar_high",
+    "handoff_rate",
+    "time_to_handoff_s",
+    "robot_path_m",
+    "latency_p50_ms",
+    "latency_p95_ms",
+)
 #: Wall-clock columns: they differ between runs, everything else repeats exactly.
 TIMING_COLUMNS = ("latency_p50_ms", "latency_p95_ms")
 POINT_COLUMNS = ("start", "scenario", "method", "t", "x", "y", "score", "aided")
@@ -64,7 +79,18 @@ def load_experiment(path: str | Path, scenarios: int | None = None) -> Experimen
     data = yaml.safe_load(path.read_text())
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: an experiment config is a mapping")
-    known = {"room", "dataset", "models", "starts", "scenarios", "methods", "seed", "robot_start", "cem", "planning_reach_m"}
+    known = {
+        "room",
+        "dataset",
+        "models",
+        "starts",
+        "scenarios",
+        "methods",
+        "seed",
+        "robot_start",
+        "cem",
+        "planning_reach_m",
+    }
     unknown = sorted(set(data) - known)
     if unknown:
         raise ConfigError(f"{path}: unknown field {unknown[0]!r}")
@@ -83,11 +109,17 @@ def load_experiment(path: str | Path, scenarios: int | None = None) -> Experimen
         if "out" not in section:
             raise ConfigError(f"{path}: {name}.out: missing (the folder that holds or will hold the {name})")
     config = ExperimentConfig(
-        room_file=Path(room_file), dataset_dir=resolve(dataset.pop("out"), "dataset.out"), dataset=dataset,
-        models_dir=resolve(models.pop("out"), "models.out"), models=models,
-        starts=tuple(data.get("starts", ())), scenarios=int(scenarios if scenarios is not None else data.get("scenarios", 20)),
+        room_file=Path(room_file),
+        dataset_dir=resolve(dataset.pop("out"), "dataset.out"),
+        dataset=dataset,
+        models_dir=resolve(models.pop("out"), "models.out"),
+        models=models,
+        starts=tuple(data.get("starts", ())),
+        scenarios=int(scenarios if scenarios is not None else data.get("scenarios", 20)),
         methods=tuple(data.get("methods", ("none", "deterministic", "expected", "cvar", "mean_cvar"))),
-        seed=int(data.get("seed", 0)), robot_start=data.get("robot_start"), cem=str(data.get("cem", "paper")),
+        seed=int(data.get("seed", 0)),
+        robot_start=data.get("robot_start"),
+        cem=str(data.get("cem", "paper")),
         planning_reach_m=None if data.get("planning_reach_m") is None else float(data["planning_reach_m"]),
     )
     room = load_room(config.room_file)
@@ -108,7 +140,9 @@ def load_experiment(path: str | Path, scenarios: int | None = None) -> Experimen
     return config
 
 
-def ensure_models(config: ExperimentConfig, workers: int = 1, scheduler: str | None = None, progress: bool = True) -> dict:
+def ensure_models(
+    config: ExperimentConfig, workers: int = 1, scheduler: str | None = None, progress: bool = True
+) -> dict:
     """Generate the dataset and train the models when they are missing; check they belong to the room."""
     from fallplan.patient.dataset import load_dataset
     from fallplan.patient.generate import generate_dataset
@@ -119,12 +153,21 @@ def ensure_models(config: ExperimentConfig, workers: int = 1, scheduler: str | N
     if not (config.dataset_dir / "manifest.yaml").is_file():
         began = time.perf_counter()
         resume = (config.dataset_dir / "run.yaml").is_file()
-        generate_dataset(config.room_file, config.dataset_dir, workers=workers, scheduler=scheduler, resume=resume,
-                         progress=progress, **config.dataset)
+        generate_dataset(
+            config.room_file,
+            config.dataset_dir,
+            workers=workers,
+            scheduler=scheduler,
+            resume=resume,
+            progress=progress,
+            **config.dataset,
+        )
         timings["dataset_s"] = time.perf_counter() - began
     dataset = load_dataset(config.dataset_dir)
     if dataset.manifest.get("room_sha256") != room.sha256:
-        raise ConfigError(f"{config.dataset_dir}: the dataset was generated for another room (room hash differs from {config.room_file})")
+        raise ConfigError(
+            f"{config.dataset_dir}: the dataset was generated for another room (room hash differs from {config.room_file})"
+        )
     if not (config.models_dir / "models.yaml").is_file():
         began = time.perf_counter()
         goal_xy = {p.name: p.goal.pose.xy for p in room.places if p.goal is not None}
@@ -164,7 +207,9 @@ def make_runner(room_file: str, dataset_dir: str, models_dir: str):
         _, models = load_models(models_dir)
         lower, upper = room.bounds
         fields = {mode: CachedField(model, lower, upper, 0.05) for mode, model in models.items()}
-        _RUNNERS[key] = ScenarioRunner(room, load_dataset(dataset_dir), fields, RobotMotionPlanner(room), PatientMotionGenerator(room))
+        _RUNNERS[key] = ScenarioRunner(
+            room, load_dataset(dataset_dir), fields, RobotMotionPlanner(room), PatientMotionGenerator(room)
+        )
     return _RUNNERS[key]
 
 
@@ -180,8 +225,9 @@ def scenario_dir(out: Path, start: str, index: int, method: str) -> Path:
     return out / "scenarios" / start / f"{index:03d}" / method
 
 
-def run_experiment(config: ExperimentConfig, out: str | Path, workers: int = 1, scheduler: str | None = None,
-                   progress: bool = True) -> dict:
+def run_experiment(
+    config: ExperimentConfig, out: str | Path, workers: int = 1, scheduler: str | None = None, progress: bool = True
+) -> dict:
     """Run every (start, scenario, method) not yet saved under ``out``, then write the tables."""
     out = Path(out)
     timings = ensure_models(config, workers, scheduler, progress)
@@ -192,9 +238,17 @@ def run_experiment(config: ExperimentConfig, out: str | Path, workers: int = 1, 
                 folder = scenario_dir(out, start, i, method)
                 if (folder / "scenario.yaml").is_file():
                     continue
-                scenario = {"start": start, "method": method, "seed": config.scenario_seed(s, i),
-                            "robot_start": config.robot_start, "cem": config.cem, "planning_reach_m": config.planning_reach_m}
-                tasks.append((str(config.room_file), str(config.dataset_dir), str(config.models_dir), scenario, str(folder)))
+                scenario = {
+                    "start": start,
+                    "method": method,
+                    "seed": config.scenario_seed(s, i),
+                    "robot_start": config.robot_start,
+                    "cem": config.cem,
+                    "planning_reach_m": config.planning_reach_m,
+                }
+                tasks.append(
+                    (str(config.room_file), str(config.dataset_dir), str(config.models_dir), scenario, str(folder))
+                )
     began = time.perf_counter()
     with make_executor(workers, scheduler) as executor:
         futures = [executor.submit(run_task, *task) for task in tasks]
@@ -243,25 +297,52 @@ def summarize(config: ExperimentConfig, per_run: dict) -> tuple[list[dict], list
             mean, mean_low, mean_high = _bootstrap(scores, np.mean, rng)
             tail, tail_low, tail_high = _bootstrap(scores, cvar, rng)
             handoffs = [r.summary["handoff"] for r in runs if r.summary["handoff"] is not None]
-            latency = np.concatenate([np.nansum(r.arrays["latency_ms"], axis=1) for r in runs if method != "none"] or [np.array([np.nan])])
-            summary.append({
-                "start": start, "method": method, "scenarios": len(runs), "points": int(sum(len(z) for z in scores)),
-                "mean": mean, "mean_low": mean_low, "mean_high": mean_high,
-                "cvar_30": tail, "cvar_low": tail_low, "cvar_high": tail_high,
-                "handoff_rate": len(handoffs) / len(runs),
-                "time_to_handoff_s": float(np.mean([h["time_s"] for h in handoffs])) if handoffs else float("nan"),
-                "robot_path_m": float(np.mean([r.summary["robot_path_length_m"] for r in runs])),
-                "latency_p50_ms": float(np.percentile(latency, 50)) if np.isfinite(latency).all() else float("nan"),
-                "latency_p95_ms": float(np.percentile(latency, 95)) if np.isfinite(latency).all() else float("nan"),
-            })
+            latency = np.concatenate(
+                [np.nansum(r.arrays["latency_ms"], axis=1) for r in runs if method != "none"] or [np.array([np.nan])]
+            )
+            summary.append(
+                {
+                    "start": start,
+                    "method": method,
+                    "scenarios": len(runs),
+                    "points": int(sum(len(z) for z in scores)),
+                    "mean": mean,
+                    "mean_low": mean_low,
+                    "mean_high": mean_high,
+                    "cvar_30": tail,
+                    "cvar_low": tail_low,
+                    "cvar_high": tail_high,
+                    "handoff_rate": len(handoffs) / len(runs),
+                    "time_to_handoff_s": float(np.mean([h["time_s"] for h in handoffs])) if handoffs else float("nan"),
+                    "robot_path_m": float(np.mean([r.summary["robot_path_length_m"] for r in runs])),
+                    "latency_p50_ms": float(np.percentile(latency, 50)) if np.isfinite(latency).all() else float("nan"),
+                    "latency_p95_ms": float(np.percentile(latency, 95)) if np.isfinite(latency).all() else float("nan"),
+                }
+            )
             if method != "none" and "none" in config.methods:
                 for name, statistic in (("mean", np.mean), ("cvar_30", cvar)):
-                    differences = np.array([statistic(per_run[start, i, method].arrays["score"])
-                                            - statistic(per_run[start, i, "none"].arrays["score"]) for i in range(config.scenarios)])
-                    draws = [differences[rng.integers(len(differences), size=len(differences))].mean() for _ in range(BOOTSTRAP_RESAMPLES)]
+                    differences = np.array(
+                        [
+                            statistic(per_run[start, i, method].arrays["score"])
+                            - statistic(per_run[start, i, "none"].arrays["score"])
+                            for i in range(config.scenarios)
+                        ]
+                    )
+                    draws = [
+                        differences[rng.integers(len(differences), size=len(differences))].mean()
+                        for _ in range(BOOTSTRAP_RESAMPLES)
+                    ]
                     low, high = np.percentile(draws, [2.5, 97.5])
-                    paired.append({"start": start, "method": method, "statistic": name, "difference": float(differences.mean()),
-                                   "low": float(low), "high": float(high)})
+                    paired.append(
+                        {
+                            "start": start,
+                            "method": method,
+                            "statistic": name,
+                            "difference": float(differences.mean()),
+                            "low": float(low),
+                            "high": float(high),
+                        }
+                    )
     return summary, paired
 
 
@@ -277,24 +358,41 @@ def write_tables(config: ExperimentConfig, out: Path) -> list[dict]:
 
 
 def summary_markdown(config: ExperimentConfig, summary: list[dict], paired: list[dict]) -> str:
-    lines = [f"# Experiment: {', '.join(config.starts)}; {config.scenarios} scenarios per start; seed {config.seed}", "",
-             "Fall scores pooled along the executed paths; CVaR is the mean of the worst 30 %; brackets are 95 % "
-             "bootstrap intervals over scenarios.", "",
-             "| start | method | mean | CVaR 30 % | hand-off rate | time to hand-off (s) | robot path (m) | replan p50 / p95 (ms) |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        f"# Experiment: {', '.join(config.starts)}; {config.scenarios} scenarios per start; seed {config.seed}",
+        "",
+        "Fall scores pooled along the executed paths; CVaR is the mean of the worst 30 %; brackets are 95 % "
+        "bootstrap intervals over scenarios.",
+        "",
+        "| start | method | mean | CVaR 30 % | hand-off rate | time to hand-off (s) | robot path (m) | replan p50 / p95 (ms) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for r in summary:
-        lines.append(f"| {r['start']} | {r['method']} | {r['mean']:.2f} [{r['mean_low']:.2f}, {r['mean_high']:.2f}] | "
-                     f"{r['cvar_30']:.2f} [{r['cvar_low']:.2f}, {r['cvar_high']:.2f}] | {r['handoff_rate']:.2f} | "
-                     f"{r['time_to_handoff_s']:.1f} | {r['robot_path_m']:.2f} | {r['latency_p50_ms']:.0f} / {r['latency_p95_ms']:.0f} |")
+        lines.append(
+            f"| {r['start']} | {r['method']} | {r['mean']:.2f} [{r['mean_low']:.2f}, {r['mean_high']:.2f}] | "
+            f"{r['cvar_30']:.2f} [{r['cvar_low']:.2f}, {r['cvar_high']:.2f}] | {r['handoff_rate']:.2f} | "
+            f"{r['time_to_handoff_s']:.1f} | {r['robot_path_m']:.2f} | {r['latency_p50_ms']:.0f} / {r['latency_p95_ms']:.0f} |"
+        )
     if paired:
-        lines += ["", "Paired differences against no intervention (same patients), mean over scenarios [95 % interval]:", "",
-                  "| start | method | Δ mean | Δ CVaR 30 % |", "|---|---|---|---|"]
+        lines += [
+            "",
+            "Paired differences against no intervention (same patients), mean over scenarios [95 % interval]:",
+            "",
+            "| start | method | Δ mean | Δ CVaR 30 % |",
+            "|---|---|---|---|",
+        ]
         for start in config.starts:
             for method in config.methods:
                 cells = {p["statistic"]: p for p in paired if p["start"] == start and p["method"] == method}
                 if cells:
-                    lines.append(f"| {start} | {method} | " + " | ".join(
-                        f"{cells[s]['difference']:+.2f} [{cells[s]['low']:+.2f}, {cells[s]['high']:+.2f}]" for s in ("mean", "cvar_30")) + " |")
+                    lines.append(
+                        f"| {start} | {method} | "
+                        + " | ".join(
+                            f"{cells[s]['difference']:+.2f} [{cells[s]['low']:+.2f}, {cells[s]['high']:+.2f}]"
+                            for s in ("mean", "cvar_30")
+                        )
+                        + " |"
+                    )
     return "\n".join(lines) + "\n"
 
 

@@ -85,8 +85,17 @@ class Replanner:
     space : ConfigurationSpace, optional -- the reach lattice (shared with ``robot`` if given)
     """
 
-    def __init__(self, room: Room, fields: dict, planner, start: str, robot=None, fall_model: FallRiskModel | TabulatedFallRisk | None = None,
-                 space: ConfigurationSpace | None = None, config: ReplanConfig | None = None):
+    def __init__(
+        self,
+        room: Room,
+        fields: dict,
+        planner,
+        start: str,
+        robot=None,
+        fall_model: FallRiskModel | TabulatedFallRisk | None = None,
+        space: ConfigurationSpace | None = None,
+        config: ReplanConfig | None = None,
+    ):
         if start not in room.goal_sets:
             raise ConfigError(f"replan: start {start!r} is not a place with a goal set in {room.name}")
         missing = [mode for mode in ("unaided", "aided") if not isinstance(fields.get(mode), CachedField)]
@@ -106,7 +115,9 @@ class Replanner:
             raise ConfigError(f"replan: the motion models have no goals {unknown} of start {start!r}")
         cfg = self.config
         self.estimator = IntentEstimator(priors, cfg.forgetting, cfg.obs_cov)
-        self.sampler = TrajectorySampler(fields["unaided"], self.goal_xy, cfg.samples_per_goal, cfg.horizon, cfg.dt, cfg.goal_radius)
+        self.sampler = TrajectorySampler(
+            fields["unaided"], self.goal_xy, cfg.samples_per_goal, cfg.horizon, cfg.dt, cfg.goal_radius
+        )
         self.observed: list[np.ndarray] = []
         self._pending_intent_s = 0.0
 
@@ -151,7 +162,9 @@ class Replanner:
         latency["sampling"] = time.perf_counter() - started
 
         started = time.perf_counter()
-        scores = handoff_scores(prediction, self.fall_model, self.fields["aided"], self.goal_xy, self.config.dt, seed=continuation_seed)
+        scores = handoff_scores(
+            prediction, self.fall_model, self.fields["aided"], self.goal_xy, self.config.dt, seed=continuation_seed
+        )
         latency["continuations"] = time.perf_counter() - started
 
         started = time.perf_counter()
@@ -165,8 +178,10 @@ class Replanner:
         started = time.perf_counter()
         robot_plan, error, kept = None, None, False
         if intervention is not None and self.robot is not None:
-            kept = keep is not None and bool(np.linalg.norm(np.asarray(keep[0]) - [intervention.x, intervention.y]) <= self.keep_tolerance_m
-                                              and keep[1] <= intervention.t)
+            kept = keep is not None and bool(
+                np.linalg.norm(np.asarray(keep[0]) - [intervention.x, intervention.y]) <= self.keep_tolerance_m
+                and keep[1] <= intervention.t
+            )
             if not kept:
                 robot_plan, error = self._plan_robot(reach, intervention, prediction, robot_velocity)
         latency["robot_plan"] = time.perf_counter() - started
@@ -187,8 +202,14 @@ class Replanner:
         error = None
         for facing_xy in (facing, None) if facing is not None else (None,):
             try:
-                plan = self.robot.plan(reach.start_pose, target, intervention.t, facing_xy=facing_xy,
-                                       start_velocity=robot_velocity, reach=reach)
+                plan = self.robot.plan(
+                    reach.start_pose,
+                    target,
+                    intervention.t,
+                    facing_xy=facing_xy,
+                    start_velocity=robot_velocity,
+                    reach=reach,
+                )
                 return plan, None
             except InfeasibleError as failure:
                 error = str(failure)

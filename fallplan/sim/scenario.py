@@ -90,7 +90,9 @@ class ScenarioResult:
         return ScenarioResult(summary, arrays)
 
 
-def _takes_walker(plan, start_s: float, dt: float, patient_from, patient_to, distance_m: float, substeps: int = 10) -> bool:
+def _takes_walker(
+    plan, start_s: float, dt: float, patient_from, patient_to, distance_m: float, substeps: int = 10
+) -> bool:
     """Whether, during the next dt, the patient comes within ``distance_m`` of the placed walker.
 
     The walker is placed when the robot has arrived or holds it (nearly) still, at most
@@ -144,18 +146,32 @@ class ScenarioRunner:
         for start in self.room.robot_starts:
             if start.name == name:
                 return start.robot
-        raise ConfigError(f"scenario: unknown robot start {name!r}; the room has {[s.name for s in self.room.robot_starts]}")
+        raise ConfigError(
+            f"scenario: unknown robot start {name!r}; the room has {[s.name for s in self.room.robot_starts]}"
+        )
 
     def run(self, config: ScenarioConfig) -> ScenarioResult:
         room = self.room
         if config.start not in room.goal_sets:
-            raise ConfigError(f"scenario: unknown start {config.start!r}; starts with goals: {', '.join(room.goal_sets)}")
+            raise ConfigError(
+                f"scenario: unknown start {config.start!r}; starts with goals: {', '.join(room.goal_sets)}"
+            )
         patient_seed, planner_seed, aided_seed = np.random.SeedSequence(config.seed).spawn(3)
         patient = choose_patient(self.dataset, room, config.start, np.random.default_rng(patient_seed))
         cem = ROBUST if config.cem == "robust" else PAPER
-        objective = ObjectiveConfig() if config.planning_reach_m is None else ObjectiveConfig(reach_m=config.planning_reach_m)
-        replanner = Replanner(room, self.fields, make_planner(config.method, objective, cem=cem), config.start, robot=self.robot,
-                              fall_model=self.planning_fall_model, space=self.robot.space, config=config.replan)
+        objective = (
+            ObjectiveConfig() if config.planning_reach_m is None else ObjectiveConfig(reach_m=config.planning_reach_m)
+        )
+        replanner = Replanner(
+            room,
+            self.fields,
+            make_planner(config.method, objective, cem=cem),
+            config.start,
+            robot=self.robot,
+            fall_model=self.planning_fall_model,
+            space=self.robot.space,
+            config=config.replan,
+        )
         replanner.keep_tolerance_m = config.replan_tolerance_m
         replan_seeds = planner_seed.spawn(len(patient.t))
         dt = config.replan.dt
@@ -182,7 +198,9 @@ class ScenarioRunner:
                     handoff = i + 1
                     break
         executed, handoff_error = self._executed_path(patient, handoff, aided_seed)
-        scores = self.fall_model.score_points(executed["xy"], executed["aided"], executed["activity"], executed["turn_rate"])
+        scores = self.fall_model.score_points(
+            executed["xy"], executed["aided"], executed["activity"], executed["turn_rate"]
+        )
         arrays = {**executed, "score": scores, **log.arrays(), "goals": np.array(replanner.estimator.goals)}
         summary = self._summary(config, patient, handoff, handoff_error, scores, executed, log, dt)
         return ScenarioResult(summary, arrays)
@@ -197,21 +215,37 @@ class ScenarioRunner:
     def _executed_path(self, patient: Trajectory, handoff: int | None, seed):
         """The patient's path: the held-out walk, then from the hand-off an aided walk to the same goal."""
         n = len(patient.t) if handoff is None else handoff
-        parts = {"t": patient.t[:n], "xy": patient.xy[:n], "activity": patient.activity[:n],
-                 "turn_rate": patient.turn_rate[:n], "aided": np.zeros(n, dtype=bool)}
+        parts = {
+            "t": patient.t[:n],
+            "xy": patient.xy[:n],
+            "activity": patient.activity[:n],
+            "turn_rate": patient.turn_rate[:n],
+            "aided": np.zeros(n, dtype=bool),
+        }
         error = None
         if handoff is not None:
             heading = float(patient.heading[handoff])
             velocity = patient.speed[handoff] * np.array([np.cos(heading), np.sin(heading)])
             try:
-                aided = self.generator.continue_aided(patient.xy[handoff], velocity, heading, patient.goal, seed=seed,
-                                                      t0=float(patient.t[handoff]))
-                tail = {"t": aided.t, "xy": aided.xy, "activity": aided.activity, "turn_rate": aided.turn_rate,
-                        "aided": np.ones(len(aided.t), dtype=bool)}
+                aided = self.generator.continue_aided(
+                    patient.xy[handoff], velocity, heading, patient.goal, seed=seed, t0=float(patient.t[handoff])
+                )
+                tail = {
+                    "t": aided.t,
+                    "xy": aided.xy,
+                    "activity": aided.activity,
+                    "turn_rate": aided.turn_rate,
+                    "aided": np.ones(len(aided.t), dtype=bool),
+                }
             except InfeasibleError as failure:  # the walk goes on unaided; the log says why
                 error = str(failure)
-                tail = {"t": patient.t[n:], "xy": patient.xy[n:], "activity": patient.activity[n:],
-                        "turn_rate": patient.turn_rate[n:], "aided": np.zeros(len(patient.t) - n, dtype=bool)}
+                tail = {
+                    "t": patient.t[n:],
+                    "xy": patient.xy[n:],
+                    "activity": patient.activity[n:],
+                    "turn_rate": patient.turn_rate[n:],
+                    "aided": np.zeros(len(patient.t) - n, dtype=bool),
+                }
             parts = {k: np.concatenate([parts[k], tail[k]]) for k in parts}
         return parts, error
 
@@ -222,13 +256,26 @@ class ScenarioRunner:
             "room": self.room.name,
             "room_sha256": self.room.sha256,
             "config": _plain(asdict(config)),
-            "patient": {"start": patient.start, "goal": patient.goal, "duration_s": float(patient.t[-1] - patient.t[0])},
-            "handoff": None if handoff is None else {"time_s": float(handoff * dt), "xy": patient.xy[handoff].tolist(),
-                                                     "aided_walk_failed": handoff_error},
-            "scores": {"points": int(len(scores)), "mean": float(np.mean(scores)), "cvar_30": float(risk.cvar(scores, 0.3)),
-                       "max": float(np.max(scores))},
+            "patient": {
+                "start": patient.start,
+                "goal": patient.goal,
+                "duration_s": float(patient.t[-1] - patient.t[0]),
+            },
+            "handoff": None
+            if handoff is None
+            else {
+                "time_s": float(handoff * dt),
+                "xy": patient.xy[handoff].tolist(),
+                "aided_walk_failed": handoff_error,
+            },
+            "scores": {
+                "points": len(scores),
+                "mean": float(np.mean(scores)),
+                "cvar_30": float(risk.cvar(scores, 0.3)),
+                "max": float(np.max(scores)),
+            },
             "robot_path_length_m": float(np.sum(np.linalg.norm(np.diff(robot_path, axis=0), axis=1))),
-            "replans": int(len(log.t)),
+            "replans": len(log.t),
             "latency_ms": latency,
         }
 
@@ -273,8 +320,10 @@ class _Log:
         if np.all(np.isnan(table)):
             return {}
         total = np.nansum(table, axis=1)
-        out = {s: {"p50": float(np.nanpercentile(table[:, k], 50)), "p95": float(np.nanpercentile(table[:, k], 95))}
-               for k, s in enumerate(STAGES)}
+        out = {
+            s: {"p50": float(np.nanpercentile(table[:, k], 50)), "p95": float(np.nanpercentile(table[:, k], 95))}
+            for k, s in enumerate(STAGES)
+        }
         out["total"] = {"p50": float(np.percentile(total, 50)), "p95": float(np.percentile(total, 95))}
         return out
 
@@ -289,10 +338,15 @@ class _Log:
                 predicted[r, : p.shape[0]] = p
                 weights[r, : len(w)] = w
         return {
-            "replan_t": np.array(self.t), "intent": np.array(self.intent).reshape(n, self.n_goals),
-            "robot_pose": self.robot_pose.reshape(n, 3), "intervention": np.array(self.intervention).reshape(n, 4),
-            "latency_ms": np.array(self.latency).reshape(n, len(STAGES)), "plan_walker": np.array(self.plan_walker),
-            "predicted": predicted, "predicted_weight": weights, "robot_plan_failed": np.array(self.robot_plan_failed),
+            "replan_t": np.array(self.t),
+            "intent": np.array(self.intent).reshape(n, self.n_goals),
+            "robot_pose": self.robot_pose.reshape(n, 3),
+            "intervention": np.array(self.intervention).reshape(n, 4),
+            "latency_ms": np.array(self.latency).reshape(n, len(STAGES)),
+            "plan_walker": np.array(self.plan_walker),
+            "predicted": predicted,
+            "predicted_weight": weights,
+            "robot_plan_failed": np.array(self.robot_plan_failed),
         }
 
 

@@ -39,7 +39,11 @@ def experiment_figures(out: str | Path) -> list[Path]:
         for method in methods:
             z = [float(p["score"]) for p in points if p["start"] == start and p["method"] == method]
             axes.hist(z, bins=bins, density=True, histtype="step", linewidth=1.6, label=method)
-        axes.set(xlabel="fall score along the executed path", ylabel="density", title=f"Fall-score distribution, start {start}")
+        axes.set(
+            xlabel="fall score along the executed path",
+            ylabel="density",
+            title=f"Fall-score distribution, start {start}",
+        )
         axes.legend()
         figure.tight_layout()
         written.append(figures / f"distribution_{start.replace(' ', '_')}.png")

@@ -77,7 +77,8 @@ class RoomView:
         builder = DiagramBuilder()
         self.scene = build_scene(room, with_robot=True, walker="welded", builder=builder)
         self.visualizer = MeshcatVisualizer.AddToBuilder(
-            builder, self.scene.scene_graph, meshcat, MeshcatVisualizerParams(role=Role.kIllustration, prefix="room"))
+            builder, self.scene.scene_graph, meshcat, MeshcatVisualizerParams(role=Role.kIllustration, prefix="room")
+        )
         self.diagram = builder.Build()
         self.context = self.diagram.CreateDefaultContext()
         self.plant_context = self.scene.plant.GetMyMutableContextFromRoot(self.context)
@@ -93,8 +94,13 @@ class RoomView:
             meshcat.SetCameraPose([center[0] + 0.3, center[1] - 2.2, 6.5], [center[0], center[1], 0.0])
         else:
             margin = 0.3
-            meshcat.Set2dRenderMode(RigidTransform(RotationMatrix.MakeXRotation(-np.pi / 2), [0, 0, 5]),
-                                    lower[0] - margin, upper[0] + margin, lower[1] - margin, upper[1] + margin)
+            meshcat.Set2dRenderMode(
+                RigidTransform(RotationMatrix.MakeXRotation(-np.pi / 2), [0, 0, 5]),
+                lower[0] - margin,
+                upper[0] + margin,
+                lower[1] - margin,
+                upper[1] + margin,
+            )
 
     def _draw_risk_map(self, resolution: float = 0.05) -> None:
         lower, upper = self.room.bounds
@@ -135,7 +141,9 @@ class RoomView:
             opacity = 0.15 + 0.85 * float(probabilities.get(goal, 0.0))
             self._set(f"goals/{goal}", "modulated_opacity", opacity, time_s)
 
-    def draw_frame(self, path: str, observed_xy, predicted=None, predicted_goal_weight=None, intervention_xy=None, plan_xy=None) -> None:
+    def draw_frame(
+        self, path: str, observed_xy, predicted=None, predicted_goal_weight=None, intervention_xy=None, plan_xy=None
+    ) -> None:
         """Draw one planner state under ``path``: observed path, samples by goal, intervention, plan."""
         if len(observed_xy) >= 2:
             self.meshcat.SetLine(f"{path}/observed", _lift(observed_xy), 4.0, OBSERVED)
@@ -144,8 +152,13 @@ class RoomView:
                 continue
             start = np.hstack([_lift(s[:-1]) for s in samples])
             end = np.hstack([_lift(s[1:]) for s in samples])
-            self.meshcat.SetLineSegments(f"{path}/predicted/{g}", np.asfortranarray(start), np.asfortranarray(end), 1.5,
-                                         Rgba(*PREDICTED, float(np.clip(0.1 + 0.9 * weight, 0.1, 1.0))))
+            self.meshcat.SetLineSegments(
+                f"{path}/predicted/{g}",
+                np.asfortranarray(start),
+                np.asfortranarray(end),
+                1.5,
+                Rgba(*PREDICTED, float(np.clip(0.1 + 0.9 * weight, 0.1, 1.0))),
+            )
         if intervention_xy is not None and np.all(np.isfinite(intervention_xy)):
             self.meshcat.SetObject(f"{path}/intervention", Sphere(0.07), INTERVENTION)
             self.meshcat.SetTransform(f"{path}/intervention", RigidTransform([*intervention_xy, 0.07]))

@@ -27,8 +27,13 @@ def plot_risk_map(model: FallRiskModel, path: str | Path, title: str | None = No
     half = 0.5 * grid.resolution
     extent = (grid.xs[0] - half, grid.xs[-1] + half, grid.ys[0] - half, grid.ys[-1] + half)
     image = axes.imshow(
-        baseline.T, origin="lower", extent=extent, cmap="RdYlGn_r",
-        vmin=BASELINE_COLOR_RANGE[0], vmax=BASELINE_COLOR_RANGE[1], interpolation="nearest",
+        baseline.T,
+        origin="lower",
+        extent=extent,
+        cmap="RdYlGn_r",
+        vmin=BASELINE_COLOR_RANGE[0],
+        vmax=BASELINE_COLOR_RANGE[1],
+        interpolation="nearest",
     )
     for area in room.areas:
         axes.add_patch(Polygon(area.polygon, closed=True, fill=False, edgecolor="black", linewidth=1.5))
@@ -37,7 +42,9 @@ def plot_risk_map(model: FallRiskModel, path: str | Path, title: str | None = No
     for wall in room.walls:
         axes.add_patch(Polygon(wall.polygon, closed=True, facecolor="0.15", edgecolor="0.15"))
     for door in room.doors:
-        axes.add_patch(Polygon(door.polygon, closed=True, fill=False, edgecolor="tab:blue", linestyle="--", linewidth=1.2))
+        axes.add_patch(
+            Polygon(door.polygon, closed=True, fill=False, edgecolor="tab:blue", linestyle="--", linewidth=1.2)
+        )
     lower, upper = room.bounds
     margin = 0.3
     axes.set_xlim(lower[0] - margin, upper[0] + margin)
