@@ -26,10 +26,13 @@ def _positive_float(text: str) -> float:
 
 def _cmd_room_check(args) -> int:
     from fallplan.room import load_room
+    from fallplan.room.checks import check_room
 
     room = load_room(args.room)
+    report = check_room(room)
+    report.raise_first()
     lower, upper = room.bounds
-    print(f"room {room.name!r} ({args.room}) is valid")
+    print(f"room {room.name!r} ({args.room}) is valid and passes the pipeline checks ({len(report.warnings)} warnings)")
     print(f"  areas: {', '.join(f'{a.name} (floor {a.floor_risk:g})' for a in room.areas)}")
     print(f"  extent: x {lower[0]:.2f}..{upper[0]:.2f} m, y {lower[1]:.2f}..{upper[1]:.2f} m")
     print(
@@ -41,6 +44,8 @@ def _cmd_room_check(args) -> int:
     origin, size = room.fall_map.origin, room.fall_map.size
     print(f"  fall map: origin ({origin[0]:g}, {origin[1]:g}) m, size {size[0]:g} x {size[1]:g} m")
     print(f"  sha256: {room.sha256}")
+    for warning in report.warnings:
+        print(f"warning: {one_line(f'{warning.field}: {warning.message}')}")
     return 0
 
 

@@ -188,3 +188,76 @@ def test_control_characters_in_keys_keep_the_error_on_one_line(room2_data):
         room_from_dict(data, source="room2.yaml")
     assert "\n" not in str(caught.value) and "\r" not in str(caught.value)
     assert "bad\\r\\nkey" in str(caught.value)
+
+
+# ---------------------------------------------------------------------------------------------
+# Pipeline checks (fallplan.room.checks): what a valid room file can still get wrong
+
+
+@pytest.fixture(scope="module")
+def outboard_data():
+    return yaml.safe_load(room_path("outboard").read_text())
+
+
+def _errors(data):
+    from fallplan.room.checks import check_room
+
+    report = check_room(room_from_dict(data, source="test.yaml"))
+    return report
+
+
+def test_the_walker_pose_is_the_grip_not_a_field(outboard_data):
+    data = _broken(outboard_data, _set(["robot_starts", 0, "walker"], [3.3, 1.45, 1.5708]))
+    with pytest.raises(RoomSpecError, match=r"robot_starts\[0\]\.walker: .*where the robot holds it"):
+        room_from_dict(data, source="test.yaml")
+
+
+def test_the_old_outboard_start_puts_the_walker_into_the_bed(outboard_data):
+    data = _broken(outboard_data, _set(["robot_starts", 0, "robot"], [3.3, 0.9, 1.5708]))
+    report = _errors(data)
+    assert [e.field for e in report.errors] == ["robot_starts[0].robot"]
+    assert "walker's footprint" in report.errors[0].message and "'bed'" in report.errors[0].message
+    with pytest.raises(RoomSpecError, match=r"test.yaml: robot_starts\[0\]\.robot: .*overlaps furniture 'bed'"):
+        report.raise_first()
+
+
+def test_a_base_off_the_floor(outboard_data):
+    report = _errors(_broken(outboard_data, _set(["robot_starts", 1, "robot"], [0.1, 3.0, 0.0])))
+    assert report.errors[0].field == "robot_starts[1].robot"
+    assert "base's footprint" in report.errors[0].message
+
+
+def test_a_blocked_goal_is_reported_per_mode(outboard_data):
+    # A 0.3 m bathroom door: the patient alone passes (0.2 m needed), not with the walker (0.4 m).
+    data = _broken(outboard_data, _set(["walls", 5, "end"], [1.6, 3.8]))
+    fields = {e.field: e.message for e in _errors(data).errors}
+    assert "goal_sets.Bed_R.Toilet" in fields and "aided clearance 0.2 m" in fields["goal_sets.Bed_R.Toilet"]
+    closed = _broken(outboard_data, _set(["walls", 5, "end"], [1.9, 3.8]))
+    assert "unaided clearance 0.1 m" in {e.field: e.message for e in _errors(closed).errors}["goal_sets.Bed_R.Toilet"]
+
+
+def test_a_place_the_walker_never_comes_near(outboard_data):
+    # The robot shut in the bathroom behind a door too narrow for it: no walk of the main door is in reach.
+    data = _broken(outboard_data, _set(["walls", 5, "end"], [1.4, 3.8]))
+    data = _broken(data, _set(["robot_starts"], [{"name": "bathroom", "robot": [0.85, 4.3, 0.0]}]))
+    data = _broken(data, _set(["goal_sets", "Chair-Visitor"], {"Bed_L": 1.0}))  # its walks stay in the room
+    report = _errors(data)
+    messages = {e.field: e.message for e in report.errors}
+    chair = [p["name"] for p in outboard_data["places"]].index("Chair-Visitor")
+    assert list(messages) == [f"places[{chair}]"]
+    assert "cannot bring the walker within the hand-off distance 0.45 m of any walk" in messages[f"places[{chair}]"]
+
+
+def test_shipped_rooms_pass_with_warnings_only(room2):
+    from fallplan.room.checks import check_room
+
+    report = check_room(room2)
+    assert report.ok, report.errors
+    assert any("Chair-Patient" in w.message for w in report.warnings)  # a place in no goal set
+
+
+def test_the_checks_use_the_scenarios_handoff_distance():
+    from fallplan.room.checks import HANDOFF_DISTANCE_M
+    from fallplan.sim.scenario import ScenarioConfig
+
+    assert ScenarioConfig("Bed_R", "none").handoff_distance_m == pytest.approx(HANDOFF_DISTANCE_M)

@@ -17,6 +17,7 @@ from fallplan.room.scene import (
     set_robot_pose,
     set_walker_pose,
 )
+from fallplan.room.spec import Pose2
 
 
 def _contexts(scene):
@@ -84,7 +85,7 @@ def test_welded_walker_is_carried_in_front(room2):
 def test_free_walker_can_be_placed(room2):
     scene = build_scene(room2, walker="free")
     _, plant_context, _ = _contexts(scene)
-    set_walker_pose(scene, plant_context, room2.robot_starts[0].walker)
+    set_walker_pose(scene, plant_context, Pose2(6.0, 2.8, 1.5708))
     pose = scene.plant.EvalBodyPoseInWorld(plant_context, scene.plant.GetBodyByName("walker", scene.walker))
     np.testing.assert_allclose(pose.translation(), [6.0, 2.8, 0.0])
     assert scene.plant.num_positions() == 5 + 7

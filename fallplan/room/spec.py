@@ -132,11 +132,14 @@ class Place:
 
 @dataclass(frozen=True)
 class RobotStart:
-    """Initial poses of the robot base and of the walker it will fetch."""
+    """Initial pose of the robot base; the walker is in its grip, ahead of the base.
+
+    The walker's pose is not part of the file: it is where the robot holds it
+    (:func:`fallplan.robot.reach.walker_position`), the one truth every module uses.
+    """
 
     name: str
     robot: Pose2
-    walker: Pose2
 
 
 @dataclass(frozen=True)
@@ -484,11 +487,14 @@ def _goal_sets(reader: _Reader, value, places) -> dict[str, dict[str, float]]:
 
 
 def _robot_start(reader: _Reader, value, path) -> RobotStart:
-    entry = reader.mapping(value, path, required=("name", "robot", "walker"))
+    if isinstance(value, dict) and "walker" in value:
+        raise reader.fail(
+            f"{path}.walker",
+            f"{value['walker']!r}: the walker is where the robot holds it (ahead of the base); remove this field",
+        )
+    entry = reader.mapping(value, path, required=("name", "robot"))
     return RobotStart(
-        name=reader.string(entry["name"], f"{path}.name"),
-        robot=reader.pose(entry["robot"], f"{path}.robot"),
-        walker=reader.pose(entry["walker"], f"{path}.walker"),
+        name=reader.string(entry["name"], f"{path}.name"), robot=reader.pose(entry["robot"], f"{path}.robot")
     )
 
 

@@ -64,6 +64,6 @@ goal_sets:
   Chair-Visitor: {Bed_L: 0.6, Toilet: 0.4}
   Main Door: {Bed_R: 0.7, Toilet: 0.3}
   Sink-Bath: {Bed_L: 0.7, Main Door: 0.3}
-robot_starts:
-  - {name: main_door, robot: [3.3, 0.9, 1.5708], walker: [3.3, 1.45, 1.5708]}
-  - {name: visitor_corner, robot: [0.8, 3.0, 1.5708], walker: [0.8, 2.3, 1.5708]}
+robot_starts:   # robot bases; the walker is in the grip, 0.49 m ahead (fallplan room check tests both footprints)
+  - {name: main_door, robot: [3.55, 0.6, 3.1416]}      # inside the main door, facing the room's left
+  - {name: visitor_corner, robot: [0.8, 3.0, 1.5708]}

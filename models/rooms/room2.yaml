@@ -153,5 +153,7 @@ goal_sets:   # per start: goals and their prior probabilities
   Chair-Visitor: {Toilet: 0.3, Main Door: 0.2, Bed_L: 0.5}
   Sink-Bath: {Toilet: 0.2, Main Door: 0.2, Bed_L: 0.6}
 robot_starts:   # the first is the default
-  - {name: main_door, robot: [6.1, 2.9, 1.5708], walker: [6.0, 2.8, 1.5708]}
-  - {name: visitor_corner, robot: [3.9, 5.4, 0.0], walker: [3.8, 5.2, 0.0]}
+  # The robot bases of the authors' two starts. Their walker stood apart, at (6.0, 2.8) and (3.8, 5.2);
+  # ours is in the robot's grip from the start, so its pose follows from the base's (no walker field).
+  - {name: main_door, robot: [6.1, 2.9, 1.5708]}
+  - {name: visitor_corner, robot: [3.9, 5.4, 0.0]}
