@@ -34,8 +34,8 @@ def main():
     room = load_room(room_path("room2"))
     print(f"{'resolution':>10} {'cells':>8} {'vectorised (s)':>15} {'loop (s)':>10} {'speed-up':>9} {'max |diff|':>11}")
     for resolution in (0.2, 0.05):
-        fast_time, fast = best_time(lambda: FallRiskModel(room, resolution).baseline_grid(), repeats=5)
-        loop_time, slow = best_time(lambda: np.array(baseline_grid_loop(room, resolution)), repeats=1)
+        fast_time, fast = best_time(lambda r=resolution: FallRiskModel(room, r).baseline_grid(), repeats=5)
+        loop_time, slow = best_time(lambda r=resolution: np.array(baseline_grid_loop(room, r)), repeats=1)
         print(
             f"{resolution:>10g} {fast.size:>8d} {fast_time:>15.4f} {loop_time:>10.2f} "
             f"{loop_time / fast_time:>8.0f}x {np.abs(fast - slow).max():>11.2e}"

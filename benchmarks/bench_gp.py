@@ -26,11 +26,20 @@ def step_data(n, seed=0):
     return X, y
 
 
-def best_of(repeats, fit):
+def fit_ours(X, y):
+    return ExactGP(lengthscale=[1.0, 1.0], signal_variance=0.1, noise_variance=1e-2, n_restarts=0).fit(X, y)
+
+
+def fit_sklearn(X, y):
+    kernel = ConstantKernel(0.1, (1e-6, 1e3)) * RBF([1.0, 1.0], (0.05, 50.0)) + WhiteKernel(1e-2, (1e-6, 1e1))
+    return GaussianProcessRegressor(kernel, alpha=0.0, n_restarts_optimizer=0).fit(X, y)
+
+
+def best_of(repeats, fit, X, y):
     best, model = float("inf"), None
     for _ in range(repeats):
         began = time.perf_counter()
-        model = fit()
+        model = fit(X, y)
         best = min(best, time.perf_counter() - began)
     return best, model
 
@@ -45,14 +54,8 @@ def main():
     for n in args.sizes:
         X, y = step_data(n)
         repeats = 3 if n <= 1000 else 1
-        ours_time, ours = best_of(
-            repeats,
-            lambda: ExactGP(lengthscale=[1.0, 1.0], signal_variance=0.1, noise_variance=1e-2, n_restarts=0).fit(X, y),
-        )
-        kernel = ConstantKernel(0.1, (1e-6, 1e3)) * RBF([1.0, 1.0], (0.05, 50.0)) + WhiteKernel(1e-2, (1e-6, 1e1))
-        their_time, theirs = best_of(
-            repeats, lambda: GaussianProcessRegressor(kernel, alpha=0.0, n_restarts_optimizer=0).fit(X, y)
-        )
+        ours_time, ours = best_of(repeats, fit_ours, X, y)
+        their_time, theirs = best_of(repeats, fit_sklearn, X, y)
         print(
             f"{n:>6} {ours_time:>12.2f} {their_time:>12.2f} {ours_time / their_time:>6.2f} "
             f"{ours.log_marginal_likelihood_value_:>12.3f} {theirs.log_marginal_likelihood_value_:>12.3f}"

@@ -13,6 +13,7 @@ Run: ``python benchmarks/bench_patient.py [--quick]`` (or ``make bench``).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import shutil
 import tempfile
 import time
@@ -51,10 +52,8 @@ def capture_problems(generator, pairs, seeds):
             for seed in seeds:
                 rng = np.random.default_rng(seed)
                 sample = generator.draw_sample(start, goal, False, rng)
-                try:
+                with contextlib.suppress(StopIteration):
                     generator.walk(sample.start_xy, sample.goal_xy, sample.max_speed, sample.support_weight, False)
-                except StopIteration:
-                    pass
     finally:
         generator_module.solve_walk = original
     return captured
@@ -147,7 +146,8 @@ def time_solvers(room, n_seeds):
             times.append(time.perf_counter() - began)
             solved += ok
         print(
-            f"{solver:>8} {solved:>4}/{len(problems):<3} {np.percentile(times, 50):>9.3f} {np.percentile(times, 95):>9.3f}"
+            f"{solver:>8} {solved:>4}/{len(problems):<3} "
+            f"{np.percentile(times, 50):>9.3f} {np.percentile(times, 95):>9.3f}"
         )
 
 
@@ -208,7 +208,8 @@ def main():
         )
         for failure in manifest["failures"][:10]:
             print(
-                f"   failed: {failure['start']} -> {failure['goal']} aided={failure['aided']}: {failure['reason'][:100]}"
+                f"   failed: {failure['start']} -> {failure['goal']} aided={failure['aided']}: "
+                f"{failure['reason'][:100]}"
             )
 
         n = 2 if args.quick else 4

@@ -81,7 +81,8 @@ def main():
         error, relative, variance_error, n = field_accuracy(model, field, room, steps, rng)
         p50, p95 = replan_prediction_time(field, room, goal_xy, rng)
         print(
-            f"\nprior mean {prior_mean}: fit {fit_time:.1f} s ({len(goals)} goals x 2 GPs), field {field.shape} at 0.05 m in {field_time:.2f} s"
+            f"\nprior mean {prior_mean}: fit {fit_time:.1f} s ({len(goals)} goals x 2 GPs), "
+            f"field {field.shape} at 0.05 m in {field_time:.2f} s"
         )
         print(
             f"  field vs exact GP on {n} free points: mean error {error * 1000:.2f} mm = {100 * relative:.2f} % of the "

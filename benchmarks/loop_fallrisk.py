@@ -53,7 +53,7 @@ def baseline_grid_loop(room, resolution=0.2):
                         if not _inside(polygon, px, py):
                             support_points.append((px, py, support, _area_of(room, px, py)))
     walls = [(w.start.tolist(), w.end.tolist()) for w in room.walls]
-    lights = [(l.position.tolist(), l.intensity, _area_of(room, *l.position.tolist())) for l in room.lights]
+    lights = [(lamp.position.tolist(), lamp.intensity, _area_of(room, *lamp.position.tolist())) for lamp in room.lights]
     floor_risk = [a.floor_risk for a in room.areas]
     grid = [[0.0] * ny for _ in range(nx)]
     for i in range(nx):

@@ -28,7 +28,8 @@ for method in ("expected", "mean_cvar"):
     )
     if plan is not None:
         print(
-            f"{'':>11}robot arrives after {plan.arrival_time:.1f} s along {plan.path_length:.2f} m (c_M {plan.cost:.1f})"
+            f"{'':>11}robot arrives after {plan.arrival_time:.1f} s "
+            f"along {plan.path_length:.2f} m (c_M {plan.cost:.1f})"
         )
 (out / "decision.txt").write_text(f"{i.x} {i.y} {i.t}\n")
 print(f"wrote {out / 'decision.txt'}")

@@ -33,7 +33,8 @@ def _cmd_room_check(args) -> int:
     print(f"  areas: {', '.join(f'{a.name} (floor {a.floor_risk:g})' for a in room.areas)}")
     print(f"  extent: x {lower[0]:.2f}..{upper[0]:.2f} m, y {lower[1]:.2f}..{upper[1]:.2f} m")
     print(
-        f"  furniture: {len(room.furniture)}; walls: {len(room.walls)}; doors: {len(room.doors)}; lights: {len(room.lights)}"
+        f"  furniture: {len(room.furniture)}; walls: {len(room.walls)}; doors: {len(room.doors)}; "
+        f"lights: {len(room.lights)}"
     )
     print(f"  places: {', '.join(p.name for p in room.places)}")
     for start, goals in room.goal_sets.items():

@@ -42,7 +42,10 @@ def test_robust_cem_finds_the_right_basin():
 
 def test_quadratic_converges_and_is_deterministic():
     target = np.array([2.0, 7.0, 4.0])
-    objective = lambda X: np.sum((X - target) ** 2, axis=1)
+
+    def objective(X):
+        return np.sum((X - target) ** 2, axis=1)
+
     a = CrossEntropyMethod(LOWER, UPPER, PAPER).minimize(objective, seed=3)
     b = CrossEntropyMethod(LOWER, UPPER, PAPER).minimize(objective, seed=3)
     np.testing.assert_array_equal(a.x, b.x)

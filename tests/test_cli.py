@@ -35,7 +35,7 @@ def test_room_check(capsys):
 
 def test_riskmap_equals_the_authors_grid(tmp_path, capsys, reference_dir):
     out_csv, out_png = tmp_path / "map.csv", tmp_path / "map.png"
-    code, out, _ = run_cli(
+    code, _out, _ = run_cli(
         capsys, "riskmap", str(room_path("room2")), "--resolution", "0.2", "--out", str(out_csv), "--png", str(out_png)
     )
     assert code == 0
@@ -71,7 +71,7 @@ def test_bad_resolution(tmp_path, capsys):
 def test_broken_room_files(tmp_path, capsys, content):
     path = tmp_path / "broken.yaml"
     path.write_bytes(content)
-    code, out, err = run_cli(capsys, "room", "check", str(path))
+    code, _out, err = run_cli(capsys, "room", "check", str(path))
     assert_one_error_line(code, err)
     assert str(path) in err
     code, _, err = run_cli(capsys, "riskmap", str(path), "--out", str(tmp_path / "map.csv"))
@@ -178,6 +178,6 @@ def mutated_room_text(draw):
 def test_mutated_room_files_never_crash(tmp_path, capsys, text):
     path = tmp_path / "mutated.yaml"
     path.write_text(text)
-    code, out, err = run_cli(capsys, "room", "check", str(path))
+    code, _out, err = run_cli(capsys, "room", "check", str(path))
     if code != 0:
         assert_one_error_line(code, err)

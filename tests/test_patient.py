@@ -136,13 +136,16 @@ def test_bad_requests(room2, generator):
 
 def enclosed_goal_room():
     """A room whose goal sits in a pocket closed by furniture on every side."""
-    box = lambda name, center, size: {
-        "name": name,
-        "kind": "cabinet",
-        "height": 1.0,
-        "support": 1.1,
-        "box": {"center": center, "size": size},
-    }
+
+    def box(name, center, size):
+        return {
+            "name": name,
+            "kind": "cabinet",
+            "height": 1.0,
+            "support": 1.1,
+            "box": {"center": center, "size": size},
+        }
+
     return room_from_dict(
         {
             "name": "pocket",

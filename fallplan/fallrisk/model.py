@@ -125,8 +125,8 @@ class FallRiskModel:
         self.support_point_areas = self.area_index(self.support_points)
         self._wall_starts = np.array([w.start for w in room.walls]).reshape(-1, 2)
         self._wall_ends = np.array([w.end for w in room.walls]).reshape(-1, 2)
-        self._light_positions = np.array([l.position for l in room.lights]).reshape(-1, 2)
-        self._light_intensities = np.array([l.intensity for l in room.lights])
+        self._light_positions = np.array([light.position for light in room.lights]).reshape(-1, 2)
+        self._light_intensities = np.array([light.intensity for light in room.lights])
         self._light_areas = self.area_index(self._light_positions)
         self._grid_layers: FactorLayers | None = None
 

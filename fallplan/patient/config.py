@@ -132,7 +132,8 @@ class GeneratorConfig:
                 )
             if mode.speed_std < 0 or min(mode.support_weight) < 0 or mode.support_weight[0] > mode.support_weight[1]:
                 raise ConfigError(
-                    f"generator config: {mode_name}: speed_std and support_weight must be >= 0 (low <= high), got {mode}"
+                    f"generator config: {mode_name}: speed_std and support_weight must be >= 0 (low <= high), "
+                    f"got {mode}"
                 )
 
     def mode(self, aided: bool) -> ModeConfig:

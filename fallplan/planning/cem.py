@@ -6,7 +6,8 @@ below ``kl_stop``, after ``max_iterations``, or when the evaluation budget is sp
 settings are N = 100, elite fraction 0.1 and KL stop 0.2. Plain CEM can settle in the wrong basin
 of a multimodal objective. With ``restarts`` > 1, a uniform screening draw of
 ``first_population`` points covers the box first, and local searches start from its best
-spread-out points (a mixture initialisation), sharing the evaluation budget. A covariance floor keeps the KL test meaningful.
+spread-out points (a mixture initialisation), sharing the evaluation budget. A covariance floor
+keeps the KL test meaningful.
 """
 
 from __future__ import annotations

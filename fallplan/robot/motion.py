@@ -160,7 +160,8 @@ class RobotMotionPlanner:
         self.walker_offset = self._walker_offset()
         if abs(self.walker_offset - WALKER_OFFSET_M) > 1e-9:
             raise ConfigError(
-                f"robot motion: the models put the walker {self.walker_offset} m ahead, the reach field {WALKER_OFFSET_M} m"
+                f"robot motion: the models put the walker {self.walker_offset} m ahead, "
+                f"the reach field {WALKER_OFFSET_M} m"
             )
 
     def _walker_offset(self) -> float:
@@ -277,7 +278,7 @@ class RobotMotionPlanner:
 
     @staticmethod
     def _feasible_iterate(program, result) -> bool:
-        """SNOPT stopped at its iteration limit on a point that satisfies every constraint: a usable, if not optimal, plan."""
+        """SNOPT stopped at its iteration limit on a point that satisfies every constraint: a usable plan."""
         return result.get_solution_result().name == "kIterationLimit" and not result.GetInfeasibleConstraintNames(
             program, tol=1e-6
         )

@@ -240,7 +240,7 @@ def room_from_dict(data: Any, source: str = "<memory>", sha256: str | None = Non
     walls = tuple(_wall(reader, w, f"walls[{i}]") for i, w in enumerate(reader.sequence(top["walls"], "walls")))
     doors = tuple(_door(reader, d, f"doors[{i}]") for i, d in enumerate(reader.sequence(top.get("doors", []), "doors")))
     lights = tuple(
-        _light(reader, l, f"lights[{i}]") for i, l in enumerate(reader.sequence(top.get("lights", []), "lights"))
+        _light(reader, lamp, f"lights[{i}]") for i, lamp in enumerate(reader.sequence(top.get("lights", []), "lights"))
     )
     places = tuple(
         _place(reader, p, f"places[{i}]") for i, p in enumerate(reader.sequence(top["places"], "places", min_len=1))

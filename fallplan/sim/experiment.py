@@ -166,7 +166,8 @@ def ensure_models(
     dataset = load_dataset(config.dataset_dir)
     if dataset.manifest.get("room_sha256") != room.sha256:
         raise ConfigError(
-            f"{config.dataset_dir}: the dataset was generated for another room (room hash differs from {config.room_file})"
+            f"{config.dataset_dir}: the dataset was generated for another room "
+            f"(room hash differs from {config.room_file})"
         )
     if not (config.models_dir / "models.yaml").is_file():
         began = time.perf_counter()
@@ -364,14 +365,16 @@ def summary_markdown(config: ExperimentConfig, summary: list[dict], paired: list
         "Fall scores pooled along the executed paths; CVaR is the mean of the worst 30 %; brackets are 95 % "
         "bootstrap intervals over scenarios.",
         "",
-        "| start | method | mean | CVaR 30 % | hand-off rate | time to hand-off (s) | robot path (m) | replan p50 / p95 (ms) |",
+        "| start | method | mean | CVaR 30 % | hand-off rate | time to hand-off (s) | robot path (m) "
+        "| replan p50 / p95 (ms) |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for r in summary:
         lines.append(
             f"| {r['start']} | {r['method']} | {r['mean']:.2f} [{r['mean_low']:.2f}, {r['mean_high']:.2f}] | "
             f"{r['cvar_30']:.2f} [{r['cvar_low']:.2f}, {r['cvar_high']:.2f}] | {r['handoff_rate']:.2f} | "
-            f"{r['time_to_handoff_s']:.1f} | {r['robot_path_m']:.2f} | {r['latency_p50_ms']:.0f} / {r['latency_p95_ms']:.0f} |"
+            f"{r['time_to_handoff_s']:.1f} | {r['robot_path_m']:.2f} | "
+            f"{r['latency_p50_ms']:.0f} / {r['latency_p95_ms']:.0f} |"
         )
     if paired:
         lines += [

@@ -3,10 +3,10 @@
 The true patient is a held-out test walk of the chosen start (its goal drawn from the start's
 prior), never one of the predictor's samples. Every dt the robot observes the patient's
 position, replans (:class:`Replanner`) and executes its MathematicalProgram plan until the next
-observation. When the placed walker (the robot has arrived, or holds it still) is within ``handoff_distance_m`` of
-the patient at any moment between two observations, the patient takes it at the next one and from then on follows a newly generated aided trajectory
-from that pose to the same goal. Fall scores are taken along the executed path with its
-activities and the aided flag.
+observation. When the placed walker (the robot has arrived, or holds it still) is within
+``handoff_distance_m`` of the patient at any moment between two observations, the patient takes it at
+the next one and from then on follows a newly generated aided trajectory from that pose to the same goal.
+Fall scores are taken along the executed path with its activities and the aided flag.
 """
 
 from __future__ import annotations
