@@ -6,6 +6,7 @@ Errors a user can cause print one line ``error: ...`` on stderr and exit with co
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -14,14 +15,58 @@ from fallplan.errors import ConfigError, FallplanError, one_line
 EXIT_USAGE = 2
 
 
-def _positive_float(text: str) -> float:
+class _Parser(argparse.ArgumentParser):
+    """Usage errors as one ``error:`` line naming the command and option, exit code 2."""
+
+    def error(self, message: str):
+        self.exit(EXIT_USAGE, f"error: {self.prog}: {one_line(message)} (see {self.prog} --help)\n")
+
+
+def _number(text: str) -> float:
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    value = _number(text)
     if not value > 0:
         raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
     return value
+
+
+def _fraction(text: str) -> float:
+    value = _number(text)
+    if not 0 <= value < 1:
+        raise argparse.ArgumentTypeError(f"must be in [0, 1), got {text!r}")
+    return value
+
+
+def _whole(text: str, least: int, most: int | None = None) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < least or (most is not None and value > most):
+        bound = f">= {least}" if most is None else f"in {least}..{most}"
+        raise argparse.ArgumentTypeError(f"must be {bound}, got {text!r}")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    return _whole(text, 1)
+
+
+def _seed(text: str) -> int:
+    return _whole(text, 0)
+
+
+def _port(text: str) -> int:
+    return _whole(text, 0, 65535)
 
 
 def _cmd_room_check(args) -> int:
@@ -232,29 +277,9 @@ def _cmd_evaluate_prediction(args) -> int:
 
 
 def _read_yaml_mapping(path: str, option: str) -> dict:
-    import yaml
+    from fallplan.io import read_yaml
 
-    from fallplan.errors import ConfigError
-
-    try:
-        data = yaml.safe_load(Path(path).read_text())
-    except OSError as error:
-        raise ConfigError(f"{option} {path}: cannot read ({error.strerror})") from None
-    except yaml.YAMLError as error:
-        raise ConfigError(f"{option} {path}: invalid YAML ({error})") from None
-    if not isinstance(data, dict):
-        raise ConfigError(f"{option} {path}: expected a mapping, got {type(data).__name__}")
-    return data
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {text!r}")
-    return value
+    return read_yaml(path, f"{option} (a YAML mapping)")
 
 
 def _cmd_simulate(args) -> int:
@@ -299,9 +324,7 @@ def _cmd_experiment(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="fallplan", description="Risk-aware walker delivery to prevent patient falls."
-    )
+    parser = _Parser(prog="fallplan", description="Risk-aware walker delivery to prevent patient falls.")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     room = commands.add_parser("room", help="inspect room files")
@@ -326,14 +349,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--per-pair", type=_positive_int, default=20, help="trajectories per pair and mode (default 20)"
     )
     generate.add_argument("--mode", choices=("unaided", "aided", "both"), default="both")
-    generate.add_argument("--seed", type=int, default=0)
+    generate.add_argument("--seed", type=_seed, default=0)
     generate.add_argument("--workers", type=_positive_int, default=1, help="local worker processes (default 1)")
     generate.add_argument("--scheduler", help="Dask scheduler address (runs on the cluster instead)")
     generate.add_argument("--resume", action="store_true", help="finish an interrupted run in --out")
     generate.add_argument("--config", help="YAML file of generator settings (see fallplan.patient.GeneratorConfig)")
     generate.add_argument("--solver", choices=("snopt", "ipopt"), help="override the solver")
     generate.add_argument(
-        "--test-fraction", type=float, default=0.2, help="share of each pair held out as test (default 0.2)"
+        "--test-fraction", type=_fraction, default=0.2, help="share of each pair held out as test (default 0.2)"
     )
     generate.add_argument("--no-progress", action="store_true", help="no progress bar")
     generate.add_argument("--out", required=True, help="output folder (must be empty unless --resume)")
@@ -351,7 +374,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--room", help="room YAML file (default: the one named in the dataset's manifest)")
     train.add_argument("--max-points", type=_positive_int, default=600, help="training points per GP (default 600)")
     train.add_argument("--prior-mean", choices=("zero", "goal_directed"), default="zero")
-    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--seed", type=_seed, default=0)
     train.add_argument("--out", required=True, help="model folder")
     train.set_defaults(handler=_cmd_train)
 
@@ -372,7 +395,7 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument(
         "--method", default="mean_cvar", help="none, deterministic, expected, cvar, mean_cvar or worst_case"
     )
-    simulate.add_argument("--seed", type=int, default=0)
+    simulate.add_argument("--seed", type=_seed, default=0)
     simulate.add_argument("--robot-start", help="one of the room's robot_starts (default the first)")
     simulate.add_argument("--cem", choices=("robust", "paper"), default="robust")
     simulate.add_argument("--out", required=True, help="output folder")
@@ -380,7 +403,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     experiment = commands.add_parser("experiment", help="run the paper's experiment (or any sweep config)")
     experiment.add_argument("--config", required=True, help="experiment YAML, e.g. experiments/paper.yaml")
-    experiment.add_argument("--scenarios", type=int, help="scenarios per start (overrides the config)")
+    experiment.add_argument("--scenarios", type=_positive_int, help="scenarios per start (overrides the config)")
     experiment.add_argument("--workers", type=_positive_int, default=1, help="local worker processes (default 1)")
     experiment.add_argument("--scheduler", help="Dask scheduler address (runs on the cluster instead)")
     experiment.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -400,7 +423,7 @@ def build_parser() -> argparse.ArgumentParser:
             command.set_defaults(handler=_cmd_replay)
         else:
             command.add_argument(
-                "--port", type=int, default=0, help="Meshcat port on localhost (default 0: any free port)"
+                "--port", type=_port, default=0, help="Meshcat port on localhost (default 0: any free port)"
             )
             command.set_defaults(handler=_cmd_view)
 

@@ -13,10 +13,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from fallplan.errors import FallplanError
-from fallplan.io import atomic_path
+from fallplan.io import atomic_path, read_npz, read_yaml
 from fallplan.trajectory import Trajectory
 
 SAMPLE_FIELDS = ("t", "x", "y", "heading", "speed", "turn_rate", "activity")
@@ -61,11 +60,7 @@ def write_arrays(path: Path, arrays: dict[str, np.ndarray]) -> None:
 
 
 def read_arrays(path: Path) -> dict[str, np.ndarray]:
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            return {key: data[key] for key in data.files}
-    except (OSError, ValueError) as error:
-        raise FallplanError(f"{path}: cannot read the arrays ({error})") from None
+    return read_npz(path)
 
 
 @dataclass
@@ -140,10 +135,7 @@ def load_dataset(directory: str | Path) -> Dataset:
     for path in (npz, manifest_path):
         if not path.is_file():
             raise FallplanError(f"{directory}: not a dataset folder ({path.name} is missing)")
-    try:
-        manifest = yaml.safe_load(manifest_path.read_text())
-    except yaml.YAMLError as error:
-        raise FallplanError(f"{manifest_path}: invalid YAML ({error})") from None
+    manifest = read_yaml(manifest_path, "the dataset manifest")
     arrays = read_arrays(npz)
     missing = [k for k in ("offsets",) + SAMPLE_FIELDS + TRAJECTORY_FIELDS if k not in arrays]
     if missing:

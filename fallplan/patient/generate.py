@@ -20,13 +20,15 @@ import numpy as np
 import yaml
 
 from fallplan.errors import ConfigError, InfeasibleError
-from fallplan.io import atomic_path
+from fallplan.io import atomic_path, read_yaml
 from fallplan.parallel import make_executor
 from fallplan.patient.config import GeneratorConfig
-from fallplan.patient.dataset import TEST, TRAIN, pack, read_arrays, write_arrays
+from fallplan.patient.dataset import SAMPLE_FIELDS, TEST, TRAIN, TRAJECTORY_FIELDS, pack, read_arrays, write_arrays
 from fallplan.room.spec import Room, room_from_dict
 
 RUN_FILE = "run.yaml"
+#: Arrays every chunk file holds.
+CHUNK_ARRAYS = ("offsets", "place_names", "failed_task", "failed_reason", *SAMPLE_FIELDS, *TRAJECTORY_FIELDS)
 CHUNK_DIR = "chunks"
 MODES = {"unaided": (False,), "aided": (True,), "both": (False, True)}
 
@@ -145,7 +147,7 @@ def _prepare_output(out: Path, description: dict, resume: bool) -> None:
     if resume:
         if not run_file.is_file():
             raise ConfigError(f"{out}: --resume needs a run started in this folder ({RUN_FILE} is missing)")
-        previous = yaml.safe_load(run_file.read_text())
+        previous = read_yaml(run_file, "the interrupted run's settings")
         changed = sorted(k for k in description if previous.get(k) != description[k] and k != "room_file")
         if changed:
             raise ConfigError(f"{out}: --resume with different settings than the interrupted run: {', '.join(changed)}")
@@ -206,6 +208,7 @@ def generate_dataset(
 
     chunks = [tasks[i : i + chunk_size] for i in range(0, len(tasks), chunk_size)]
     chunk_dir = out / CHUNK_DIR
+    _check_chunks_on_disk(chunk_dir, len(chunks))
     chunk_dir.mkdir(parents=True, exist_ok=True)
     missing = [k for k in range(len(chunks)) if not (chunk_dir / f"chunk_{k:05d}.npz").is_file()]
     pending = missing if stop_after_chunks is None else missing[:stop_after_chunks]
@@ -248,6 +251,17 @@ def generate_dataset(
             "chunks_done": sum((chunk_dir / f"chunk_{k:05d}.npz").is_file() for k in range(len(chunks))),
         }
     return _merge(out, room, description, tasks, len(chunks))
+
+
+def _check_chunks_on_disk(chunk_dir: Path, n_chunks: int) -> None:
+    """Fail before any work when a finished chunk of an interrupted run cannot be read back."""
+    for k in range(n_chunks):
+        path = chunk_dir / f"chunk_{k:05d}.npz"
+        if path.is_file():
+            arrays = read_arrays(path)
+            missing = [key for key in CHUNK_ARRAYS if key not in arrays]
+            if missing:
+                raise ConfigError(f"{path}: not a chunk of this run (missing arrays {missing}); delete it to redo it")
 
 
 def _progress_bar(total: int, initial: int, enabled: bool):

@@ -15,7 +15,7 @@ import yaml
 
 from fallplan.errors import ConfigError, FallplanError
 from fallplan.fallrisk import WALKING
-from fallplan.io import atomic_path
+from fallplan.io import atomic_path, read_npz, read_yaml, reading
 from fallplan.prediction.gp import ExactGP
 
 PRIOR_MEANS = ("zero", "goal_directed")
@@ -145,11 +145,13 @@ class MotionModel:
     @staticmethod
     def load(directory: str | Path, name: str) -> MotionModel:
         directory = Path(directory)
-        try:
-            description = yaml.safe_load((directory / f"{name}.yaml").read_text())
-            data = np.load(directory / f"{name}.npz", allow_pickle=False)
-        except (OSError, yaml.YAMLError, ValueError) as error:
-            raise FallplanError(f"{directory}: cannot read motion model {name!r} ({error})") from None
+        description = read_yaml(directory / f"{name}.yaml", f"motion model {name!r}")
+        data = read_npz(directory / f"{name}.npz", f"motion model {name!r}")
+        with reading(directory / f"{name}.yaml", f"motion model {name!r}"):
+            return MotionModel._from_saved(description, data)
+
+    @staticmethod
+    def _from_saved(description: dict, data: dict) -> MotionModel:
         model = MotionModel(
             description["max_points"], description["prior_mean"], description["n_restarts"], description["seed"]
         )
@@ -157,13 +159,12 @@ class MotionModel:
         model.goal_xy_ = {g: np.array(v) for g, v in description["goal_xy"].items()}
         model.mean_step_ = {g: float(v) for g, v in description["mean_step"].items()}
         model.gps_ = {}
-        with data:
-            for i, goal in enumerate(model.goals_):
-                gps = []
-                for k in range(2):
-                    theta = data[f"g{i}_{k}_theta"]
-                    lengthscale, signal, noise = np.exp(theta[:-2]), np.exp(theta[-2]), np.exp(theta[-1])
-                    gp = ExactGP(lengthscale=lengthscale, signal_variance=signal, noise_variance=noise, optimize=False)
-                    gps.append(gp.fit(data[f"g{i}_{k}_X"], data[f"g{i}_{k}_y"]))
-                model.gps_[goal] = tuple(gps)
+        for i, goal in enumerate(model.goals_):
+            gps = []
+            for k in range(2):
+                theta = data[f"g{i}_{k}_theta"]
+                lengthscale, signal, noise = np.exp(theta[:-2]), np.exp(theta[-2]), np.exp(theta[-1])
+                gp = ExactGP(lengthscale=lengthscale, signal_variance=signal, noise_variance=noise, optimize=False)
+                gps.append(gp.fit(data[f"g{i}_{k}_X"], data[f"g{i}_{k}_y"]))
+            model.gps_[goal] = tuple(gps)
         return model

@@ -11,7 +11,7 @@ from pathlib import Path
 import yaml
 
 from fallplan.errors import FallplanError
-from fallplan.io import atomic_path
+from fallplan.io import atomic_path, read_yaml, reading
 from fallplan.patient.dataset import Dataset
 from fallplan.prediction.motion_model import MotionModel
 
@@ -58,5 +58,7 @@ def load_models(directory: str | Path) -> tuple[dict, dict[str, MotionModel]]:
     path = directory / "models.yaml"
     if not path.is_file():
         raise FallplanError(f"{directory}: not a model folder (models.yaml is missing)")
-    description = yaml.safe_load(path.read_text())
-    return description, {name: MotionModel.load(directory, name) for name in description["modes"]}
+    description = read_yaml(path, "the model description")
+    with reading(path, "the model description"):
+        modes = list(description["modes"])
+    return description, {name: MotionModel.load(directory, name) for name in modes}

@@ -17,12 +17,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 from tqdm import tqdm
 
 from fallplan import risk
 from fallplan.errors import ConfigError
-from fallplan.io import atomic_path
+from fallplan.io import atomic_path, read_yaml
 from fallplan.parallel import make_executor
 from fallplan.paths import room_path
 from fallplan.planning.planners import METHODS
@@ -76,9 +75,7 @@ def load_experiment(path: str | Path, scenarios: int | None = None) -> Experimen
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{path}: no such experiment config")
-    data = yaml.safe_load(path.read_text())
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path}: an experiment config is a mapping")
+    data = read_yaml(path, "the experiment config")
     known = {
         "room",
         "dataset",
@@ -183,8 +180,8 @@ def check_models_room(models_dir: str | Path, room) -> dict:
     path = Path(models_dir) / "models.yaml"
     if not path.is_file():
         raise ConfigError(f"{models_dir}: not a model folder (models.yaml is missing)")
-    description = yaml.safe_load(path.read_text())
-    if not isinstance(description, dict) or description.get("room_sha256") != room.sha256:
+    description = read_yaml(path, "the model description")
+    if description.get("room_sha256") != room.sha256:
         raise ConfigError(f"{path}: room_sha256: the models were trained for another room than {room.source}")
     return description
 

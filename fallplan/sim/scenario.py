@@ -20,7 +20,7 @@ import yaml
 from fallplan import risk
 from fallplan.errors import ConfigError, InfeasibleError
 from fallplan.fallrisk import FallRiskModel
-from fallplan.io import atomic_path
+from fallplan.io import atomic_path, read_npz, read_yaml
 from fallplan.planning import PAPER, ROBUST
 from fallplan.planning.objective import ObjectiveConfig
 from fallplan.planning.planners import METHODS, make_planner
@@ -30,6 +30,8 @@ from fallplan.trajectory import Trajectory
 
 #: A walker moving slower than this (m/s) counts as placed: the patient can take it.
 PLACED_SPEED_M_S = 0.1
+#: Arrays a saved scenario holds (what replays read).
+SCENARIO_ARRAYS = ("t", "xy", "aided", "score", "goals", "replan_t", "intent", "robot_pose", "plan_walker")
 #: Samples of each robot plan kept in the log (the walker's path), for replays.
 PLAN_SAMPLES = 20
 
@@ -84,9 +86,11 @@ class ScenarioResult:
         for name in ("scenario.yaml", "scenario.npz"):
             if not (directory / name).is_file():
                 raise ConfigError(f"{directory}: not a scenario folder ({name} is missing)")
-        summary = yaml.safe_load((directory / "scenario.yaml").read_text())
-        with np.load(directory / "scenario.npz", allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
+        summary = read_yaml(directory / "scenario.yaml", "the scenario summary")
+        arrays = read_npz(directory / "scenario.npz", "the scenario arrays")
+        missing = [key for key in SCENARIO_ARRAYS if key not in arrays]
+        if missing:
+            raise ConfigError(f"{directory / 'scenario.npz'}: not a scenario's arrays (missing {missing})")
         return ScenarioResult(summary, arrays)
 
 
