@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """The README's two commands: ``python3 quickstart.py demo`` and ``python3 quickstart.py test``.
 
-Each creates ``.venv`` beside this file when missing, installs fallplan into it (with the test
-and cluster extras) and then runs ``fallplan demo`` or the whole test suite. Extra arguments are passed on.
+Each creates ``.venv`` beside this file when missing, installs fallplan into it (with the test,
+cluster and herd extras) and then runs ``fallplan demo`` or the whole test suite. Extra arguments are passed on.
 Needs only Python 3.11+ and pip.
 """
 
@@ -30,7 +30,7 @@ def _install_fingerprint() -> str:
 
 
 def ensure_environment() -> None:
-    """Create the virtual environment and install fallplan[test,cluster] unless already done."""
+    """Create the virtual environment and install fallplan[test,cluster,herd] unless already done."""
     if not _python().exists():
         print(f"creating {VENV}", flush=True)
         venv.EnvBuilder(with_pip=True).create(VENV)
@@ -39,7 +39,7 @@ def ensure_environment() -> None:
     print("installing fallplan and its dependencies (first run only)", flush=True)
     pip = [str(_python()), "-m", "pip", "install", "--disable-pip-version-check", "--quiet"]
     subprocess.run(pip + ["--upgrade", "pip"], check=True)
-    subprocess.run(pip + ["-e", f"{ROOT}[test,cluster]"], check=True)
+    subprocess.run(pip + ["-e", f"{ROOT}[test,cluster,herd]"], check=True)
     STAMP.write_text(_install_fingerprint())
 
 

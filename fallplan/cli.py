@@ -95,6 +95,28 @@ def _cmd_room_check(args) -> int:
     return 0
 
 
+def _cmd_room_import_herd(args) -> int:
+    from fallplan.room.herd import import_herd, write_room_yaml
+
+    result = import_herd(args.day, args.night)
+    write_room_yaml(result, args.out)
+    counts = result.counts
+    print(
+        f"wrote {args.out}: {counts['furniture']} furniture, {counts['doors']} doors, {counts['lights']} lights, "
+        f"{counts['walls']} walls; defaults: {counts['places']} places, {len(result.data['goal_sets'])} goal sets, "
+        "1 robot start"
+    )
+    for note in result.notes:
+        print(f"note: {note}")
+    if result.night_lights is not None:
+        night_out = Path(args.out).with_name(Path(args.out).stem + "_night" + Path(args.out).suffix)
+        night_name = Path(args.night).name
+        write_room_yaml(result, night_out, lights=result.night_lights, note=f"lights at night, read from {night_name}")
+        print(f"wrote {night_out}: the same room with the {len(result.night_lights)} night lights")
+    print(f"check it with: fallplan room check {args.out}")
+    return 0
+
+
 def _cmd_riskmap(args) -> int:
     from fallplan.fallrisk import FallRiskModel
     from fallplan.io import write_grid_csv
@@ -332,6 +354,13 @@ def build_parser() -> argparse.ArgumentParser:
     check = room_commands.add_parser("check", help="validate a room file and print a summary")
     check.add_argument("room", help="room YAML file")
     check.set_defaults(handler=_cmd_room_check)
+    herd = room_commands.add_parser(
+        "import-herd", help="read a design-study blueprint (PNG with QR-tagged objects) into a room file"
+    )
+    herd.add_argument("day", help="the day blueprint, e.g. Room-2-Inboard-Footwall_day.png")
+    herd.add_argument("--night", help="its night blueprint: its lights go into a second file, ROOM_night.yaml")
+    herd.add_argument("--out", required=True, help="room YAML file to write")
+    herd.set_defaults(handler=_cmd_room_import_herd)
 
     riskmap = commands.add_parser("riskmap", help="compute a room's baseline fall-score grid")
     riskmap.add_argument("room", help="room YAML file")

@@ -68,7 +68,7 @@ class RoomReport:
         raise RoomSpecError(self.room.source, first.field, first.message + suffix)
 
 
-def check_room(room: Room, space: ConfigurationSpace | None = None) -> RoomReport:
+def check_room(room: Room, space: ConfigurationSpace | None = None, reach: bool = True) -> RoomReport:
     """Run every pipeline check on a loaded room.
 
     Parameters
@@ -76,6 +76,8 @@ def check_room(room: Room, space: ConfigurationSpace | None = None) -> RoomRepor
     room : Room
     space : ConfigurationSpace, optional
         The robot's reach lattice of the room (built when not given; it takes a few seconds).
+    reach : bool
+        Whether to run the reach checks (False skips the lattice: the quick checks only).
 
     Returns
     -------
@@ -86,7 +88,7 @@ def check_room(room: Room, space: ConfigurationSpace | None = None) -> RoomRepor
     _check_layout(room, geometry, report)
     paths = _check_patient_paths(room, geometry, report)
     starts_ok = _check_robot_starts(room, geometry, report)
-    if starts_ok and room.robot_starts:
+    if reach and starts_ok and room.robot_starts:
         _check_reach(room, space or ConfigurationSpace(geometry), paths, report)
     return report
 
