@@ -244,24 +244,27 @@ def _drop_rejected(result, source: str, candidates: list) -> None:
     from fallplan.room.spec import room_from_dict
 
     data = result.data
-    for _ in range(50):
+    for _ in range(20):
         room = room_from_dict(_plain(data), source=source)
         report = check_room(room, reach=False)
         if report.ok:
             return
-        error = report.errors[0]
-        parts = error.field.split(".")
-        if parts[0] == "goal_sets" and len(parts) == 3:
-            start, goal = parts[1], parts[2]
-            remaining = [g for g in data["goal_sets"][start] if g != goal]
-            if remaining:
-                data["goal_sets"][start] = _uniform(remaining)
-            else:
-                del data["goal_sets"][start]
-            result.notes.append(f"left out the default goal {start} -> {goal}: {error.message}")
-        elif parts[0].startswith("robot_starts") and candidates:
-            data["robot_starts"][0]["robot"] = candidates.pop(0)
-        else:
+        fixed = False
+        for error in report.errors:
+            parts = error.field.split(".")
+            if parts[0] == "goal_sets" and len(parts) == 3 and parts[2] in data["goal_sets"].get(parts[1], {}):
+                start, goal = parts[1], parts[2]
+                remaining = [g for g in data["goal_sets"][start] if g != goal]
+                if remaining:
+                    data["goal_sets"][start] = _uniform(remaining)
+                else:
+                    del data["goal_sets"][start]
+                result.notes.append(f"left out the default goal {start} -> {goal}: {error.message}")
+                fixed = True
+            elif parts[0].startswith("robot_starts") and candidates and not fixed:
+                data["robot_starts"][0]["robot"] = candidates.pop(0)
+                fixed = True
+        if not fixed:
             report.raise_first()
     report.raise_first()
 
