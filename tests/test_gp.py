@@ -76,12 +76,12 @@ def test_same_predictions_as_scikit_learn():
 
 def test_fitted_attributes_and_bounds():
     X, y = data(100, seed=4)
-    gp = ExactGP(seed=0, n_restarts=2).fit(X, y)
+    gp = ExactGP(random_state=0, n_restarts=2).fit(X, y)
     assert gp.lengthscale_.shape == (2,)
     assert np.all((gp.lengthscale_ >= 0.05 - 1e-12) & (gp.lengthscale_ <= 50 + 1e-9))
     assert gp.noise_variance_ >= 1e-6 - 1e-15
     assert gp.log_marginal_likelihood() == pytest.approx(gp.log_marginal_likelihood_value_)
-    again = ExactGP(seed=0, n_restarts=2).fit(X, y)
+    again = ExactGP(random_state=0, n_restarts=2).fit(X, y)
     np.testing.assert_array_equal(gp.theta_, again.theta_)
 
 
@@ -111,3 +111,29 @@ def test_single_threaded_blas_restores_thread_counts():
     with blas_threads.single_threaded_blas():
         assert all(get() == 1 for get, _ in libraries)
     assert [get() for get, _ in libraries] == before
+
+
+def test_scikit_learn_clone_and_parameters():
+    from sklearn.base import clone
+
+    X, y = data(60, seed=5)
+    gp = ExactGP(lengthscale=[0.7, 1.1], n_restarts=1, random_state=3)
+    copy = clone(gp)
+    assert copy is not gp and copy.get_params() == gp.get_params()
+    assert not hasattr(copy, "alpha_")
+    fitted = gp.fit(X, y)
+    np.testing.assert_array_equal(clone(fitted).fit(X, y).theta_, fitted.theta_)  # same random_state, same fit
+    assert gp.set_params(n_restarts=0) is gp and gp.n_restarts == 0
+    with pytest.raises(FallplanError, match="no parameter 'seed'"):
+        gp.set_params(seed=1)
+    assert "random_state=3" in repr(gp)
+
+
+def test_predict_checks_the_number_of_features():
+    X, y = data(40)
+    gp = ExactGP(optimize=False).fit(X, y)
+    assert gp.n_features_in_ == 2
+    with pytest.raises(FallplanError, match="n_features_in_ = 2"):
+        gp.predict(np.zeros((3, 3)))
+    with pytest.raises(FallplanError, match="n_features_in_ = 2"):
+        gp.predict(np.zeros(2))

@@ -10,6 +10,8 @@ attributes end with ``_``.
 
 from __future__ import annotations
 
+import inspect
+
 import numpy as np
 from scipy.linalg import cho_solve, lapack, solve_triangular
 from scipy.optimize import minimize
@@ -35,10 +37,27 @@ class ExactGP:
         Fit the hyperparameters by maximising the log marginal likelihood.
     n_restarts : int
         Random restarts besides the given start (log-uniform within the bounds).
-    seed : int, numpy.random.Generator or None
+    random_state : int, numpy.random.Generator or None
         Seeds the restarts.
     lengthscale_bounds, signal_variance_bounds, noise_variance_bounds : (low, high)
         Bounds of the fit; the defaults suit inputs in metres and outputs of a few decimetres.
+
+    Attributes
+    ----------
+    theta_ : ndarray of shape (d + 2,)
+        Fitted log([l_1..l_d, sigma_f^2, sigma_n^2]).
+    lengthscale_ : ndarray of shape (d,)
+    signal_variance_, noise_variance_ : float
+    n_features_in_ : int
+        Number of input features d seen in ``fit``; ``predict`` requires the same.
+    X_train_ : ndarray of shape (n, d)
+    y_train_ : ndarray of shape (n,)
+    L_ : ndarray of shape (n, n)
+        Lower Cholesky factor of K + sigma_n^2 I.
+    alpha_ : ndarray of shape (n,)
+        (K + sigma_n^2 I)^-1 y.
+    log_marginal_likelihood_value_ : float
+        Log marginal likelihood at ``theta_``.
     """
 
     def __init__(
@@ -48,7 +67,7 @@ class ExactGP:
         noise_variance: float = 1e-2,
         optimize: bool = True,
         n_restarts: int = 2,
-        seed=None,
+        random_state=None,
         lengthscale_bounds=(0.05, 50.0),
         signal_variance_bounds=(1e-6, 1e3),
         noise_variance_bounds=(1e-6, 1e1),
@@ -58,10 +77,37 @@ class ExactGP:
         self.noise_variance = noise_variance
         self.optimize = optimize
         self.n_restarts = n_restarts
-        self.seed = seed
+        self.random_state = random_state
         self.lengthscale_bounds = lengthscale_bounds
         self.signal_variance_bounds = signal_variance_bounds
         self.noise_variance_bounds = noise_variance_bounds
+
+    # -- scikit-learn's parameter protocol ----------------------------------------------------
+
+    @classmethod
+    def _get_param_names(cls) -> list[str]:
+        return [name for name in inspect.signature(cls.__init__).parameters if name != "self"]
+
+    def get_params(self, deep: bool = True) -> dict:
+        """The constructor's parameters by name (``deep`` is accepted for scikit-learn; no nesting)."""
+        return {name: getattr(self, name) for name in self._get_param_names()}
+
+    def set_params(self, **params) -> ExactGP:
+        """Set constructor parameters by name; returns self."""
+        valid = self._get_param_names()
+        for name, value in params.items():
+            if name not in valid:
+                raise ConfigError(f"ExactGP has no parameter {name!r} (parameters: {', '.join(valid)})")
+            setattr(self, name, value)
+        return self
+
+    def __repr__(self) -> str:
+        changed = {
+            name: value
+            for name, value in self.get_params().items()
+            if not _same(value, inspect.signature(type(self).__init__).parameters[name].default)
+        }
+        return f"ExactGP({', '.join(f'{name}={value!r}' for name, value in changed.items())})"
 
     # -- hyperparameters -------------------------------------------------------------------
 
@@ -160,6 +206,7 @@ class ExactGP:
             self.theta_ = theta
             self.lengthscale_, self.signal_variance_, self.noise_variance_ = self._unpack(theta)
             self.X_train_, self.y_train_ = X, y
+            self.n_features_in_ = X.shape[1]
             K = self.signal_variance_ * np.exp(-0.5 * self._scaled_sq_distances(X, X, self.lengthscale_))
             K.flat[:: len(X) + 1] += self.noise_variance_
             self.L_ = self._cholesky(K)
@@ -171,7 +218,7 @@ class ExactGP:
 
     def _optimize(self, theta0: np.ndarray, X: np.ndarray, y: np.ndarray) -> np.ndarray:
         bounds = self._log_bounds(X.shape[1])
-        rng = np.random.default_rng(self.seed)
+        rng = np.random.default_rng(self.random_state)
         starts = [np.clip(theta0, bounds[:, 0], bounds[:, 1])]
         starts += [rng.uniform(bounds[:, 0], bounds[:, 1]) for _ in range(self.n_restarts)]
 
@@ -201,6 +248,11 @@ class ExactGP:
         """
         self._check_fitted()
         X = np.asarray(X, dtype=float)
+        if X.ndim != 2 or X.shape[1] != self.n_features_in_:
+            raise ConfigError(
+                f"ExactGP.predict: X has shape {X.shape}, but the GP was fitted with "
+                f"n_features_in_ = {self.n_features_in_} features (X must be (m, {self.n_features_in_}))"
+            )
         K_star = self.signal_variance_ * np.exp(-0.5 * self._scaled_sq_distances(X, self.X_train_, self.lengthscale_))
         mean = K_star @ self.alpha_
         if not return_std:
@@ -214,3 +266,10 @@ class ExactGP:
     def _check_fitted(self) -> None:
         if not hasattr(self, "alpha_"):
             raise FallplanError("ExactGP is not fitted yet: call fit(X, y) first")
+
+
+def _same(a, b) -> bool:
+    try:
+        return bool(np.array_equal(np.asarray(a), np.asarray(b)))
+    except (TypeError, ValueError):
+        return a is b

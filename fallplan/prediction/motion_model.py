@@ -86,7 +86,7 @@ class MotionModel:
                     signal_variance=max(np.var(residual[:, k]), 1e-4),
                     noise_variance=1e-3,
                     n_restarts=self.n_restarts,
-                    seed=int(rng.integers(2**31)),
+                    random_state=int(rng.integers(2**31)),
                     lengthscale_bounds=LENGTHSCALE_BOUNDS_M,
                 ).fit(X, residual[:, k])
                 for k in range(2)
