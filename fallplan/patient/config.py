@@ -37,6 +37,51 @@ AIDED = ModeConfig(
 
 
 @dataclass(frozen=True)
+class WalkingStyle:
+    """How a patient times the walk along the solved path (see :mod:`fallplan.patient.style`).
+
+    Attributes
+    ----------
+    speed_variation : float in [0, 1)
+        Depth of a periodic slow-down: the walking rate swings between 1 - speed_variation and 1
+        of the planned one.
+    speed_period : float
+        Period (s) of the slow-down.
+    pause_rate : float
+        Pauses per second of planned walking (Poisson); 0 for none.
+    pause_duration : float
+        Seconds standing still in a pause (plus the ramps into and out of it).
+    """
+
+    speed_variation: float = 0.0
+    speed_period: float = 5.0
+    pause_rate: float = 0.0
+    pause_duration: float = 1.5
+
+    def __post_init__(self):
+        if not 0 <= self.speed_variation < 1:
+            raise ConfigError(
+                f"generator config: style.speed_variation must be in [0, 1), got {self.speed_variation!r}"
+            )
+        for name in ("speed_period", "pause_duration"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"generator config: style.{name} must be > 0, got {getattr(self, name)!r}")
+        if not self.pause_rate >= 0:
+            raise ConfigError(f"generator config: style.pause_rate must be >= 0, got {self.pause_rate!r}")
+
+    @property
+    def active(self) -> bool:
+        return self.speed_variation > 0 or self.pause_rate > 0
+
+
+#: The optimiser's own timing (the style of the paper's datasets).
+DEFAULT_STYLE = WalkingStyle()
+#: A hesitant patient: slows to 60 % of the planned pace every 5 s and pauses about every 12 s.
+HESITANT = WalkingStyle(speed_variation=0.4, speed_period=5.0, pause_rate=1 / 12, pause_duration=1.5)
+STYLES = {"default": DEFAULT_STYLE, "hesitant": HESITANT}
+
+
+@dataclass(frozen=True)
 class GeneratorConfig:
     """Everything the trajectory optimisation and the activity layer need.
 
@@ -73,6 +118,9 @@ class GeneratorConfig:
         Seconds spent rising at a sitting start and sitting down at a sitting goal.
     turn_in_place_rate : float
         rad/s when turning on the spot (after rising, before sitting).
+    style : WalkingStyle
+        The walking style of :meth:`PatientMotionGenerator.generate` (default: the optimiser's
+        timing). In YAML, a preset name (``default``, ``hesitant``) or a mapping of its fields.
     """
 
     dt: float = 0.5
@@ -93,6 +141,7 @@ class GeneratorConfig:
     turn_in_place_rate: float = 0.8
     unaided: ModeConfig = UNAIDED
     aided: ModeConfig = AIDED
+    style: WalkingStyle = DEFAULT_STYLE
 
     def __post_init__(self):
         positive = (
@@ -142,6 +191,8 @@ class GeneratorConfig:
         data = asdict(self)
         for mode_name in ("unaided", "aided"):
             data[mode_name]["support_weight"] = list(data[mode_name]["support_weight"])
+        if not self.style.active:
+            del data["style"]  # the default style leaves earlier manifests and their hashes as they were
         return data
 
     @staticmethod
@@ -161,10 +212,32 @@ class GeneratorConfig:
                 if "support_weight" in mode:
                     mode["support_weight"] = tuple(mode["support_weight"])
                 data[mode_name] = replace(default, **mode)
+        if "style" in data:
+            data["style"] = _style_from(data["style"])
         try:
             return GeneratorConfig(**data)
         except TypeError as error:
             raise ConfigError(f"generator config: {error}") from None
+
+
+def _style_from(value) -> WalkingStyle:
+    if isinstance(value, WalkingStyle):
+        return value
+    if isinstance(value, str):
+        if value not in STYLES:
+            raise ConfigError(f"generator config: style: unknown preset {value!r} (presets: {', '.join(STYLES)})")
+        return STYLES[value]
+    if not isinstance(value, dict):
+        raise ConfigError(f"generator config: style must be a preset name or a mapping, got {value!r}")
+    known = {f.name for f in fields(WalkingStyle)}
+    if set(value) - known:
+        raise ConfigError(
+            f"generator config: style: unknown keys {sorted(set(value) - known)} (known: {sorted(known)})"
+        )
+    try:
+        return WalkingStyle(**{k: float(v) for k, v in value.items()})
+    except (TypeError, ValueError) as error:
+        raise ConfigError(f"generator config: style: {error}") from None
 
 
 @dataclass(frozen=True)

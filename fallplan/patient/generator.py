@@ -9,7 +9,7 @@ import numpy as np
 
 from fallplan.errors import ConfigError, InfeasibleError
 from fallplan.fallrisk import FallRiskModel
-from fallplan.patient import activities
+from fallplan.patient import activities, style
 from fallplan.patient.config import GeneratorConfig, PatientSample
 from fallplan.patient.optimization import WalkProblem, required_clearance, solve_walk
 from fallplan.room import polygons
@@ -86,9 +86,20 @@ class PatientMotionGenerator:
     # -- the walking part ----------------------------------------------------------------------
 
     def walk(
-        self, start_xy, goal_xy, max_speed: float, support_weight: float, aided: bool, start_velocity=None
+        self,
+        start_xy,
+        goal_xy,
+        max_speed: float,
+        support_weight: float,
+        aided: bool,
+        start_velocity=None,
+        style_rng: np.random.Generator | None = None,
     ) -> np.ndarray:
         """Solve for walking waypoints from ``start_xy`` to ``goal_xy``; trimmed after arrival.
+
+        With ``style_rng``, the solved path is re-timed in the configured walking style (its
+        draws come from ``style_rng``) and checked again; without it, or in the default style,
+        the waypoints are the solver's.
 
         Raises
         ------
@@ -120,7 +131,26 @@ class PatientMotionGenerator:
         waypoints = waypoints[: last_away + 2].copy()
         waypoints[-1] = goal_xy
         self.check_walk(waypoints, problem, start_clearance, goal_clearance)
+        if style_rng is not None and config.style.active:
+            waypoints = self._restyled(waypoints, problem, start_clearance, goal_clearance, style_rng)
         return waypoints
+
+    #: Style draws tried on one solved walk before its failure is reported.
+    STYLE_ATTEMPTS = 4
+
+    def _restyled(self, waypoints, problem: WalkProblem, start_clearance, goal_clearance, rng) -> np.ndarray:
+        config = self.config
+        for attempt in range(self.STYLE_ATTEMPTS):
+            restyled = style.restyle(
+                waypoints, config.dt, config.style, problem.max_speed, config.max_acceleration, rng
+            )
+            try:
+                self.check_walk(restyled, problem, start_clearance, goal_clearance)
+                return restyled
+            except InfeasibleError as error:
+                if attempt == self.STYLE_ATTEMPTS - 1:
+                    raise InfeasibleError(f"walking style: {self.STYLE_ATTEMPTS} draws failed; last: {error}") from None
+        raise AssertionError("unreachable")
 
     def _warm_start_path(self, start_xy, goal_xy, clearance: float) -> np.ndarray:
         """Grid path at the mode's clearance, or at the warm-start clearance when that has none."""
@@ -267,7 +297,9 @@ class PatientMotionGenerator:
         rng = np.random.default_rng(seed)
         sample = self.draw_sample(start, goal, aided, rng)
         began = time.perf_counter()
-        waypoints = self.walk(sample.start_xy, sample.goal_xy, sample.max_speed, sample.support_weight, aided)
+        waypoints = self.walk(
+            sample.start_xy, sample.goal_xy, sample.max_speed, sample.support_weight, aided, style_rng=rng
+        )
         solve_seconds = time.perf_counter() - began
         arrays = activities.assemble_trajectory(
             waypoints,

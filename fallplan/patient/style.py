@@ -1,0 +1,87 @@
+"""Walking styles: how a patient's timing along a solved path differs from the optimiser's.
+
+The trajectory optimisation gives each patient one smooth speed profile (accelerate, cruise,
+slow down). A style re-times the solved path without moving it: the patient's progress along the
+path runs at a rate m(t) in [0, 1] of the planned one,
+
+    m(t) = (1 - v (1 - cos(2 pi t / T + phi)) / 2) * prod_pauses (1 - w_p(t)),
+
+a periodic slow-down of depth v and period T (random phase phi), and now and then a pause: a
+window w_p that ramps from 0 to 1 with a raised cosine, holds for the pause's duration and ramps
+back. The new waypoints are the planned path sampled at the warped times, so they lie on the
+planned (clearance-checked) polyline and are never faster than the plan; the generator checks
+them again (limits and clearance) like any other walk. The ramps are sized from the patient's
+speed limit so that the deceleration the warp adds stays within half the acceleration limit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from fallplan.patient.config import WalkingStyle
+
+#: Resolution of the time warp, in fractions of a step.
+_SUBSTEPS = 20
+
+
+def rate_profile(
+    times: np.ndarray,
+    style: WalkingStyle,
+    phase: float,
+    pause_starts: np.ndarray,
+    ramp: float,
+) -> np.ndarray:
+    """The progress rate m(t) at ``times`` (s) for one patient's draws."""
+    times = np.asarray(times, dtype=float)
+    rate = 1.0 - style.speed_variation * 0.5 * (1.0 - np.cos(2 * np.pi * times / style.speed_period + phase))
+    for start in np.asarray(pause_starts, dtype=float):
+        rate = rate * (1.0 - _window(times - start, ramp, style.pause_duration))
+    return rate
+
+
+def _window(t: np.ndarray, ramp: float, hold: float) -> np.ndarray:
+    """0 before 0, a raised-cosine ramp to 1 over ``ramp`` s, 1 for ``hold`` s, the ramp back down."""
+    rise = np.clip(t / ramp, 0.0, 1.0)
+    fall = np.clip((t - ramp - hold) / ramp, 0.0, 1.0)
+    return 0.5 * (1 - np.cos(np.pi * rise)) - 0.5 * (1 - np.cos(np.pi * fall))
+
+
+def restyle(
+    waypoints: np.ndarray,
+    dt: float,
+    style: WalkingStyle,
+    max_speed: float,
+    max_acceleration: float,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """The walking ``waypoints`` (planned at step ``dt``) re-timed in ``style``; same path, same ends.
+
+    Draws, in this order: the phase of the slow-down, the number of pauses (Poisson with mean
+    ``pause_rate`` x the planned walking time) and their start times (uniform over the walk).
+    """
+    waypoints = np.asarray(waypoints, dtype=float)
+    if not style.active:
+        return waypoints
+    planned_duration = dt * (len(waypoints) - 1)
+    phase = float(rng.uniform(0, 2 * np.pi))
+    count = int(rng.poisson(style.pause_rate * planned_duration))
+    # A raised-cosine ramp of length r adds at most v * pi / (2 r) of deceleration at speed v.
+    ramp = max(dt, np.pi * max_speed / max_acceleration)
+    pause_starts = np.sort(rng.uniform(0.0, max(planned_duration - ramp, 0.0), size=count))
+    fine_dt = dt / _SUBSTEPS
+    slowest = 1.0 - style.speed_variation
+    longest = (planned_duration / max(slowest, 0.05)) + count * (style.pause_duration + 2 * ramp) + 2 * dt
+    fine_times = np.arange(0.0, longest + fine_dt, fine_dt)
+    rate = rate_profile(fine_times, style, phase, pause_starts, ramp)
+    progress = np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * fine_dt)])
+    step_times = fine_times[::_SUBSTEPS]
+    planned_time = np.minimum(progress[::_SUBSTEPS], planned_duration)
+    arrived = np.flatnonzero(planned_time >= planned_duration - 1e-9)
+    last = int(arrived[0]) if len(arrived) else len(step_times) - 1
+    planned_time = planned_time[: last + 1]
+    planned_time[-1] = planned_duration
+    path = CubicSpline(dt * np.arange(len(waypoints)), waypoints, axis=0, bc_type="clamped")
+    restyled = path(planned_time)
+    restyled[0], restyled[-1] = waypoints[0], waypoints[-1]
+    return restyled
