@@ -38,9 +38,9 @@ def field_accuracy(model, field, room, steps, rng):
     return mean_error, mean_error / np.median(steps), variance_error, len(points)
 
 
-def replan_prediction_time(field, room, goal_xy, rng, repeats=200):
+def replan_prediction_time(field, room, goal_xy, rng, repeats=200, free_space=None):
     priors = room.goals_of("Toilet")  # five goals
-    sampler = TrajectorySampler(field, goal_xy, samples_per_goal=20, horizon=20)
+    sampler = TrajectorySampler(field, goal_xy, samples_per_goal=20, horizon=20, free_space=free_space)
     estimator = IntentEstimator(priors)
     start = room.place("Toilet").start.pose.xy + np.array([0.0, 0.3])
     times = []

@@ -209,7 +209,12 @@ def _cmd_evaluate_prediction(args) -> int:
     goal_positions = {p.name: p.goal.pose.xy for p in room.places if p.goal is not None}
     cv_variance = constant_velocity_noise(dataset.trajectories(split="train", aided=False))
     rows = evaluate(
-        field, dataset.trajectories(split=args.split, aided=False), room.goal_sets, goal_positions, cv_variance
+        field,
+        dataset.trajectories(split=args.split, aided=False),
+        room.goal_sets,
+        goal_positions,
+        cv_variance,
+        free_space=room,
     )
     header = " ".join(f"{c:>14}" for c in COLUMNS)
     print(header)

@@ -4,13 +4,14 @@ import numpy as np
 import pytest
 
 from fallplan.fallrisk import FallRiskModel
-from fallplan.planning.handoff import handoff_scores
+from fallplan.planning.handoff import aided_continuations, handoff_scores
 from fallplan.planning.objective import (
     ObjectiveConfig,
     evaluate_candidates,
     no_intervention_cost,
 )
 from fallplan.prediction import IntentEstimator, TrajectorySampler
+from fallplan.prediction.free_space import FreeSpace
 
 
 @pytest.fixture(scope="module")
@@ -18,16 +19,29 @@ def setup(bed_r_fields, room2):
     _, fields, goal_xy = bed_r_fields
     estimator = IntentEstimator(room2.goals_of("Bed_R"))
     start = room2.place("Bed_R").start.pose.xy
-    prediction = TrajectorySampler(fields["unaided"], goal_xy, samples_per_goal=10, horizon=12).sample(
-        start, estimator.as_dict(), seed=0
-    )
+    free_space = FreeSpace(room2)
+    sampler = TrajectorySampler(fields["unaided"], goal_xy, samples_per_goal=10, horizon=12, free_space=free_space)
+    prediction = sampler.sample(start, estimator.as_dict(), seed=0)
     model = FallRiskModel(room2)
-    scores = handoff_scores(prediction, model, fields["aided"], goal_xy, dt=0.5, seed=0)
-    return prediction, scores, model
+    scores = handoff_scores(prediction, model, fields["aided"], goal_xy, dt=0.5, seed=0, free_space=free_space)
+    return prediction, scores, model, free_space
+
+
+def test_continuations_obey_the_room(setup, bed_r_fields):
+    prediction, _, _, free_space = setup
+    _, fields, goal_xy = bed_r_fields
+    positions, standing = aided_continuations(
+        prediction, fields["aided"], goal_xy, np.random.default_rng(1), free_space=free_space
+    )
+    S, H1 = prediction.positions.shape[:2]
+    assert positions.shape == (S * H1, H1, 2)
+    np.testing.assert_array_equal(positions[:, 0], prediction.positions.reshape(-1, 2))
+    assert free_space.violations(positions) == (0, 0)
+    assert standing[:, -1].mean() > 0.2  # the walker-aided patient reaches the goal and stands
 
 
 def test_shapes_and_the_hand_off_step(setup):
-    prediction, scores, model = setup
+    prediction, scores, model, _ = setup
     S, H1 = prediction.positions.shape[:2]
     assert scores.unaided.shape == (S, H1) and scores.aided.shape == (S, H1, H1)
     k, i = 3, 4
@@ -39,7 +53,7 @@ def test_shapes_and_the_hand_off_step(setup):
 
 
 def test_a_reachable_walker_lowers_the_objective(setup):
-    prediction, scores, _ = setup
+    prediction, scores, _, _ = setup
     config = ObjectiveConfig(metric="mean_cvar")
     baseline = no_intervention_cost(scores, config)
     on_path = prediction.positions[:, 2].mean(axis=0)
@@ -63,7 +77,7 @@ def test_planners(setup, robot):
         NoIntervention,
     )
 
-    prediction, scores, _ = setup
+    prediction, scores, _, _ = setup
     reach, geometry = robot
     assert NoIntervention().plan(scores, reach, geometry) is None
     for metric in ("expected", "cvar", "mean_cvar"):

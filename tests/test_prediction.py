@@ -13,6 +13,7 @@ from fallplan.prediction import (
     MotionModel,
     TrajectorySampler,
 )
+from fallplan.prediction.free_space import FreeSpace
 
 GOALS = ("Toilet", "Main Door")
 
@@ -126,8 +127,8 @@ def test_forgetting_factor(field):
     assert stubborn.probabilities[0] > forgetful.probabilities[0] > 0.5
 
 
-def test_sampler(field, goal_xy):
-    sampler = TrajectorySampler(field, goal_xy, samples_per_goal=20, horizon=20)
+def test_sampler(field, goal_xy, room2):
+    sampler = TrajectorySampler(field, goal_xy, samples_per_goal=20, horizon=20, free_space=room2)
     prediction = sampler.sample(np.array([5.4, 4.3]), {"Toilet": 0.3, "Main Door": 0.7}, seed=4)
     assert prediction.positions.shape == (40, 21, 2)
     assert prediction.weights.sum() == pytest.approx(1.0)
@@ -140,6 +141,8 @@ def test_sampler(field, goal_xy):
     assert np.median(np.linalg.norm(final - targets, axis=1)) < 0.6
     arrived = prediction.activities[:, -1] == 3
     assert np.all(prediction.speeds[arrived, -1] == 0)
+    assert sampler.free_space.violations(prediction.positions) == (0, 0)
+    assert prediction.stuck.shape == (40,) and not prediction.stuck.any()
 
 
 def test_sampler_rejects_bad_input(field, goal_xy):
@@ -185,3 +188,64 @@ def test_evaluate_prediction_command(dataset, tmp_path, capsys):
     assert int(half["trajectories"]) == len(dataset.select(split="test"))
     assert float(half["intent_top1"]) >= 0.75
     assert float(half["ade_best_of_k"]) <= float(half["ade_mean"]) + 1e-9
+
+
+class StraightToGoal:
+    """A step model that ignores the room: 0.35 m steps straight at the goal, 0.12 m noise per axis."""
+
+    def __init__(self, goal_xy):
+        self.goals_ = sorted(goal_xy)
+        self.goal_xy = goal_xy
+
+    def predict_step(self, goal, xy):
+        offset = self.goal_xy[goal] - xy
+        distance = np.linalg.norm(offset, axis=1, keepdims=True)
+        return offset / np.maximum(distance, 1e-9) * np.minimum(0.35, distance), np.full_like(xy, 0.12)
+
+
+def room_futures(room, free_space, n_calls, seed=0):
+    """n_calls x (goals x 20) sampled futures from random free starts, every goal equally likely."""
+    goal_xy = {p.name: p.goal.pose.xy for p in room.places if p.goal is not None}
+    field = CachedField(StraightToGoal(goal_xy), *room.bounds, 0.05)
+    sampler = TrajectorySampler(field, goal_xy, samples_per_goal=20, horizon=20, free_space=free_space)
+    rng = np.random.default_rng(seed)
+    lower, upper = room.bounds
+    starts = rng.uniform(lower, upper, size=(20 * n_calls, 2))
+    starts = starts[FreeSpace(room).exact_clearance(starts) > 0.02][:n_calls]
+    uniform = {g: 1.0 for g in goal_xy}
+    return [sampler.sample(start, uniform, seed=k) for k, start in enumerate(starts)]
+
+
+@pytest.mark.parametrize("room_name", ["room2", "outboard"])
+def test_room_rule_keeps_10000_futures_in_free_space(room_name, room2, room_outboard):
+    room = room2 if room_name == "room2" else room_outboard
+    free_space = FreeSpace(room)
+    goals = sum(p.goal is not None for p in room.places)
+    predictions = room_futures(room, free_space, n_calls=int(np.ceil(10_000 / (20 * goals))))
+    positions = np.concatenate([p.positions for p in predictions])
+    assert len(positions) >= 10_000
+    assert free_space.violations(positions) == (0, 0)
+    # the same step model without the room walks through it: the check can fail
+    unconstrained = np.concatenate([p.positions for p in room_futures(room, None, n_calls=20)])
+    inside, crossing = free_space.violations(unconstrained)
+    assert inside > 0.1 * len(unconstrained) and crossing >= inside
+    # the rule still moves the samples (sliding and redraws), and reports the ones it holds
+    moved = np.linalg.norm(positions[:, -1] - positions[:, 0], axis=1)
+    assert np.median(moved) > 1.0
+    stuck = np.concatenate([p.stuck for p in predictions])
+    assert stuck.dtype == bool and stuck.mean() < 0.5
+
+
+def test_stuck_samples_are_flagged(room2):
+    goal_xy = {"Toilet": room2.place("Toilet").goal.pose.xy}
+    field = CachedField(StraightToGoal(goal_xy), *room2.bounds, 0.05)
+    # A sample that wants to go straight through the bathroom wall from just beside it
+    sampler = TrajectorySampler(field, goal_xy, samples_per_goal=10, horizon=10, free_space=FreeSpace(room2, redraws=0))
+    free = FreeSpace(room2)
+    start = np.array([4.0, 4.1])  # main room, above the bathroom's top wall at y = 4.0
+    assert free.exact_clearance(start[None])[0] > 0.05
+    prediction = sampler.sample(start, {"Toilet": 1.0}, seed=0)
+    assert free.violations(prediction.positions) == (0, 0)
+    held = np.all(np.linalg.norm(np.diff(prediction.positions, axis=1), axis=2)[:, -4:] < 1e-12, axis=1)
+    np.testing.assert_array_equal(prediction.stuck, held | prediction.stuck)
+    assert prediction.stuck.any()

@@ -2,7 +2,9 @@
 
 For each predicted sample k and each step i, the aided continuation starts at zeta_k,i and
 rolls the aided motion model's cached field forward to the sample's goal; all S x (H+1)
-continuations advance together, one vectorised lookup per step. The scores are what
+continuations advance together, one vectorised lookup per step. With a ``free_space`` they move
+by the same room rule as the predicted samples (:meth:`fallplan.prediction.free_space.FreeSpace.advance`):
+no position in an obstacle, no step across one. The scores are what
 :func:`fallplan.planning.objective.evaluate_candidates` needs for any candidate.
 """
 
@@ -14,6 +16,7 @@ from fallplan.errors import ConfigError
 from fallplan.fallrisk import STANDING, WALKING, FallRiskModel
 from fallplan.planning.objective import HandoffScores
 from fallplan.prediction.field import CachedField
+from fallplan.prediction.free_space import FreeSpace, gaussian_steps
 from fallplan.prediction.sampler import Prediction, step_kinematics
 
 
@@ -25,8 +28,13 @@ def handoff_scores(
     dt: float,
     seed=None,
     goal_radius: float = 0.2,
+    free_space: FreeSpace | None = None,
 ) -> HandoffScores:
-    """Unaided scores (S, H+1) of the prediction and aided scores (S, H+1, H+1) of every hand-off."""
+    """Unaided scores (S, H+1) of the prediction and aided scores (S, H+1, H+1) of every hand-off.
+
+    ``free_space`` is the room the continuations obey (the sampler's own, normally); without it
+    they ignore the room.
+    """
     S, H1 = prediction.positions.shape[:2]
     goal_names = [prediction.goals[g] for g in prediction.goal_index]
     missing = sorted(set(goal_names) - set(aided_field.goals))
@@ -39,22 +47,9 @@ def handoff_scores(
         turn_rate=prediction.turn_rates.ravel(),
     ).reshape(S, H1)
 
-    rng = np.random.default_rng(seed)
-    field_goal = np.repeat(np.array([aided_field.goals.index(g) for g in goal_names]), H1)  # per (k, i)
-    target = np.repeat(np.array([goal_positions[g] for g in goal_names], dtype=float), H1, axis=0)
-    positions = np.empty((S * H1, H1, 2))
-    start = prediction.positions.reshape(S * H1, 2)
-    positions[:, 0] = start
-    arrived = np.linalg.norm(start - target, axis=1) < goal_radius
-    standing = np.zeros((S * H1, H1), dtype=bool)
-    standing[:, 0] = arrived
-    for step in range(1, H1):
-        mean, variance = aided_field.lookup(field_goal, positions[:, step - 1])
-        move = mean + np.sqrt(variance) * rng.standard_normal(mean.shape)
-        move[arrived] = 0.0
-        positions[:, step] = positions[:, step - 1] + move
-        arrived |= np.linalg.norm(positions[:, step] - target, axis=1) < goal_radius
-        standing[:, step] = arrived
+    positions, standing = aided_continuations(
+        prediction, aided_field, goal_positions, np.random.default_rng(seed), goal_radius, free_space
+    )
     continuation = _scores_along(positions, standing, fall_model, dt)  # (S*H1, H1): relative step
     # aided[k, i, j] = continuation of (k, i) at relative step j - i.
     aided = np.zeros((S, H1, H1))
@@ -76,3 +71,45 @@ def _scores_along(positions: np.ndarray, standing: np.ndarray, fall_model: FallR
     return fall_model.score_points(
         positions.reshape(-1, 2), aided=True, activity=activity.ravel(), turn_rate=turn_rate.ravel()
     ).reshape(positions.shape[:2])
+
+
+def aided_continuations(
+    prediction: Prediction,
+    aided_field: CachedField,
+    goal_positions: dict,
+    rng: np.random.Generator,
+    goal_radius: float = 0.2,
+    free_space: FreeSpace | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Aided rollouts from every sample k and step i to the sample's goal.
+
+    Returns positions (S*(H+1), H+1, 2), row k*(H+1)+i starting at zeta_k,i, and whether each
+    rollout has arrived (stands) at each of its steps.
+    """
+    S, H1 = prediction.positions.shape[:2]
+    goal_names = [prediction.goals[g] for g in prediction.goal_index]
+    field_goal = np.repeat(np.array([aided_field.goals.index(g) for g in goal_names]), H1)  # per (k, i)
+    target = np.repeat(np.array([goal_positions[g] for g in goal_names], dtype=float), H1, axis=0)
+    positions = np.empty((S * H1, H1, 2))
+    start = prediction.positions.reshape(S * H1, 2)
+    positions[:, 0] = start
+    arrived = np.linalg.norm(start - target, axis=1) < goal_radius
+    standing = np.zeros((S * H1, H1), dtype=bool)
+    standing[:, 0] = arrived
+    if free_space is not None:
+        bound = free_space.lower_bound(start)
+        bound[::H1] = free_space.start_bound(prediction.positions[:, 0])
+        required = free_space.required_clearance(bound)
+    for step in range(1, H1):
+        mean, variance = aided_field.lookup(field_goal, positions[:, step - 1])
+        std = np.sqrt(variance)
+        if free_space is None:
+            move = mean + std * rng.standard_normal(mean.shape)
+            move[arrived] = 0.0
+        else:
+            propose = gaussian_steps(mean, std, rng)
+            move, _, bound = free_space.advance(positions[:, step - 1], bound, required, propose, ~arrived)
+        positions[:, step] = positions[:, step - 1] + move
+        arrived |= np.linalg.norm(positions[:, step] - target, axis=1) < goal_radius
+        standing[:, step] = arrived
+    return positions, standing

@@ -72,9 +72,15 @@ def evaluate(
     obs_cov: float = 0.01,
     goal_radius: float = 0.2,
     seed: int = 0,
+    free_space=None,
 ) -> list[dict]:
-    """One row per observed fraction (see ``COLUMNS``), averaged over the trajectories."""
-    sampler = TrajectorySampler(field, goal_positions, samples_per_goal, horizon, goal_radius=goal_radius)
+    """One row per observed fraction (see ``COLUMNS``), averaged over the trajectories.
+
+    ``free_space`` (a :class:`FreeSpace` or Room) is the room rule of the sampled futures.
+    """
+    sampler = TrajectorySampler(
+        field, goal_positions, samples_per_goal, horizon, goal_radius=goal_radius, free_space=free_space
+    )
     rng = np.random.default_rng(seed)
     per_fraction = {f: [] for f in FRACTIONS}
     for trajectory in trajectories:

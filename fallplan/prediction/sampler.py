@@ -1,14 +1,22 @@
-"""Sampled trajectory prediction: K rollouts per goal through a cached step field."""
+"""Sampled trajectory prediction: K rollouts per goal through a cached step field.
+
+Every step obeys the room rule of :class:`fallplan.prediction.free_space.FreeSpace`: no
+predicted position inside furniture, a wall or off the floor, and no step across one (a refused
+step's random part is redrawn a bounded number of times, then the step slides along the boundary,
+then the sample waits; samples that wait for several steps are flagged in ``Prediction.stuck``).
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from fallplan.errors import ConfigError
 from fallplan.fallrisk import STANDING, WALKING
 from fallplan.prediction.field import CachedField
+from fallplan.prediction.free_space import FreeSpace, gaussian_steps
+from fallplan.room.spec import Room
 from fallplan.trajectory import wrap_angle
 
 
@@ -17,7 +25,9 @@ class Prediction:
     """S weighted sampled futures over H steps (index 0 is the current pose).
 
     positions (S, H+1, 2), times (H+1,), weights (S,) summing to 1, goal_index (S,) into
-    ``goals``, headings, speeds, turn_rates and activities (S, H+1).
+    ``goals``, headings, speeds, turn_rates and activities (S, H+1); ``stuck`` (S,) marks samples
+    the room rule held in place for ``FreeSpace.stuck_steps`` consecutive steps or more (all
+    False without a room).
     """
 
     positions: np.ndarray
@@ -29,6 +39,11 @@ class Prediction:
     speeds: np.ndarray
     turn_rates: np.ndarray
     activities: np.ndarray
+    stuck: np.ndarray | None = field(default=None)
+
+    def __post_init__(self):
+        if self.stuck is None:
+            object.__setattr__(self, "stuck", np.zeros(len(self.weights), dtype=bool))
 
     @property
     def n_samples(self) -> int:
@@ -50,6 +65,9 @@ class TrajectorySampler:
     horizon : int (H steps, default 20)
     dt : float (s, default 0.5)
     goal_radius : float (m, default 0.2)
+    free_space : FreeSpace or Room, optional
+        The room the samples obey (a Room gets a default :class:`FreeSpace`). Without it the
+        samples ignore the room, which only suits tests of the motion model itself.
     """
 
     def __init__(
@@ -60,6 +78,7 @@ class TrajectorySampler:
         horizon: int = 20,
         dt: float = 0.5,
         goal_radius: float = 0.2,
+        free_space: FreeSpace | Room | None = None,
     ):
         if samples_per_goal < 1 or horizon < 1 or not dt > 0 or not goal_radius > 0:
             raise ConfigError("sampler: samples_per_goal and horizon must be >= 1, dt and goal_radius > 0")
@@ -69,6 +88,7 @@ class TrajectorySampler:
         self.horizon = horizon
         self.dt = dt
         self.goal_radius = goal_radius
+        self.free_space = FreeSpace(free_space) if isinstance(free_space, Room) else free_space
 
     def sample(self, xy, probabilities: dict, seed=None, t0: float = 0.0, heading: float | None = None) -> Prediction:
         """Sampled futures from position ``xy`` given goal probabilities (goals of the field)."""
@@ -93,11 +113,24 @@ class TrajectorySampler:
         arrived = np.zeros((S, H + 1), dtype=bool)
         target = self.goal_xy[goal_of_sample]
         arrived[:, 0] = np.linalg.norm(xy - target, axis=1) < self.goal_radius
-        noise = rng.standard_normal((H, S, 2))
+        waiting = np.zeros(S, dtype=int)
+        stuck = np.zeros(S, dtype=bool)
+        free = self.free_space
+        if free is not None:
+            bound = np.repeat(free.start_bound(xy[None]), S)
+            required = free.required_clearance(bound)
         for h in range(H):
             mean, variance = self.field.lookup(goal_of_sample, positions[:, h])
-            step = mean + np.sqrt(variance) * noise[h]
-            step[arrived[:, h]] = 0.0
+            std = np.sqrt(variance)
+            moving = ~arrived[:, h]
+            if free is None:
+                step = mean + std * rng.standard_normal((S, 2))
+                step[~moving] = 0.0
+            else:
+                propose = gaussian_steps(mean, std, rng)
+                step, refused, bound = free.advance(positions[:, h], bound, required, propose, moving)
+                waiting = np.where(refused, waiting + 1, 0)
+                stuck |= waiting >= free.stuck_steps
             positions[:, h + 1] = positions[:, h] + step
             arrived[:, h + 1] = arrived[:, h] | (
                 np.linalg.norm(positions[:, h + 1] - target, axis=1) < self.goal_radius
@@ -115,6 +148,7 @@ class TrajectorySampler:
             speeds,
             turn_rates,
             activities,
+            stuck,
         )
 
 

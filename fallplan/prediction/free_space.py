@@ -1,0 +1,302 @@
+"""The room rule of predicted motion: no position in an obstacle or off the floor, no step across one.
+
+Predicted samples (:class:`fallplan.prediction.TrajectorySampler`) and the aided continuations of
+the hand-off scores (:func:`fallplan.planning.handoff.handoff_scores`) move by the same rule,
+:meth:`FreeSpace.advance`:
+
+1. a proposed step is accepted when its end keeps the required clearance and the whole segment
+   is free (the test below);
+2. otherwise the step's random part is redrawn, at most ``redraws`` times (this samples the step
+   distribution conditioned on the free space, which is what a patient who does not walk into
+   furniture does);
+3. when every redraw is refused too, the first draw slides along the boundary: its component into
+   the nearest obstacle (along the clearance field's gradient at the current position) is
+   removed, and the rest is tested (redraws and slide are tested together, taken in this order);
+4. a step refused even then is not taken: the sample stays where it is for this step, and a
+   sample that stays for ``stuck_steps`` consecutive steps is reported (``Prediction.stuck``).
+
+The test is conservative and exact, never approximate in the unsafe direction. The clearance
+field c(p) = min(signed distance to the nearest furniture or wall, signed distance to the floor's
+edge) is 1-Lipschitz; it is tabulated on a grid of spacing r, and the value at the nearest node
+less r / sqrt(2) is a lower bound b(p) <= c(p). A segment is split at n + 1 checkpoints; it is
+free when every checkpoint has b > 0 and each consecutive pair (a, a') satisfies
+b(a) + b(a') > |a - a'|: the two discs of radii b(a), b(a') then cover the piece between them,
+and no disc meets an obstacle. Every check is a grid lookup, vectorised over the samples.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fallplan.errors import ConfigError
+from fallplan.room import polygons
+from fallplan.room.geometry import RoomGeometry
+from fallplan.room.spec import Room
+
+#: The grid extends this far (m) beyond the floor's bounding box; anything farther is off the floor.
+_MARGIN_M = 0.3
+#: Largest piece (m) between two checkpoints of a step; the test stays sound for any value.
+_CHECKPOINT_SPACING_M = 0.1
+_MAX_CHECKPOINTS = 12
+
+
+def gaussian_steps(mean: np.ndarray, std: np.ndarray, rng: np.random.Generator):
+    """A ``propose`` for :meth:`FreeSpace.advance`: steps N(mean, std^2) per row, fresh draws each call."""
+
+    def propose(rows):
+        if rows is None:
+            return mean + std * rng.standard_normal(mean.shape)
+        return mean[rows] + std[rows] * rng.standard_normal((len(rows), 2))
+
+    return propose
+
+
+def _polygon_signed_distance(polygon: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Signed distance to a simple polygon's boundary: positive inside, negative outside."""
+    distance = np.full(len(points), np.inf)
+    for a, b in zip(polygon, np.roll(polygon, -1, axis=0)):
+        edge = b - a
+        t = np.clip((points - a) @ edge / max(float(edge @ edge), 1e-18), 0.0, 1.0)
+        distance = np.minimum(distance, np.hypot(*(points - a - t[:, None] * edge).T))
+    return np.where(polygons.contains(polygon, points), distance, -distance)
+
+
+class FreeSpace:
+    """A room's clearance field on a grid, and the room rule of predicted steps.
+
+    Parameters
+    ----------
+    room : Room
+    resolution : float
+        Grid spacing r (m); the lower bound is r / sqrt(2) below the exact clearance at worst.
+    clearance : float
+        Clearance (m) a predicted position keeps from furniture, walls and the floor's edge, as
+        the nearest grid node sees it (a sample starting closer keeps at least its start's). Default 0.05 m, half the
+        generator's unaided clearance: the body itself, not the comfort distance, which real walks
+        give up near their start and goal.
+    redraws : int
+        Redraws of a refused step's random part before it slides.
+    stuck_steps : int
+        Consecutive refused steps after which a sample counts as stuck.
+    """
+
+    def __init__(
+        self,
+        room: Room,
+        resolution: float = 0.02,
+        clearance: float = 0.05,
+        redraws: int = 3,
+        stuck_steps: int = 3,
+    ):
+        if not resolution > 0 or not clearance >= 0 or redraws < 0 or stuck_steps < 1:
+            raise ConfigError(
+                "free space: resolution must be > 0, clearance >= 0, redraws >= 0 and stuck_steps >= 1, got "
+                f"{resolution!r}, {clearance!r}, {redraws!r}, {stuck_steps!r}"
+            )
+        self.room = room
+        self.resolution = float(resolution)
+        self.clearance = float(clearance)
+        self.redraws = int(redraws)
+        self.stuck_steps = int(stuck_steps)
+        self.geometry = RoomGeometry(room)
+        lower, upper = room.bounds
+        self.lower = np.asarray(lower, float) - _MARGIN_M
+        self.shape = tuple(int(n) for n in np.ceil((np.asarray(upper) + _MARGIN_M - self.lower) / resolution) + 1)
+        gx, gy = np.meshgrid(*(self.lower[k] + resolution * np.arange(self.shape[k]) for k in range(2)), indexing="ij")
+        nodes = np.column_stack([gx.ravel(), gy.ravel()])
+        self.values = self.exact_clearance(nodes).reshape(self.shape)
+        self.error_bound = resolution / np.sqrt(2.0)
+        gradient = np.stack(np.gradient(self.values, resolution), axis=-1)
+        normals = gradient / np.maximum(np.linalg.norm(gradient, axis=-1, keepdims=True), 1e-12)
+        # Flat tables with a border of -inf cells, where every point beyond the grid lands.
+        self._bounds = np.pad(self.values - self.error_bound, 1, constant_values=-np.inf).ravel()
+        self._normals = np.pad(normals, ((1, 1), (1, 1), (0, 0))).reshape(-1, 2)
+        self._padded_shape = np.array(self.shape) + 2
+        self._scale = 1.0 / resolution
+        self._offset = 1.5 - self.lower * self._scale  # +1 for the border, +0.5 to round by truncation
+        self._last_cell = self._padded_shape - 1.0
+
+    def exact_clearance(self, points) -> np.ndarray:
+        """c(p): distance to the nearest obstacle or the floor's edge, negative inside or off the floor."""
+        points = np.asarray(points, dtype=float).reshape(-1, 2)
+        floor = self.floor_clearance(points)
+        if len(self.geometry.obstacles) == 0:
+            return floor
+        obstacles = np.empty(len(points))
+        for chunk in range(0, len(points), 20_000):
+            part = slice(chunk, chunk + 20_000)
+            obstacles[part] = self.geometry.min_signed_distance(points[part])
+        return np.minimum(floor, obstacles)
+
+    def floor_clearance(self, points) -> np.ndarray:
+        """A lower bound of the distance to the floor's edge (exact outside), positive on the floor.
+
+        The largest signed distance over the floor's areas: exact for one area, never more than
+        the distance to the edge of their union.
+        """
+        points = np.asarray(points, dtype=float).reshape(-1, 2)
+        floor = np.full(len(points), -np.inf)
+        for area in self.room.areas:
+            floor = np.maximum(floor, _polygon_signed_distance(area.polygon, points))
+        return floor
+
+    def _flat_node(self, points: np.ndarray) -> np.ndarray:
+        cell = points * self._scale
+        cell += self._offset
+        np.clip(cell, 0.0, self._last_cell, out=cell)
+        index = cell.astype(np.intp)
+        return index[..., 0] * self._padded_shape[1] + index[..., 1]
+
+    def lower_bound(self, points) -> np.ndarray:
+        """b(p) <= c(p) for points (..., 2); -inf beyond the grid."""
+        return self._bounds[self._flat_node(np.asarray(points, dtype=float))]
+
+    def start_bound(self, points) -> np.ndarray:
+        """Clearance bound of observed positions: the grid's, or the exact value where that is <= 0."""
+        points = np.asarray(points, dtype=float).reshape(-1, 2)
+        bound = self.lower_bound(points)
+        close = bound <= 0
+        if close.any():
+            bound[close] = self.exact_clearance(points[close])
+        return bound
+
+    def normal(self, points) -> np.ndarray:
+        """Unit direction (..., 2) in which the clearance grows fastest at the nearest node."""
+        return self._normals[self._flat_node(np.asarray(points, dtype=float))]
+
+    def step_allowed(self, start, end, start_bound, required) -> tuple[np.ndarray, np.ndarray]:
+        """Whether each step start -> end (N, 2) is free and ends with clearance >= ``required`` (N,).
+
+        ``start_bound`` (N,) is a lower bound of the clearance at ``start`` (the previous step's
+        end bound, or that of the observed position). Returns the verdicts (N,) and the lower
+        bounds at the ends (N,).
+        """
+        delta = end - start
+        length = np.hypot(delta[:, 0], delta[:, 1])
+        end_bound = self._bounds[self._flat_node(end)]
+        # The clearance asked for is met at the nearest grid node (to within the grid's error);
+        # that the step never touches an obstacle is exact.
+        allowed = (end_bound + self.error_bound >= required) & (end_bound > 0)
+        # One piece first (the two end discs); only steps it cannot clear get more checkpoints.
+        finer = allowed & (start_bound + end_bound <= length)
+        if finer.any():
+            finer = np.flatnonzero(finer)
+            pieces = int(min(max(np.ceil(length[finer].max() / _CHECKPOINT_SPACING_M), 2), _MAX_CHECKPOINTS))
+            fraction = np.arange(1, pieces) / pieces
+            checkpoints = start[finer, None] + fraction[None, :, None] * delta[finer, None]
+            bounds = np.empty((len(finer), pieces + 1))
+            bounds[:, 0] = start_bound[finer]
+            bounds[:, 1:-1] = self.lower_bound(checkpoints)
+            bounds[:, -1] = end_bound[finer]
+            piece = (length[finer] / pieces)[:, None]
+            allowed[finer] = ((bounds[:, :-1] + bounds[:, 1:] > piece) & (bounds[:, 1:] > 0)).all(axis=1)
+        return allowed, end_bound
+
+    def required_clearance(self, start_bound) -> np.ndarray:
+        """The clearance each sample keeps: ``clearance``, or less where it starts closer."""
+        return np.minimum(self.clearance, np.maximum(np.asarray(start_bound, float) + self.error_bound, 0.0))
+
+    def advance(self, position, position_bound, required, propose, moving=None):
+        """One step of every sample by the room rule (see the module docstring).
+
+        Parameters
+        ----------
+        position : (N, 2) current positions; ``position_bound`` (N,) their clearance lower bounds
+        required : (N,) clearance each end must keep
+        propose : callable(rows) -> (len(rows), 2) independent draws of the steps of those rows
+            (``rows`` may repeat a row: each occurrence is a fresh draw); ``rows`` None means all
+        moving : (N,) bool, the samples that move this step (others take a zero step); None: all
+
+        Returns
+        -------
+        step : (N, 2) the steps taken (zero where refused)
+        refused : (N,) bool, moving samples whose step was refused
+        bound : (N,) clearance lower bounds after the step
+        """
+        N = len(position)
+        proposal = propose(None)
+        if moving is not None:
+            proposal[~moving] = 0.0
+        ok, end_bound = self.step_allowed(position, position + proposal, position_bound, required)
+        if moving is not None:
+            ok |= ~moving
+        step = np.where(ok[:, None], proposal, 0.0)
+        bound = np.where(ok, end_bound, position_bound)
+        rows = np.flatnonzero(~ok)
+        proposal = proposal[rows]
+        if len(rows):
+            # The redraws and the slide of the first draw of every refused sample, in one test;
+            # each sample takes the first allowed of them, in that order.
+            normal = self.normal(position[rows])
+            into = np.minimum(np.sum(proposal * normal, axis=1), 0.0)
+            slide = proposal - into[:, None] * normal
+            tries = self.redraws + 1
+            candidates = np.empty((len(rows), tries, 2))
+            if self.redraws:
+                candidates[:, :-1] = propose(np.repeat(rows, self.redraws)).reshape(len(rows), self.redraws, 2)
+            candidates[:, -1] = slide
+            repeated = np.repeat(rows, tries)
+            flat = candidates.reshape(-1, 2)
+            ok, end_bound = self.step_allowed(
+                position[repeated], position[repeated] + flat, position_bound[repeated], required[repeated]
+            )
+            ok = ok.reshape(len(rows), tries)
+            accepted = ok.any(axis=1)
+            first = np.argmax(ok, axis=1)[accepted]
+            taken = rows[accepted]
+            step[taken] = candidates[accepted, first]
+            bound[taken] = end_bound.reshape(len(rows), tries)[accepted, first]
+            rows = rows[~accepted]
+        refused = np.zeros(N, dtype=bool)
+        refused[rows] = True
+        return step, refused, bound
+
+    def violations(self, positions) -> tuple[int, int]:
+        """Exact check of sampled paths (S, T, 2), counted per sample.
+
+        Returns the samples with a point in an obstacle or off the floor, and the samples with a
+        step that touches or crosses an obstacle (exact segment-box test) or leaves the floor
+        (checked every 5 mm, where the floor clearance of its ends does not already cover it).
+        """
+        positions = np.asarray(positions, dtype=float)
+        S, T = positions.shape[:2]
+        floor = self.floor_clearance(positions.reshape(-1, 2)).reshape(S, T)
+        obstacles = self.geometry.min_signed_distance(positions.reshape(-1, 2)).reshape(S, T)
+        inside = (np.minimum(floor, obstacles) <= 0).any(axis=1)
+        start, end = positions[:, :-1].reshape(-1, 2), positions[:, 1:].reshape(-1, 2)
+        hits = segments_touch_boxes(start, end, self.geometry.obstacles)
+        length = np.linalg.norm(end - start, axis=1)
+        uncovered = np.flatnonzero((floor[:, :-1] + floor[:, 1:]).ravel() <= length)
+        if len(uncovered):
+            pieces = int(max(1, np.ceil(length[uncovered].max() / 5e-3)))
+            fraction = np.linspace(0, 1, pieces + 1)
+            a, b = start[uncovered], end[uncovered]
+            dense = a[:, None] + fraction[None, :, None] * (b - a)[:, None]
+            on_floor = self.geometry.on_floor(dense.reshape(-1, 2)).reshape(len(dense), -1)
+            hits[uncovered] |= ~on_floor.all(axis=1)
+        crossing = hits.reshape(S, T - 1).any(axis=1)
+        return int(inside.sum()), int(crossing.sum())
+
+
+def segments_touch_boxes(start: np.ndarray, end: np.ndarray, boxes) -> np.ndarray:
+    """Whether each segment start -> end (N, 2) touches or crosses any oriented box (closed sets).
+
+    The slab test in each box's frame: the segment's parameter interval inside both slabs.
+    """
+    touch = np.zeros(len(start), dtype=bool)
+    for m in range(len(boxes)):
+        rotation, center, half = boxes.rotations[m], boxes.centers[m], boxes.half_sizes[m]
+        a = (start - center) @ rotation
+        d = (end - start) @ rotation
+        low, high = np.zeros(len(start)), np.ones(len(start))
+        for k in range(2):
+            parallel = np.abs(d[:, k]) < 1e-15
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t1 = (-half[k] - a[:, k]) / d[:, k]
+                t2 = (half[k] - a[:, k]) / d[:, k]
+            entering, leaving = np.minimum(t1, t2), np.maximum(t1, t2)
+            outside_slab = parallel & (np.abs(a[:, k]) > half[k])
+            low = np.where(parallel, low, np.maximum(low, entering))
+            high = np.where(parallel, np.where(outside_slab, -1.0, high), np.minimum(high, leaving))
+        touch |= low <= high
+    return touch
