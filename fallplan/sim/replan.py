@@ -30,7 +30,6 @@ from fallplan.prediction import (
     Prediction,
     TrajectorySampler,
 )
-from fallplan.prediction.free_space import FreeSpace
 from fallplan.robot.reach import ConfigurationSpace, RobotReach
 from fallplan.room.geometry import RoomGeometry
 from fallplan.room.spec import Room
@@ -116,15 +115,8 @@ class Replanner:
             raise ConfigError(f"replan: the motion models have no goals {unknown} of start {start!r}")
         cfg = self.config
         self.estimator = IntentEstimator(priors, cfg.forgetting, cfg.obs_cov)
-        self.free_space = FreeSpace(room)  # the room rule of the samples and of their aided continuations
         self.sampler = TrajectorySampler(
-            fields["unaided"],
-            self.goal_xy,
-            cfg.samples_per_goal,
-            cfg.horizon,
-            cfg.dt,
-            cfg.goal_radius,
-            free_space=self.free_space,
+            fields["unaided"], self.goal_xy, cfg.samples_per_goal, cfg.horizon, cfg.dt, cfg.goal_radius
         )
         self.observed: list[np.ndarray] = []
         self._pending_intent_s = 0.0
@@ -171,13 +163,7 @@ class Replanner:
 
         started = time.perf_counter()
         scores = handoff_scores(
-            prediction,
-            self.fall_model,
-            self.fields["aided"],
-            self.goal_xy,
-            self.config.dt,
-            seed=continuation_seed,
-            free_space=self.free_space,
+            prediction, self.fall_model, self.fields["aided"], self.goal_xy, self.config.dt, seed=continuation_seed
         )
         latency["continuations"] = time.perf_counter() - started
 
