@@ -25,6 +25,7 @@ from fallplan import risk
 from fallplan.fallrisk import STANDING, WALKING, FallRiskModel
 from fallplan.patient.dataset import load_dataset
 from fallplan.planning import PAPER, ROBUST
+from fallplan.planning.handoff_rule import HandoffRule
 from fallplan.planning.objective import ObjectiveConfig, evaluate_candidates
 from fallplan.planning.planners import CEMPlanner
 from fallplan.prediction import CachedField
@@ -42,11 +43,10 @@ def replay(replanner: Replanner, walks, robot_pose, replans: int):
     rows, records = [], []
     seed = 0
     for walk in walks:
-        replanner.estimator.reset()
-        replanner.observed.clear()
+        state = replanner.initial_state()
         for xy in walk.xy[:12]:
-            replanner.observe(xy)
-            record = replanner.replan(robot_pose, seed=seed)
+            state = replanner.observe(state, xy)
+            state, record = replanner.replan(state, robot_pose, seed=seed)
             seed += 1
             rows.append([1000 * record.latency_s[s] for s in STAGES])
             records.append(record)
@@ -123,7 +123,7 @@ def main():
             print(f"p{q:<3} " + " ".join(f"{v:14.2f}" for v in np.percentile(rows, q, axis=0)))
 
     record = records[len(records) // 2]
-    config = ObjectiveConfig()
+    config = ObjectiveConfig(handoff=HandoffRule(line_of_sight=False))  # the loop version has no wall test
     rng = np.random.default_rng(0)
     candidates = np.column_stack([rng.uniform(lower, upper, (100, 2)), rng.uniform(0.5, 10.0, 100)])
     began = time.perf_counter()

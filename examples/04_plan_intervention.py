@@ -19,8 +19,8 @@ patient = room.place("Bed_R").start.pose.xy
 
 for method in ("expected", "mean_cvar"):
     replanner = Replanner(room, fields, make_planner(method), "Bed_R", robot=robot)
-    replanner.observe(patient)
-    decision = replanner.replan(room.robot_starts[0].robot, seed=0)
+    state = replanner.observe(replanner.initial_state(), patient)
+    _, decision = replanner.replan(state, room.robot_starts[0].robot, seed=0)
     i, plan = decision.intervention, decision.robot_plan
     print(
         f"{method:>9}: walker at ({i.x:.2f}, {i.y:.2f}) m by {i.t:.1f} s; objective {i.cost:.1f} "

@@ -5,6 +5,7 @@ import pytest
 
 from fallplan import risk
 from fallplan.errors import ConfigError
+from fallplan.planning.handoff_rule import HandoffRule
 from fallplan.planning.objective import (
     HandoffScores,
     ObjectiveConfig,
@@ -14,6 +15,8 @@ from fallplan.planning.objective import (
 )
 
 H = 6
+#: Hand-made predictions in an empty plane: no room, so no wall test.
+OPEN = HandoffRule(line_of_sight=False)
 TIMES = 0.5 * np.arange(H + 1)
 
 
@@ -45,7 +48,7 @@ def loop_reference(scores, candidate, config):
 def test_handoff_is_the_first_reachable_step_after_the_time():
     scores = two_futures()
     candidates = np.array([[1.9, 1.0, 0.5], [1.9, 1.0, 2.0], [1.0, 2.2, 0.5], [5.0, 5.0, 0.5]])
-    steps = handoff_steps(scores, candidates, reach_m=0.2)
+    steps = handoff_steps(scores, candidates, HandoffRule(reach_m=0.2, body_radius_m=0.0, line_of_sight=False))
     assert steps[0].tolist() == [3, H + 1]
     assert steps[1].tolist() == [H + 1, H + 1]  # at 2 s sample A is already past the point
     assert steps[2].tolist() == [H + 1, 4]
@@ -54,7 +57,9 @@ def test_handoff_is_the_first_reachable_step_after_the_time():
 
 def test_matches_the_loop_reference():
     scores = two_futures()
-    config = ObjectiveConfig(metric="mean_cvar", alpha=0.3, beta=10.0, reach_m=0.35)
+    config = ObjectiveConfig(
+        metric="mean_cvar", alpha=0.3, beta=10.0, handoff=HandoffRule(reach_m=0.35, line_of_sight=False)
+    )
     rng = np.random.default_rng(0)
     candidates = np.column_stack([rng.uniform(0.8, 3.2, 40), rng.uniform(0.8, 3.2, 40), rng.uniform(0.5, 3.0, 40)])
     values = evaluate_candidates(scores, candidates, config)
@@ -68,14 +73,18 @@ def test_risk_metrics_choose_different_interventions():
     on_a, on_b = [1.3, 1.0, 0.5], [1.0, 1.3, 0.5]
     choices = {}
     for metric in ("expected", "cvar", "mean_cvar"):
-        values = evaluate_candidates(scores, np.array([on_a, on_b]), ObjectiveConfig(metric=metric, reach_m=0.1))
+        values = evaluate_candidates(
+            scores,
+            np.array([on_a, on_b]),
+            ObjectiveConfig(metric=metric, handoff=HandoffRule(reach_m=0.1, body_radius_m=0.0, line_of_sight=False)),
+        )
         choices[metric] = "A" if values[0] < values[1] else "B"
     assert choices == {"expected": "A", "cvar": "B", "mean_cvar": "B"}
 
 
 def test_infeasible_and_early_candidates_cost_infinity():
     scores = two_futures()
-    config = ObjectiveConfig()
+    config = ObjectiveConfig(handoff=OPEN)
     values = evaluate_candidates(
         scores,
         np.array([[1.3, 1.0, 0.2], [1.3, 1.0, 1.0], [1.3, 1.0, 1.0]]),
@@ -88,7 +97,7 @@ def test_infeasible_and_early_candidates_cost_infinity():
 
 def test_no_handoff_equals_no_intervention():
     scores = two_futures()
-    config = ObjectiveConfig(per_step=False, metric="cvar")
+    config = ObjectiveConfig(per_step=False, metric="cvar", handoff=OPEN)
     far = evaluate_candidates(scores, np.array([[9.0, 9.0, 1.0]]), config)[0]
     assert far == pytest.approx(no_intervention_cost(scores, config))
 
@@ -116,9 +125,9 @@ def test_fast_objective_equals_the_direct_computation_on_random_predictions(metr
     aided = 0.8 * unaided[:, None, :] + rng.normal(0, 0.3, (S, H1, H1))
     weights = rng.dirichlet(np.full(S, 0.7))
     scores = HandoffScores(positions, 0.5 * np.arange(H1), weights, unaided, aided)
-    config = ObjectiveConfig(metric=metric, per_step=per_step)
+    config = ObjectiveConfig(metric=metric, per_step=per_step, handoff=OPEN)
     candidates = np.column_stack([rng.normal(0, 1.0, (80, 2)), rng.uniform(0.5, 4.0, 80)])
-    handoff = handoff_steps(scores, candidates, config.reach_m)
+    handoff = handoff_steps(scores, candidates, config.handoff)
     rows = aided[np.arange(S)[None], np.minimum(handoff, H1 - 1)]
     costs = np.where(np.arange(H1)[None, None] >= handoff[:, :, None], rows, unaided[None])
     measure = {

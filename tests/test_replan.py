@@ -1,15 +1,21 @@
 """A replan on room2 with the real models: the risk metric changes the decision; bad input is refused."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from fallplan import risk
 from fallplan.errors import ConfigError
+from fallplan.planning.handoff_rule import AUTHORS_REACH_M, HandoffRule, line_of_sight_for
 from fallplan.planning.objective import ObjectiveConfig, evaluate_candidates
 from fallplan.planning.planners import make_planner
 from fallplan.robot import ConfigurationSpace, RobotMotionPlanner
 from fallplan.room import RoomGeometry
 from fallplan.sim.replan import STAGES, ReplanConfig, Replanner
+
+#: The case below was built with the authors' planning reach, under which the tails separate clearly.
+AUTHORS = ObjectiveConfig(handoff=HandoffRule(reach_m=AUTHORS_REACH_M))
 
 
 @pytest.fixture(scope="module")
@@ -17,21 +23,25 @@ def space(room2):
     return ConfigurationSpace(RoomGeometry(room2))
 
 
-def half_and_half(room2, bed_r_fields, space, method, robot=None):
+def half_and_half(room2, bed_r_fields, space, method, robot=None, objective=None):
     """Bed_R, the patient just up, a prediction that is half Toilet and half Main Door."""
     _, fields, _ = bed_r_fields
-    replanner = Replanner(room2, fields, make_planner(method), "Bed_R", robot=robot, space=space)
-    replanner.estimator.log_posterior = np.log(
-        np.array([0.5 if g in ("Toilet", "Main Door") else 1e-12 for g in replanner.estimator.goals])
+    replanner = Replanner(room2, fields, make_planner(method, objective), "Bed_R", robot=robot, space=space)
+    state = replanner.initial_state(
+        np.log(np.array([0.5 if g in ("Toilet", "Main Door") else 1e-12 for g in replanner.goals]))
     )
-    replanner.observe(room2.place("Bed_R").start.pose.xy)
-    return replanner
+    return replanner, replanner.observe(state, room2.place("Bed_R").start.pose.xy)
+
+
+def replan(setup, robot_pose, **kwargs):
+    replanner, state = setup
+    return replanner.replan(state, robot_pose, **kwargs)[1]
 
 
 def test_cvar_planners_choose_differently_when_one_goal_carries_the_tail(room2, bed_r_fields, space):
     robot_start = room2.robot_starts[0].robot
     plans = {
-        m: half_and_half(room2, bed_r_fields, space, m).replan(robot_start, seed=3)
+        m: replan(half_and_half(room2, bed_r_fields, space, m, objective=AUTHORS), robot_start, seed=3)
         for m in ("expected", "cvar", "mean_cvar")
     }
     scores = plans["expected"].scores  # the same seed: every planner sees the same prediction
@@ -54,18 +64,23 @@ def test_cvar_planners_choose_differently_when_one_goal_carries_the_tail(room2, 
         difference = np.abs(chosen[metric].xyt - chosen["expected"].xyt)
         assert np.linalg.norm(difference[:2]) > 0.05 or difference[2] > 0.1, (metric, chosen)
         # Each choice is better on its own metric than the other's.
-        config = ObjectiveConfig(metric=metric)
-        own, other = evaluate_candidates(scores, np.array([chosen[metric].xyt, chosen["expected"].xyt]), config)
+        config = replace(AUTHORS, metric=metric)
+        own, other = evaluate_candidates(
+            scores, np.array([chosen[metric].xyt, chosen["expected"].xyt]), config, sight=line_of_sight_for(room2)
+        )
         assert own < other
-    expected_config = ObjectiveConfig(metric="expected")
-    own, other = evaluate_candidates(scores, np.array([chosen["expected"].xyt, chosen["cvar"].xyt]), expected_config)
+    expected_config = replace(AUTHORS, metric="expected")
+    own, other = evaluate_candidates(
+        scores, np.array([chosen["expected"].xyt, chosen["cvar"].xyt]), expected_config, sight=line_of_sight_for(room2)
+    )
     assert own < other
 
 
 def test_replan_with_the_robot_plan(room2, bed_r_fields, space):
     robot = RobotMotionPlanner(room2, space=space)
-    replanner = half_and_half(room2, bed_r_fields, space, "mean_cvar", robot=robot)
-    plan = replanner.replan(room2.robot_starts[0].robot, seed=1)
+    plan = replan(
+        half_and_half(room2, bed_r_fields, space, "mean_cvar", robot=robot), room2.robot_starts[0].robot, seed=1
+    )
     assert set(plan.latency_s) == set(STAGES)
     assert plan.intervention is not None
     assert plan.robot_plan is not None, plan.robot_plan_error
@@ -74,16 +89,16 @@ def test_replan_with_the_robot_plan(room2, bed_r_fields, space):
 
 
 def test_same_seed_same_decision(room2, bed_r_fields, space):
-    a = half_and_half(room2, bed_r_fields, space, "mean_cvar").replan(room2.robot_starts[0].robot, seed=5)
-    b = half_and_half(room2, bed_r_fields, space, "mean_cvar").replan(room2.robot_starts[0].robot, seed=5)
+    a = replan(half_and_half(room2, bed_r_fields, space, "mean_cvar"), room2.robot_starts[0].robot, seed=5)
+    b = replan(half_and_half(room2, bed_r_fields, space, "mean_cvar"), room2.robot_starts[0].robot, seed=5)
     np.testing.assert_array_equal(a.intervention.xyt, b.intervention.xyt)
 
 
 @pytest.mark.parametrize(("xy", "match"), [((np.nan, 3.0), "finite"), ((20.0, 20.0), "outside"), ((4.0,), "2 finite")])
 def test_bad_observations(room2, bed_r_fields, space, xy, match):
-    replanner = half_and_half(room2, bed_r_fields, space, "expected")
+    replanner, state = half_and_half(room2, bed_r_fields, space, "expected")
     with pytest.raises(ConfigError, match=match):
-        replanner.observe(xy)
+        replanner.observe(state, xy)
 
 
 def test_bad_setups(room2, bed_r_fields, space):
@@ -102,16 +117,16 @@ def test_bad_setups(room2, bed_r_fields, space):
         ReplanConfig(samples_per_goal=0)
     replanner = Replanner(room2, fields, make_planner("expected"), "Bed_R", space=space)
     with pytest.raises(ConfigError, match="no observation"):
-        replanner.replan(room2.robot_starts[0].robot)
-    replanner.observe(room2.place("Bed_R").start.pose.xy)
+        replanner.replan(replanner.initial_state(), room2.robot_starts[0].robot)
+    state = replanner.observe(replanner.initial_state(), room2.place("Bed_R").start.pose.xy)
     with pytest.raises(ConfigError, match="robot's start"):
-        replanner.replan((5.56, 5.11, 0.0))  # inside the bed
+        replanner.replan(state, (5.56, 5.11, 0.0))  # inside the bed
 
 
 def test_negative_weights_and_empty_predictions_are_refused(bed_r_fields, room2, space):
     from fallplan.planning.objective import HandoffScores
 
-    plan = half_and_half(room2, bed_r_fields, space, "expected").replan(room2.robot_starts[0].robot, seed=0)
+    plan = replan(half_and_half(room2, bed_r_fields, space, "expected"), room2.robot_starts[0].robot, seed=0)
     s = plan.scores
     with pytest.raises(ConfigError, match="weights"):
         HandoffScores(s.positions, s.times, -s.weights, s.unaided, s.aided)

@@ -35,8 +35,7 @@ def test_a_mean_cvar_scenario(runner, tmp_path):
     if s["handoff"] is not None:
         assert a["aided"][first:].all() and not a["aided"][:first].any()
         walker = a["plan_walker"][len(a["replan_t"]) - 1, -1]  # where the last plan put it
-        segment = a["xy"][first - 1] + np.linspace(0, 1, 11)[:, None] * (a["xy"][first] - a["xy"][first - 1])
-        assert np.linalg.norm(segment - walker, axis=1).min() <= np.sqrt(0.2) + 1e-9
+        assert np.linalg.norm(a["xy"][first] - walker) <= np.sqrt(0.2) + 1e-9
     result.save(tmp_path / "run")
     again = ScenarioResult.load(tmp_path / "run")
     assert again.summary == s

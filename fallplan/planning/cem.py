@@ -6,7 +6,8 @@ below ``kl_stop``, after ``max_iterations``, or when the evaluation budget is sp
 settings are N = 100, elite fraction 0.1 and KL stop 0.2. Plain CEM can settle in the wrong basin
 of a multimodal objective. With ``restarts`` > 1, a uniform screening draw of
 ``first_population`` points covers the box first, and local searches start from its best
-spread-out points (a mixture initialisation), sharing the evaluation budget. A covariance floor keeps the KL test meaningful.
+spread-out points (a mixture initialisation), sharing the evaluation budget. A covariance floor
+keeps the KL test meaningful.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ class CEMConfig:
     first_population: int | None = None
     max_evaluations: int | None = None
     covariance_floor: float | tuple[float, ...] = 0.0  # standard deviation per dimension
+    path_hints: bool = False  # the planner seeds the first population with the predicted mean paths
 
     def __post_init__(self):
         if self.population < 2 or not 0 < self.elite_fraction <= 1 or self.max_iterations < 1 or self.restarts < 1:
@@ -45,10 +47,14 @@ class CEMConfig:
         return max(2, int(round(self.elite_fraction * self.population)))
 
 
-#: The paper's CEM (N = 100, elite 0.1, KL stop 0.2).
-PAPER = CEMConfig(covariance_floor=0.05)
-#: What fallplan uses by default: four stratified restarts, a wide first draw, a 2,000-evaluation budget.
-ROBUST = CEMConfig(restarts=4, first_population=400, max_evaluations=2000, covariance_floor=0.05)
+#: The paper's CEM: N = 100, elite 0.1, KL stop 0.2, the first Gaussian covering the room, nothing
+#: else (``max_iterations`` only bounds a run whose KL never falls below 0.2).
+PAPER = CEMConfig()
+#: What fallplan uses by default: four stratified restarts, a wide first draw with the predicted
+#: mean paths among it, a 2,000-evaluation budget and a 5 cm / 0.05 s covariance floor.
+ROBUST = CEMConfig(restarts=4, first_population=400, max_evaluations=2000, covariance_floor=0.05, path_hints=True)
+#: CEM presets by the name a config or the command line gives.
+PRESETS = {"paper": PAPER, "robust": ROBUST}
 
 
 @dataclass

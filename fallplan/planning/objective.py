@@ -3,8 +3,9 @@
 J(x_I, y_I, t_I) = sum_t R({c_k,t}_k, w) + rho * c_M        (per-step metric, the default)
 J(x_I, y_I, t_I) = R({sum_t c_k,t}_k, w) + rho * c_M        (per-sample totals, an option)
 
-On each predicted sample k the hand-off step is the first step i with t_i >= t_I and
-||zeta_k,i - (x_I, y_I)|| <= reach; the sample's fall scores before it are unaided, from it on
+On each predicted sample k the hand-off step is the first step i at which the hand-off rule
+(:mod:`fallplan.planning.handoff_rule`: t_i >= t_I, ||zeta_k,i - (x_I, y_I)|| <= reach, no wall or
+furniture in between) lets the patient take the walker; the sample's fall scores before it are unaided, from it on
 they come from the aided continuation that starts at zeta_k,i (computed once per replan for
 every sample and step, :class:`HandoffScores`). A sample the walker never reaches stays unaided.
 Candidates in furniture or off the floor, earlier than ``min_time`` or that the robot cannot
@@ -13,13 +14,14 @@ reach in time cost +inf.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
 
 from fallplan import risk
 from fallplan.errors import ConfigError
+from fallplan.planning.handoff_rule import HandoffRule, LineOfSight, unobstructed
 
 METRICS = ("expected", "cvar", "mean_cvar", "worst_case")
 
@@ -102,21 +104,29 @@ class HandoffScores:
 
 @dataclass(frozen=True)
 class ObjectiveConfig:
+    """The objective's settings; ``handoff`` is the rule the scenario executes too."""
+
     metric: str = "mean_cvar"
     alpha: float = risk.DEFAULT_ALPHA
     beta: float = 10.0
     rho: float = 0.001
-    reach_m: float = np.sqrt(0.4)  # the authors' 0.4 m^2 in planning
     min_time_s: float = 0.5
     per_step: bool = True
+    handoff: HandoffRule = field(default_factory=HandoffRule)
+
+    @property
+    def reach_m(self) -> float:
+        return self.handoff.reach_m
 
     def __post_init__(self):
         if self.metric not in METRICS:
             raise ConfigError(f"objective: metric must be one of {', '.join(METRICS)}, got {self.metric!r}")
         if not 0 < self.alpha <= 1:
             raise ConfigError(f"objective: alpha is the tail fraction, in (0, 1]; got {self.alpha!r}")
-        if self.beta < 0 or self.rho < 0 or not self.reach_m > 0:
-            raise ConfigError("objective: beta and rho must be >= 0 and reach > 0")
+        if self.beta < 0 or self.rho < 0:
+            raise ConfigError(f"objective: beta and rho must be >= 0, got {self.beta!r} and {self.rho!r}")
+        if not isinstance(self.handoff, HandoffRule):
+            raise ConfigError(f"objective: handoff must be a HandoffRule, got {self.handoff!r}")
 
 
 def _metric(costs: np.ndarray, weights: np.ndarray, config: ObjectiveConfig) -> np.ndarray:
@@ -130,21 +140,47 @@ def _metric(costs: np.ndarray, weights: np.ndarray, config: ObjectiveConfig) -> 
     return risk.mean_cvar(costs, config.alpha, config.beta, weights)
 
 
-def handoff_steps(scores: HandoffScores, candidates: np.ndarray, reach_m: float) -> np.ndarray:
-    """(N, S) first step at which each sample can take each candidate's walker; H+1 if never."""
+def handoff_steps(
+    scores: HandoffScores,
+    candidates: np.ndarray,
+    rule: HandoffRule,
+    sight: LineOfSight | None = None,
+    placed_from=None,
+) -> np.ndarray:
+    """(N, S) first step at which each sample can take each candidate's walker; H+1 if never.
+
+    Parameters
+    ----------
+    candidates : (N, 3) walker positions and intervention times t_I
+    rule : the hand-off rule; ``sight`` is the room's grid when ``rule.line_of_sight``
+    placed_from : (N,) when each candidate's walker is placed (s), optional -- used when the rule
+        does not wait for t_I; default t_I
+    """
     S, H1 = scores.unaided.shape
+    candidates = np.asarray(candidates, dtype=float).reshape(-1, 3)
     points, norms = scores.flat_positions
     xy = candidates[:, :2]
     # Squared distances by one matrix product: |p|^2 - 2 p.c + |c|^2 <= r^2.
-    limit = reach_m**2 - np.sum(xy**2, axis=1)[:, None]
+    limit = rule.reach_m**2 - np.sum(xy**2, axis=1)[:, None]
     possible = (norms[None] - 2.0 * xy @ points.T <= limit).reshape(-1, S, H1)
-    possible &= scores.times[None, None, :] >= candidates[:, 2, None, None] - 1e-9
+    start = candidates[:, 2] if rule.wait_for_t_i or placed_from is None else np.asarray(placed_from, dtype=float)
+    possible &= scores.times[None, None, :] >= start[:, None, None] - 1e-9
+    if rule.line_of_sight and possible.any():
+        n, k, i = np.nonzero(possible)
+        possible[n, k, i] = unobstructed(rule, sight, scores.positions[k, i], xy[n])
     first = np.argmax(possible, axis=2)
     return np.where(np.take_along_axis(possible, first[..., None], 2)[..., 0], first, H1)
 
 
 def evaluate_candidates(
-    scores: HandoffScores, candidates, config: ObjectiveConfig, feasible=None, robot_cost=None
+    scores: HandoffScores,
+    candidates,
+    config: ObjectiveConfig,
+    feasible=None,
+    robot_cost=None,
+    sight: LineOfSight | None = None,
+    placed_from=None,
+    min_time_s: float | None = None,
 ) -> np.ndarray:
     """J for each candidate (x, y, t) (N, 3); +inf for early or infeasible ones (not evaluated).
 
@@ -152,22 +188,29 @@ def evaluate_candidates(
     ----------
     feasible : (N,) bool, optional -- the robot can place the walker there in time, on free floor
     robot_cost : (N,) float, optional -- c_M of each candidate
+    sight : the room's LineOfSight (needed when the hand-off rule checks walls)
+    placed_from : (N,) optional, when each walker is placed (see :func:`handoff_steps`)
+    min_time_s : the earliest t_I allowed (default ``config.min_time_s``; a committed
+        intervention already under way is evaluated with 0)
     """
     candidates = np.asarray(candidates, dtype=float).reshape(-1, 3)
-    ok = candidates[:, 2] >= config.min_time_s
+    ok = candidates[:, 2] >= (config.min_time_s if min_time_s is None else min_time_s)
     if feasible is not None:
         ok &= np.asarray(feasible, dtype=bool)
     total = np.full(len(candidates), np.inf)
     if ok.any():
-        fall = _fall_term(scores, candidates[ok], config)
+        placed = None if placed_from is None else np.asarray(placed_from, dtype=float)[ok]
+        fall = _fall_term(scores, candidates[ok], config, sight, placed)
         cost = 0.0 if robot_cost is None else config.rho * np.asarray(robot_cost, dtype=float)[ok]
         total[ok] = fall + cost
     return total
 
 
-def _fall_term(scores: HandoffScores, candidates: np.ndarray, config: ObjectiveConfig) -> np.ndarray:
+def _fall_term(
+    scores: HandoffScores, candidates: np.ndarray, config: ObjectiveConfig, sight, placed_from
+) -> np.ndarray:
     S, H1 = scores.unaided.shape
-    handoff = handoff_steps(scores, candidates, config.reach_m)  # (N, S)
+    handoff = handoff_steps(scores, candidates, config.handoff, sight, placed_from)  # (N, S)
     weights = scores.weights / scores.weights.sum()
     unaided_before, aided_from = scores.prefix_sums
     # Each sample's total over the horizon: unaided up to its hand-off, aided from it.

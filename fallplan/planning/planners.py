@@ -12,6 +12,7 @@ import numpy as np
 
 from fallplan.errors import ConfigError
 from fallplan.planning.cem import ROBUST, CEMConfig, CrossEntropyMethod
+from fallplan.planning.handoff_rule import line_of_sight_for
 from fallplan.planning.objective import (
     HandoffScores,
     ObjectiveConfig,
@@ -39,10 +40,23 @@ class Intervention:
 
 
 class _CandidateCost:
-    """J of candidates (N, 3): the objective, with the robot's feasibility and cost from its reach field."""
+    """J of candidates (N, 3): the objective, with the robot's feasibility and cost from its reach field.
 
-    def __init__(self, scores: HandoffScores, reach: RobotReach, geometry: RoomGeometry, objective: ObjectiveConfig):
+    With ``committed`` the candidates are the intervention the robot is already executing: its
+    plan arrives in time by construction, and t_I may be anything from now on.
+    """
+
+    def __init__(
+        self,
+        scores: HandoffScores,
+        reach: RobotReach,
+        geometry: RoomGeometry,
+        objective: ObjectiveConfig,
+        committed: bool = False,
+    ):
         self.scores, self.reach, self.geometry, self.objective = scores, reach, geometry, objective
+        self.committed = committed
+        self.sight = line_of_sight_for(geometry.room) if objective.handoff.line_of_sight else None
         self.evaluations = 0
 
     def __call__(self, candidates: np.ndarray) -> np.ndarray:
@@ -51,9 +65,19 @@ class _CandidateCost:
         # A finite arrival means a free lattice node: the walker's whole footprint clears the room
         # there, so the point is on free floor (tests/test_reach.py checks it).
         arrival, length = self.reach.lookup(candidates[:, :2])
-        feasible = arrival <= candidates[:, 2]
+        feasible = np.ones(len(candidates), dtype=bool) if self.committed else arrival <= candidates[:, 2]
         robot_cost = np.where(np.isfinite(length), length + arrival, 0.0)  # c_M: metres + seconds
-        return evaluate_candidates(self.scores, candidates, self.objective, feasible, robot_cost)
+        placed_from = np.minimum(arrival, candidates[:, 2])
+        return evaluate_candidates(
+            self.scores,
+            candidates,
+            self.objective,
+            feasible,
+            robot_cost,
+            sight=self.sight,
+            placed_from=placed_from,
+            min_time_s=0.0 if self.committed else None,
+        )
 
 
 class NoIntervention:
@@ -64,13 +88,17 @@ class NoIntervention:
     def plan(self, scores: HandoffScores, reach: RobotReach, geometry: RoomGeometry, seed=None) -> None:
         return None
 
+    def evaluate(self, scores, reach, geometry, candidates, committed: bool = False) -> np.ndarray:
+        return np.full(len(np.reshape(candidates, (-1, 3))), np.inf)
+
 
 class CEMPlanner:
     """The paper's probabilistic planner: CEM over (x, y, t) on the chosen risk metric.
 
-    The first population also holds each goal's mean predicted path, point by point at its
-    step's time (a mixture initialisation): the hand-offs that need the robot on the patient's
-    way are small targets that a Gaussian over the whole room rarely samples.
+    With a CEM preset that asks for it (``CEMConfig.path_hints``, the robust one), the first
+    population also holds each goal's mean predicted path, point by point at its step's time (a
+    mixture initialisation): the hand-offs that need the robot on the patient's way are small
+    targets that a Gaussian over the whole room rarely samples. The paper's preset has none.
 
     Parameters
     ----------
@@ -91,12 +119,17 @@ class CEMPlanner:
             raise ConfigError(f"planner: the prediction ends at {t_high} s, before the earliest intervention {t_low} s")
         cost = _CandidateCost(scores, reach, geometry, self.objective)
         search = CrossEntropyMethod(np.append(lower, t_low), np.append(upper, t_high), self.cem)
-        result = search.minimize(cost, seed=seed, hints=_path_points(scores, t_low))
+        hints = _path_points(scores, t_low) if self.cem.path_hints else None
+        result = search.minimize(cost, seed=seed, hints=hints)
         if not np.isfinite(result.value):
             return None  # the robot can reach no useful point in time
         return Intervention(
             *map(float, result.x), float(result.value), no_intervention_cost(scores, self.objective), cost.evaluations
         )
+
+    def evaluate(self, scores, reach, geometry, candidates, committed: bool = False) -> np.ndarray:
+        """J of candidates (N, 3) as :meth:`plan` sees them (``committed``: already under way)."""
+        return _CandidateCost(scores, reach, geometry, self.objective, committed)(candidates)
 
 
 def _path_points(scores: HandoffScores, min_time: float):
@@ -128,14 +161,15 @@ class DeterministicPlanner:
     def __init__(self, objective: ObjectiveConfig | None = None):
         self.objective = replace(objective or ObjectiveConfig(), metric="expected")
 
-    def plan(self, scores: HandoffScores, reach: RobotReach, geometry: RoomGeometry, seed=None) -> Intervention | None:
+    def _certain(self, scores: HandoffScores) -> HandoffScores:
+        """The most probable goal's samples alone, as if that goal were certain."""
         if scores.goal_index is None:
             raise ConfigError("deterministic planner: the hand-off scores carry no goal_index")
         goal_index = np.asarray(scores.goal_index)
         goals = np.unique(goal_index)
         totals = [scores.weights[goal_index == g].sum() for g in goals]
         likely = goal_index == goals[int(np.argmax(totals))]
-        certain = HandoffScores(
+        return HandoffScores(
             scores.positions[likely],
             scores.times,
             scores.weights[likely] / scores.weights[likely].sum(),
@@ -143,6 +177,9 @@ class DeterministicPlanner:
             scores.aided[likely],
             goal_index[likely],
         )
+
+    def plan(self, scores: HandoffScores, reach: RobotReach, geometry: RoomGeometry, seed=None) -> Intervention | None:
+        certain = self._certain(scores)
         weights = certain.weights[:, None, None]
         mean_path = np.sum(weights * certain.positions, axis=0)
         steps = np.flatnonzero(scores.times >= self.objective.min_time_s)
@@ -165,6 +202,10 @@ class DeterministicPlanner:
             no_intervention_cost(certain, self.objective),
             cost.evaluations,
         )
+
+    def evaluate(self, scores, reach, geometry, candidates, committed: bool = False) -> np.ndarray:
+        """J of candidates (N, 3) on the most probable goal's samples, as :meth:`plan` sees them."""
+        return _CandidateCost(self._certain(scores), reach, geometry, self.objective, committed)(candidates)
 
 
 #: The planners by method name, as experiments and the CLI name them.

@@ -25,6 +25,8 @@ from fallplan.errors import ConfigError
 from fallplan.io import atomic_path
 from fallplan.parallel import make_executor
 from fallplan.paths import room_path
+from fallplan.planning.handoff_rule import HandoffRule
+from fallplan.planning.objective import ObjectiveConfig
 from fallplan.planning.planners import METHODS
 from fallplan.room.spec import load_room
 from fallplan.sim.scenario import ScenarioConfig, ScenarioResult
@@ -213,10 +215,10 @@ def make_runner(room_file: str, dataset_dir: str, models_dir: str):
     return _RUNNERS[key]
 
 
-def run_task(room_file: str, dataset_dir: str, models_dir: str, scenario: dict, out_dir: str) -> str:
+def run_task(room_file: str, dataset_dir: str, models_dir: str, scenario: ScenarioConfig, out_dir: str) -> str:
     """Run one scenario in this process and save it; returns its folder."""
     runner = make_runner(room_file, dataset_dir, models_dir)
-    result = runner.run(ScenarioConfig(**scenario))
+    result = runner.run(scenario)
     result.save(out_dir)
     return out_dir
 
@@ -238,14 +240,17 @@ def run_experiment(
                 folder = scenario_dir(out, start, i, method)
                 if (folder / "scenario.yaml").is_file():
                     continue
-                scenario = {
-                    "start": start,
-                    "method": method,
-                    "seed": config.scenario_seed(s, i),
-                    "robot_start": config.robot_start,
-                    "cem": config.cem,
-                    "planning_reach_m": config.planning_reach_m,
-                }
+                rule = (
+                    HandoffRule() if config.planning_reach_m is None else HandoffRule(reach_m=config.planning_reach_m)
+                )
+                scenario = ScenarioConfig(
+                    start,
+                    method,
+                    seed=config.scenario_seed(s, i),
+                    robot_start=config.robot_start,
+                    cem=config.cem,
+                    objective=ObjectiveConfig(handoff=rule),
+                )
                 tasks.append(
                     (str(config.room_file), str(config.dataset_dir), str(config.models_dir), scenario, str(folder))
                 )

@@ -7,17 +7,26 @@ then :meth:`Replanner.replan` with the robot's pose. A replan
 2. samples K futures per goal from the unaided motion model,
 3. scores the futures unaided and, from every sample and step, aided (:func:`handoff_scores`),
 4. asks the planner for an intervention (x_I, y_I, t_I) on the robot's reach field,
-5. plans the robot's motion to it with MathematicalProgram (facing the patient when it can).
+5. commits: the robot keeps the intervention it is executing unless the new one improves the
+   objective, evaluated on this replan's prediction, by ``commit_margin`` (a fraction of the
+   current one's objective), or the current one has become infeasible,
+6. plans the robot's motion to a new intervention with MathematicalProgram (facing the patient
+   when it can).
 
-Times in a replan are relative to the replan's clock (0 = now).
+Everything a replan changes lives in a :class:`ReplanState` (plain data; copy it to branch): the
+observed positions, the intent posterior, the committed intervention and the robot plan that
+executes it. :class:`Replanner` holds only what does not change (models, room, planner).
+Times in a :class:`Replan` record are relative to the replan's clock (0 = now); times in the
+state are absolute (the scenario's clock).
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
+from scipy.special import logsumexp
 
 from fallplan.errors import ConfigError, InfeasibleError
 from fallplan.fallrisk import FallRiskModel, TabulatedFallRisk
@@ -39,7 +48,12 @@ STAGES = ("intent", "sampling", "continuations", "reach", "planner", "robot_plan
 
 @dataclass(frozen=True)
 class ReplanConfig:
-    """Prediction and intent settings of a replan (the paper's: 20 samples per goal over 20 steps)."""
+    """Prediction, intent and commitment settings of a replan (the paper's: 20 samples per goal over 20 steps).
+
+    keep_tolerance_m : a new intervention this close to the current target keeps the robot's plan
+    commit_margin : the current intervention is replaced only by one whose objective is lower by
+        this fraction of the current one's; None replans toward every new choice (no commitment)
+    """
 
     samples_per_goal: int = 20
     horizon: int = 20
@@ -47,15 +61,59 @@ class ReplanConfig:
     goal_radius: float = 0.2
     forgetting: float = 0.1
     obs_cov: float = 0.01
+    keep_tolerance_m: float = 0.25
+    commit_margin: float | None = 0.05
 
     def __post_init__(self):
         if self.samples_per_goal < 1 or self.horizon < 1 or not self.dt > 0:
             raise ConfigError(f"replan: samples_per_goal and horizon must be >= 1 and dt > 0, got {self}")
+        if not self.keep_tolerance_m >= 0:
+            raise ConfigError(f"replan: keep_tolerance_m must be >= 0, got {self.keep_tolerance_m!r}")
+        if self.commit_margin is not None and not self.commit_margin >= 0:
+            raise ConfigError(f"replan: commit_margin must be >= 0 or null, got {self.commit_margin!r}")
+
+
+@dataclass(frozen=True)
+class Target:
+    """The committed intervention: the walker at (x, y) by absolute time t (s)."""
+
+    x: float
+    y: float
+    t: float
+
+    @property
+    def xy(self) -> np.ndarray:
+        return np.array([self.x, self.y])
+
+
+@dataclass
+class ReplanState:
+    """Everything that changes from replan to replan (plain data).
+
+    observed : (n, 2) observed patient positions
+    log_posterior : (G,) the intent's log posterior, in the estimator's goal order
+    target : the committed intervention, or None
+    plan, plan_t0 : the robot plan that executes it and the absolute time it started
+    target_changes : how often the committed target moved to a new point (not the first choice)
+    pending_intent_s : the time the intent updates took since the last replan
+    """
+
+    observed: np.ndarray
+    log_posterior: np.ndarray
+    target: Target | None = None
+    plan: object | None = None
+    plan_t0: float = 0.0
+    target_changes: int = 0
+    pending_intent_s: float = 0.0
 
 
 @dataclass
 class Replan:
-    """What one replan saw and decided; ``latency_s`` has one entry per stage in ``STAGES``."""
+    """What one replan saw and decided; ``latency_s`` has one entry per stage in ``STAGES``.
+
+    ``proposed`` is the planner's choice; ``intervention`` the one the robot executes after the
+    commitment rule (relative time), ``changed`` whether that is a new target.
+    """
 
     probabilities: dict
     prediction: Prediction
@@ -65,6 +123,8 @@ class Replan:
     robot_plan_error: str | None
     latency_s: dict = field(default_factory=dict)
     robot_plan_kept: bool = False  # the current plan already serves the intervention
+    proposed: Intervention | None = None
+    changed: bool = False
 
     @property
     def total_latency_s(self) -> float:
@@ -73,6 +133,9 @@ class Replan:
 
 class Replanner:
     """Intent, prediction, hand-off scores, planner and robot motion for one patient start.
+
+    The methods are functions of a :class:`ReplanState`: they return a new state and never
+    change the one they are given.
 
     Parameters
     ----------
@@ -118,47 +181,70 @@ class Replanner:
         self.sampler = TrajectorySampler(
             fields["unaided"], self.goal_xy, cfg.samples_per_goal, cfg.horizon, cfg.dt, cfg.goal_radius
         )
-        self.observed: list[np.ndarray] = []
-        self._pending_intent_s = 0.0
 
-    def observe(self, xy) -> dict:
-        """Add one observed position of the patient; returns the intent posterior."""
+    @property
+    def goals(self) -> list[str]:
+        return list(self.estimator.goals)
+
+    def initial_state(self, log_posterior=None) -> ReplanState:
+        """No observation yet; the intent at its prior (or at ``log_posterior``, normalised)."""
+        if log_posterior is None:
+            log_posterior = self.estimator.log_prior
+        log_posterior = np.asarray(log_posterior, dtype=float)
+        if log_posterior.shape != (len(self.goals),):
+            raise ConfigError(f"replan: log_posterior needs one entry per goal {self.goals}")
+        return ReplanState(np.empty((0, 2)), log_posterior - logsumexp(log_posterior))
+
+    def probabilities(self, state: ReplanState) -> dict:
+        return dict(zip(self.goals, np.exp(state.log_posterior - logsumexp(state.log_posterior)).tolist()))
+
+    def observe(self, state: ReplanState, xy) -> ReplanState:
+        """The state after one more observed position of the patient (the intent updated)."""
         xy = np.asarray(xy, dtype=float).reshape(-1)
         if xy.shape != (2,) or not np.all(np.isfinite(xy)):
             raise ConfigError(f"replan: the patient's observed position must be 2 finite numbers, got {xy.tolist()}")
         if not self.geometry.on_floor(xy[None])[0]:
             raise ConfigError(f"replan: the patient's observed position {xy.tolist()} is outside {self.room.name}")
         started = time.perf_counter()
-        if self.observed:
-            self.estimator.update_from_field(self.fields["unaided"], self.observed[-1], xy)
-        self.observed.append(xy)
-        self._pending_intent_s += time.perf_counter() - started
-        return self.estimator.as_dict()
+        log_posterior = state.log_posterior
+        if len(state.observed):
+            self.estimator.log_posterior = state.log_posterior.copy()
+            self.estimator.update_from_field(self.fields["unaided"], state.observed[-1], xy)
+            log_posterior = self.estimator.log_posterior.copy()
+        return replace(
+            state,
+            observed=np.vstack([state.observed, xy[None]]),
+            log_posterior=log_posterior,
+            pending_intent_s=state.pending_intent_s + time.perf_counter() - started,
+        )
 
-    #: A current robot plan is kept when the new intervention is this close to its target (m).
-    keep_tolerance_m = 0.1
-
-    def replan(self, robot_pose, seed=None, robot_velocity=(0.0, 0.0), keep=None) -> Replan:
-        """Predict from the last observation and choose the intervention and the robot's motion.
+    def replan(
+        self, state: ReplanState, robot_pose, seed=None, robot_velocity=(0.0, 0.0), now: float = 0.0
+    ) -> tuple[ReplanState, Replan]:
+        """Predict from the last observation, choose the intervention, commit, plan the robot's motion.
 
         Parameters
         ----------
+        state : after at least one :meth:`observe`
         robot_pose : the robot base's pose (x, y, theta) now
         robot_velocity : (2,) the walker's velocity now, m/s
-        keep : (target_xy, remaining_s), optional -- the robot's current plan; it is kept (no new
-            MathematicalProgram) when the new intervention is within ``keep_tolerance_m`` of its
-            target and the plan arrives in time for it
+        now : the absolute time of this replan (s), the clock of ``state.target`` and ``state.plan_t0``
+
+        Returns
+        -------
+        The new state and the record of this replan.
         """
-        if not self.observed:
+        if not len(state.observed):
             raise ConfigError("replan: no observation of the patient yet")
         root = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
         sampling_seed, continuation_seed, planner_seed = root.spawn(3)
-        latency = {"intent": self._pending_intent_s}
-        self._pending_intent_s = 0.0
-        probabilities = self.estimator.as_dict()
+        latency = {"intent": state.pending_intent_s}
+        probabilities = self.probabilities(state)
 
         started = time.perf_counter()
-        prediction = self.sampler.sample(self.observed[-1], probabilities, seed=sampling_seed, heading=self._heading())
+        prediction = self.sampler.sample(
+            state.observed[-1], probabilities, seed=sampling_seed, heading=_heading(state.observed)
+        )
         latency["sampling"] = time.perf_counter() - started
 
         started = time.perf_counter()
@@ -172,26 +258,68 @@ class Replanner:
         latency["reach"] = time.perf_counter() - started
 
         started = time.perf_counter()
-        intervention = self.planner.plan(scores, reach, self.geometry, seed=planner_seed)
+        proposed = self.planner.plan(scores, reach, self.geometry, seed=planner_seed)
+        switch = self._switches(state, proposed, scores, reach, now)
         latency["planner"] = time.perf_counter() - started
 
         started = time.perf_counter()
-        robot_plan, error, kept = None, None, False
-        if intervention is not None and self.robot is not None:
-            kept = keep is not None and bool(
-                np.linalg.norm(np.asarray(keep[0]) - [intervention.x, intervention.y]) <= self.keep_tolerance_m
-                and keep[1] <= intervention.t
+        new_state = replace(state, pending_intent_s=0.0)
+        robot_plan, error, kept, changed = None, None, False, False
+        if switch and self.robot is not None:
+            current = state.target
+            kept = (
+                current is not None
+                and state.plan is not None
+                and bool(
+                    np.linalg.norm(current.xy - [proposed.x, proposed.y]) <= self.config.keep_tolerance_m
+                    and state.plan_t0 + state.plan.arrival_time <= now + proposed.t + 1e-9
+                )
             )
-            if not kept:
-                robot_plan, error = self._plan_robot(reach, intervention, prediction, robot_velocity)
+            if kept:
+                new_state.target = replace(current, t=now + proposed.t)
+            else:
+                robot_plan, error = self._plan_robot(reach, proposed, prediction, robot_velocity)
+                if robot_plan is not None:
+                    changed = current is not None
+                    new_state.target = Target(proposed.x, proposed.y, now + proposed.t)
+                    new_state.plan, new_state.plan_t0 = robot_plan, now
+                    new_state.target_changes += int(changed)
+        elif switch:  # no robot model: the decision alone
+            changed = state.target is not None
+            new_state.target = Target(proposed.x, proposed.y, now + proposed.t)
+            new_state.target_changes += int(changed)
         latency["robot_plan"] = time.perf_counter() - started
-        return Replan(probabilities, prediction, scores, intervention, robot_plan, error, latency, kept)
+        executed = self._executed(new_state.target, proposed, now)
+        record = Replan(
+            probabilities, prediction, scores, executed, robot_plan, error, latency, kept, proposed, changed
+        )
+        return new_state, record
 
-    def _heading(self) -> float | None:
-        if len(self.observed) < 2:
+    def _switches(self, state: ReplanState, proposed, scores, reach, now: float) -> bool:
+        """Whether the robot turns to the planner's new choice (the commitment rule)."""
+        if proposed is None:
+            return False
+        if state.target is None or (self.robot is not None and state.plan is None):
+            return True
+        margin = self.config.commit_margin
+        if margin is None:
+            return True
+        current = np.array([[state.target.x, state.target.y, max(state.target.t - now, 0.0)]])
+        value = float(self.planner.evaluate(scores, reach, self.geometry, current, committed=True)[0])
+        if not np.isfinite(value):
+            return True  # the current intervention has become infeasible
+        return proposed.cost < value - margin * abs(value)
+
+    @staticmethod
+    def _executed(target: Target | None, proposed, now: float):
+        """The intervention the robot executes, in the replan's clock (the proposal's costs when it is the same)."""
+        if target is None:
             return None
-        step = self.observed[-1] - self.observed[-2]
-        return float(np.arctan2(step[1], step[0])) if np.linalg.norm(step) > 1e-3 else None
+        if proposed is not None and np.allclose(
+            [proposed.x, proposed.y, now + proposed.t], [target.x, target.y, target.t]
+        ):
+            return proposed
+        return Intervention(target.x, target.y, target.t - now, float("nan"), float("nan"), 0)
 
     def _plan_robot(self, reach: RobotReach, intervention: Intervention, prediction: Prediction, robot_velocity):
         """The robot's motion facing where the patient is expected at t_I, or, failing that, any way round."""
@@ -214,3 +342,10 @@ class Replanner:
             except InfeasibleError as failure:
                 error = str(failure)
         return None, error
+
+
+def _heading(observed: np.ndarray) -> float | None:
+    if len(observed) < 2:
+        return None
+    step = observed[-1] - observed[-2]
+    return float(np.arctan2(step[1], step[0])) if np.linalg.norm(step) > 1e-3 else None

@@ -1,12 +1,20 @@
 """A closed-loop scenario: the robot watches a patient, replans every dt and brings the walker.
 
-The true patient is a held-out test walk of the chosen start (its goal drawn from the start's
-prior), never one of the predictor's samples. Every dt the robot observes the patient's
-position, replans (:class:`Replanner`) and executes its MathematicalProgram plan until the next
-observation. When the placed walker (the robot has arrived, or holds it still) is within ``handoff_distance_m`` of
-the patient at any moment between two observations, the patient takes it at the next one and from then on follows a newly generated aided trajectory
-from that pose to the same goal. Fall scores are taken along the executed path with its
-activities and the aided flag.
+The true patient is never one of the predictor's samples: either walk ``patient`` of the start in
+a separate patient set (an experiment's, :mod:`fallplan.sim.patients`), or a held-out test walk
+of the start (its goal drawn from the start's prior). Every dt the robot observes the patient's
+position, replans (:class:`Replanner`, with its commitment rule) and executes its
+MathematicalProgram plan until the next observation. At each observation the hand-off rule
+(:mod:`fallplan.planning.handoff_rule`, the same one the objective predicts with) decides
+whether the patient takes the walker; from then on the patient follows a newly generated aided
+walk from that pose to the same goal (the dataset's generator settings). A continuation that
+fails to solve is reported (``failed_handoff``) and not counted as a hand-off; the patient then
+goes on unaided. Fall scores are taken along the executed path with its activities and the
+aided flag.
+
+The loop is explicit, one dt at a time on plain data: :meth:`ClosedLoop.step` maps a
+:class:`LoopState` to the next one (observe, replan, commit, move the robot, apply the hand-off
+rule); :meth:`ScenarioRunner.run` is ``initial_state``, ``step`` until done, ``finish``.
 """
 
 from __future__ import annotations
@@ -21,15 +29,14 @@ from fallplan import risk
 from fallplan.errors import ConfigError, InfeasibleError
 from fallplan.fallrisk import FallRiskModel
 from fallplan.io import atomic_path
-from fallplan.planning import PAPER, ROBUST
+from fallplan.planning.cem import PRESETS
+from fallplan.planning.handoff_rule import line_of_sight_for, takes_walker, walker_placed
 from fallplan.planning.objective import ObjectiveConfig
 from fallplan.planning.planners import METHODS, make_planner
 from fallplan.robot.reach import pose_array, walker_position
-from fallplan.sim.replan import STAGES, ReplanConfig, Replanner
+from fallplan.sim.replan import STAGES, Replan, ReplanConfig, Replanner, ReplanState
 from fallplan.trajectory import Trajectory
 
-#: A walker moving slower than this (m/s) counts as placed: the patient can take it.
-PLACED_SPEED_M_S = 0.1
 #: Samples of each robot plan kept in the log (the walker's path), for replays.
 PLAN_SAMPLES = 20
 
@@ -38,28 +45,36 @@ PLAN_SAMPLES = 20
 class ScenarioConfig:
     """One closed-loop run (the reference README's parameters by default).
 
-    cem : "robust" (restarts, our default) or "paper" (N = 100, elite 10 %, KL stop 0.2)
+    start, method, seed : the patient's start, the planner (``METHODS``), the scenario's seed
+    robot_start : a name of the room's robot_starts; the first by default
+    cem : a preset of :data:`fallplan.planning.cem.PRESETS` ("robust", or "paper": N = 100,
+        elite 10 %, KL stop 0.2, nothing else)
+    patient : index of the true patient among the start's walks in the runner's patient set;
+        None draws a held-out test walk of the dataset with the seed
+    objective : the objective's settings; its ``handoff`` rule is also what the execution applies
+    replan : prediction, intent and commitment settings
     """
 
     start: str
     method: str
     seed: int = 0
-    robot_start: str | None = None  # a name of the room's robot_starts; the first by default
-    handoff_distance_m: float = float(np.sqrt(0.2))
+    robot_start: str | None = None
     cem: str = "robust"
-    replan_tolerance_m: float = 0.25  # keep the current robot plan when the new target is this close
-    planning_reach_m: float | None = None  # the objective's hand-off reach (default: the authors' sqrt(0.4) m)
+    patient: int | None = None
+    objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
     replan: ReplanConfig = field(default_factory=ReplanConfig)
 
     def __post_init__(self):
         if self.method not in METHODS:
             raise ConfigError(f"scenario: unknown method {self.method!r}; choose one of {', '.join(METHODS)}")
-        if self.cem not in ("robust", "paper"):
-            raise ConfigError(f"scenario: cem must be 'robust' or 'paper', got {self.cem!r}")
-        if self.planning_reach_m is not None and not self.planning_reach_m > 0:
-            raise ConfigError(f"scenario: planning_reach_m must be > 0, got {self.planning_reach_m!r}")
-        if not self.handoff_distance_m > 0:
-            raise ConfigError(f"scenario: handoff_distance_m must be > 0, got {self.handoff_distance_m!r}")
+        if self.cem not in PRESETS:
+            raise ConfigError(f"scenario: cem must be one of {', '.join(PRESETS)}, got {self.cem!r}")
+        if self.patient is not None and not (isinstance(self.patient, int) and self.patient >= 0):
+            raise ConfigError(f"scenario: patient must be an index >= 0, got {self.patient!r}")
+
+    @property
+    def handoff(self):
+        return self.objective.handoff
 
 
 @dataclass
@@ -90,25 +105,6 @@ class ScenarioResult:
         return ScenarioResult(summary, arrays)
 
 
-def _takes_walker(
-    plan, start_s: float, dt: float, patient_from, patient_to, distance_m: float, substeps: int = 10
-) -> bool:
-    """Whether, during the next dt, the patient comes within ``distance_m`` of the placed walker.
-
-    The walker is placed when the robot has arrived or holds it (nearly) still, at most
-    ``PLACED_SPEED_M_S``; the patient moves linearly between observations.
-    """
-    for f in np.arange(1, substeps + 1) / substeps:
-        time_in_plan = start_s + f * dt
-        moving = np.linalg.norm(plan.walker_velocity_at(time_in_plan)) > PLACED_SPEED_M_S
-        if time_in_plan < plan.arrival_time - 1e-9 and moving:
-            continue
-        patient = (1 - f) * np.asarray(patient_from) + f * np.asarray(patient_to)
-        if np.linalg.norm(plan.walker_at(time_in_plan) - patient) <= distance_m:
-            return True
-    return False
-
-
 def choose_patient(dataset, room, start: str, rng: np.random.Generator) -> Trajectory:
     """A held-out unaided walk of ``start``, its goal drawn from the start's prior."""
     priors = room.goals_of(start)
@@ -121,6 +117,134 @@ def choose_patient(dataset, room, start: str, rng: np.random.Generator) -> Traje
     return dataset.trajectory(walks[rng.integers(len(walks))])
 
 
+def patient_walk(patients, start: str, index: int) -> Trajectory:
+    """Walk ``index`` of ``start`` in a patient set, counting the start's unaided walks in task order."""
+    walks = patients.select(aided=False, start=start)
+    if index >= len(walks):
+        raise ConfigError(f"scenario: the patient set has {len(walks)} walks from {start!r}, not walk {index}")
+    return patients.trajectory(walks[index])
+
+
+@dataclass
+class LoopState:
+    """The closed loop between two observations (plain data).
+
+    step : index of the next observation (time ``step * dt``)
+    robot_pose : the robot base's pose (x, y, theta) at that time
+    replan : the replanner's state (intent, committed target, robot plan)
+    handoff : the observation at which the patient took the walker, or None
+    done : the loop has ended (hand-off, or the walk's end)
+    """
+
+    step: int
+    robot_pose: np.ndarray
+    replan: ReplanState
+    handoff: int | None = None
+    done: bool = False
+
+
+@dataclass
+class StepRecord:
+    """What one step observed and decided (for the log)."""
+
+    t: float
+    probabilities: np.ndarray
+    robot_pose: np.ndarray
+    replan: Replan | None
+    plan: object | None
+    plan_t0: float
+    target_changes: int
+
+
+class ClosedLoop:
+    """One scenario's closed loop, advanced one dt at a time (see the module's docstring)."""
+
+    def __init__(self, runner: ScenarioRunner, config: ScenarioConfig):
+        room = runner.room
+        if config.start not in room.goal_sets:
+            raise ConfigError(
+                f"scenario: unknown start {config.start!r}; starts with goals: {', '.join(room.goal_sets)}"
+            )
+        self.runner, self.config = runner, config
+        patient_seed, planner_seed, self.aided_seed = np.random.SeedSequence(config.seed).spawn(3)
+        if config.patient is None:
+            self.patient = choose_patient(runner.dataset, room, config.start, np.random.default_rng(patient_seed))
+        else:
+            if runner.patients is None:
+                raise ConfigError("scenario: a patient index needs a runner with a patient set")
+            self.patient = patient_walk(runner.patients, config.start, config.patient)
+        self.replanner = Replanner(
+            room,
+            runner.fields,
+            make_planner(config.method, config.objective, cem=PRESETS[config.cem]),
+            config.start,
+            robot=runner.robot,
+            fall_model=runner.planning_fall_model,
+            space=runner.robot.space,
+            config=config.replan,
+        )
+        self.replan_seeds = planner_seed.spawn(len(self.patient.t))
+        self.dt = config.replan.dt
+        self.rule = config.handoff
+        self.sight = line_of_sight_for(room) if self.rule.line_of_sight else None
+
+    def initial_state(self) -> LoopState:
+        pose = pose_array(self.runner.robot_start(self.config.robot_start))
+        return LoopState(0, pose, self.replanner.initial_state())
+
+    def step(self, state: LoopState) -> tuple[LoopState, StepRecord]:
+        """Observe, replan (with commitment), move the robot for dt and apply the hand-off rule."""
+        if state.done:
+            raise ConfigError("scenario: the loop has ended; no further step")
+        i, patient, dt = state.step, self.patient, self.dt
+        t = i * dt
+        replan_state = self.replanner.observe(state.replan, patient.xy[i])
+        record = None
+        if self.config.method != "none":
+            plan = replan_state.plan
+            velocity = plan.walker_velocity_at(t - replan_state.plan_t0) if plan is not None else np.zeros(2)
+            replan_state, record = self.replanner.replan(
+                replan_state, state.robot_pose, seed=self.replan_seeds[i], robot_velocity=velocity, now=t
+            )
+        probabilities = np.exp(replan_state.log_posterior)
+        log = StepRecord(
+            t,
+            probabilities / probabilities.sum(),
+            np.asarray(state.robot_pose, dtype=float),
+            record,
+            replan_state.plan,
+            replan_state.plan_t0,
+            replan_state.target_changes,
+        )
+        if i + 1 == len(patient.t):
+            return LoopState(i + 1, state.robot_pose, replan_state, None, True), log
+        pose, handoff, plan = state.robot_pose, None, replan_state.plan
+        if plan is not None:
+            time_in_plan = t + dt - replan_state.plan_t0
+            pose = plan.base_at(time_in_plan)
+            speed = float(np.linalg.norm(plan.walker_velocity_at(time_in_plan)))
+            placed = walker_placed(self.rule, time_in_plan, plan.arrival_time, speed)
+            target_time = replan_state.target.t if replan_state.target is not None else np.inf
+            walker = plan.walker_at(time_in_plan)
+            if takes_walker(self.rule, self.sight, patient.xy[i + 1], walker, t + dt, placed, target_time):
+                handoff = i + 1
+        return LoopState(i + 1, pose, replan_state, handoff, handoff is not None), log
+
+    def finish(self, state: LoopState, records: list[StepRecord]) -> ScenarioResult:
+        """The executed path (with the aided continuation), its scores and the logs."""
+        runner, patient = self.runner, self.patient
+        log = _Log(len(self.replanner.goals))
+        for record in records:
+            log.add(record)
+        executed, failure = runner.executed_path(patient, state.handoff, self.aided_seed)
+        scores = runner.fall_model.score_points(
+            executed["xy"], executed["aided"], executed["activity"], executed["turn_rate"]
+        )
+        arrays = {**executed, "score": scores, **log.arrays(), "goals": np.array(self.replanner.goals)}
+        summary = runner.summary(self.config, patient, state, failure, scores, log, self.dt)
+        return ScenarioResult(summary, arrays)
+
+
 class ScenarioRunner:
     """Runs scenarios in one room with one set of models; holds the Drake objects it needs.
 
@@ -129,12 +253,14 @@ class ScenarioRunner:
     room, dataset : the room and the dataset whose test split supplies the true patients
     fields : {"unaided", "aided"} CachedField of the trained models
     robot : RobotMotionPlanner (its reach lattice is shared)
-    generator : PatientMotionGenerator for the aided continuation after the hand-off
+    generator : PatientMotionGenerator for the aided continuation after the hand-off (built
+        with the dataset's generator settings, :func:`fallplan.sim.experiment.make_runner`)
+    patients : optional patient set (a Dataset) that ``ScenarioConfig.patient`` indexes
     """
 
-    def __init__(self, room, dataset, fields, robot, generator, fall_model: FallRiskModel | None = None):
+    def __init__(self, room, dataset, fields, robot, generator, fall_model: FallRiskModel | None = None, patients=None):
         self.room, self.dataset, self.fields = room, dataset, fields
-        self.robot, self.generator = robot, generator
+        self.robot, self.generator, self.patients = robot, generator, patients
         self.fall_model = fall_model or FallRiskModel(room)
         self.planning_fall_model = self.fall_model.tabulated()
 
@@ -150,108 +276,45 @@ class ScenarioRunner:
             f"scenario: unknown robot start {name!r}; the room has {[s.name for s in self.room.robot_starts]}"
         )
 
+    def closed_loop(self, config: ScenarioConfig) -> ClosedLoop:
+        return ClosedLoop(self, config)
+
     def run(self, config: ScenarioConfig) -> ScenarioResult:
-        room = self.room
-        if config.start not in room.goal_sets:
-            raise ConfigError(
-                f"scenario: unknown start {config.start!r}; starts with goals: {', '.join(room.goal_sets)}"
-            )
-        patient_seed, planner_seed, aided_seed = np.random.SeedSequence(config.seed).spawn(3)
-        patient = choose_patient(self.dataset, room, config.start, np.random.default_rng(patient_seed))
-        cem = ROBUST if config.cem == "robust" else PAPER
-        objective = (
-            ObjectiveConfig() if config.planning_reach_m is None else ObjectiveConfig(reach_m=config.planning_reach_m)
-        )
-        replanner = Replanner(
-            room,
-            self.fields,
-            make_planner(config.method, objective, cem=cem),
-            config.start,
-            robot=self.robot,
-            fall_model=self.planning_fall_model,
-            space=self.robot.space,
-            config=config.replan,
-        )
-        replanner.keep_tolerance_m = config.replan_tolerance_m
-        replan_seeds = planner_seed.spawn(len(patient.t))
-        dt = config.replan.dt
-        log = _Log(len(replanner.estimator.goals))
-        robot_pose = pose_array(self.robot_start(config.robot_start))
-        plan, plan_t0 = None, 0.0
-        handoff = None
-        for i in range(len(patient.t)):
-            t = i * dt
-            replanner.observe(patient.xy[i])
-            record = None
-            if config.method != "none":
-                velocity = plan.walker_velocity_at(t - plan_t0) if plan is not None else np.zeros(2)
-                keep = self._remaining(plan, plan_t0, t)
-                record = replanner.replan(robot_pose, seed=replan_seeds[i], robot_velocity=velocity, keep=keep)
-                if record.robot_plan is not None:
-                    plan, plan_t0 = record.robot_plan, t
-            log.add(t, replanner.estimator.probabilities, robot_pose, record, plan, plan_t0)
-            if i + 1 == len(patient.t):
-                break
-            if plan is not None:
-                robot_pose = plan.base_at(t + dt - plan_t0)
-                if _takes_walker(plan, t - plan_t0, dt, patient.xy[i], patient.xy[i + 1], config.handoff_distance_m):
-                    handoff = i + 1
-                    break
-        executed, handoff_error = self._executed_path(patient, handoff, aided_seed)
-        scores = self.fall_model.score_points(
-            executed["xy"], executed["aided"], executed["activity"], executed["turn_rate"]
-        )
-        arrays = {**executed, "score": scores, **log.arrays(), "goals": np.array(replanner.estimator.goals)}
-        summary = self._summary(config, patient, handoff, handoff_error, scores, executed, log, dt)
-        return ScenarioResult(summary, arrays)
+        loop = self.closed_loop(config)
+        state, records = loop.initial_state(), []
+        while not state.done:
+            state, record = loop.step(state)
+            records.append(record)
+        return loop.finish(state, records)
 
-    @staticmethod
-    def _remaining(plan, plan_t0: float, t: float):
-        """The current plan's target and remaining arrival time (s from now), or None."""
-        if plan is None:
-            return None
-        return plan.walker[-1], max(plan.arrival_time - (t - plan_t0), 0.0)
+    def executed_path(self, patient: Trajectory, handoff: int | None, seed):
+        """The patient's path: the walk, then from the hand-off an aided walk to the same goal.
 
-    def _executed_path(self, patient: Trajectory, handoff: int | None, seed):
-        """The patient's path: the held-out walk, then from the hand-off an aided walk to the same goal."""
+        Returns the arrays and, when the aided walk failed to solve, the reason (the patient then
+        goes on unaided).
+        """
         n = len(patient.t) if handoff is None else handoff
-        parts = {
-            "t": patient.t[:n],
-            "xy": patient.xy[:n],
-            "activity": patient.activity[:n],
-            "turn_rate": patient.turn_rate[:n],
-            "aided": np.zeros(n, dtype=bool),
-        }
-        error = None
-        if handoff is not None:
-            heading = float(patient.heading[handoff])
-            velocity = patient.speed[handoff] * np.array([np.cos(heading), np.sin(heading)])
-            try:
-                aided = self.generator.continue_aided(
-                    patient.xy[handoff], velocity, heading, patient.goal, seed=seed, t0=float(patient.t[handoff])
-                )
-                tail = {
-                    "t": aided.t,
-                    "xy": aided.xy,
-                    "activity": aided.activity,
-                    "turn_rate": aided.turn_rate,
-                    "aided": np.ones(len(aided.t), dtype=bool),
-                }
-            except InfeasibleError as failure:  # the walk goes on unaided; the log says why
-                error = str(failure)
-                tail = {
-                    "t": patient.t[n:],
-                    "xy": patient.xy[n:],
-                    "activity": patient.activity[n:],
-                    "turn_rate": patient.turn_rate[n:],
-                    "aided": np.zeros(len(patient.t) - n, dtype=bool),
-                }
-            parts = {k: np.concatenate([parts[k], tail[k]]) for k in parts}
-        return parts, error
+        keys = ("t", "xy", "activity", "turn_rate")
+        parts = {**{k: getattr(patient, k)[:n] for k in keys}, "aided": np.zeros(n, dtype=bool)}
+        if handoff is None:
+            return parts, None
+        heading = float(patient.heading[handoff])
+        velocity = patient.speed[handoff] * np.array([np.cos(heading), np.sin(heading)])
+        try:
+            aided = self.generator.continue_aided(
+                patient.xy[handoff], velocity, heading, patient.goal, seed=seed, t0=float(patient.t[handoff])
+            )
+        except InfeasibleError as failure:
+            tail = {**{k: getattr(patient, k)[n:] for k in keys}, "aided": np.zeros(len(patient.t) - n, dtype=bool)}
+            return {k: np.concatenate([parts[k], tail[k]]) for k in parts}, str(failure)
+        tail = {**{k: getattr(aided, k) for k in keys}, "aided": np.ones(len(aided.t), dtype=bool)}
+        return {k: np.concatenate([parts[k], tail[k]]) for k in parts}, None
 
-    def _summary(self, config, patient, handoff, handoff_error, scores, executed, log, dt) -> dict:
+    def summary(self, config, patient, state: LoopState, failure, scores, log, dt) -> dict:
         latency = log.latency_ms()
         robot_path = walker_position(log.robot_pose)
+        handoff = state.handoff
+        event = None if handoff is None else {"time_s": float(handoff * dt), "xy": patient.xy[handoff].tolist()}
         return {
             "room": self.room.name,
             "room_sha256": self.room.sha256,
@@ -260,20 +323,18 @@ class ScenarioRunner:
                 "start": patient.start,
                 "goal": patient.goal,
                 "duration_s": float(patient.t[-1] - patient.t[0]),
+                "task": patient.metadata.get("task"),
             },
-            "handoff": None
-            if handoff is None
-            else {
-                "time_s": float(handoff * dt),
-                "xy": patient.xy[handoff].tolist(),
-                "aided_walk_failed": handoff_error,
-            },
+            "handoff": event if failure is None else None,
+            "failed_handoff": None if failure is None else {**event, "reason": failure},
             "scores": {
                 "points": len(scores),
                 "mean": float(np.mean(scores)),
                 "cvar_30": float(risk.cvar(scores, 0.3)),
                 "max": float(np.max(scores)),
             },
+            "target_changes": int(state.replan.target_changes),
+            "proposal_moves": log.proposal_moves(config.replan.keep_tolerance_m),
             "robot_path_length_m": float(np.sum(np.linalg.norm(np.diff(robot_path, axis=0), axis=1))),
             "replans": len(log.t),
             "latency_ms": latency,
@@ -285,18 +346,23 @@ class _Log:
 
     def __init__(self, n_goals: int):
         self.n_goals = n_goals
-        self.t, self.intent, self.robot_pose_rows, self.intervention = [], [], [], []
+        self.t, self.intent, self.robot_pose_rows, self.intervention, self.proposed = [], [], [], [], []
         self.latency, self.plan_walker, self.predicted, self.weights, self.robot_plan_failed = [], [], [], [], []
+        self.target_changes = []
 
-    def add(self, t, probabilities, robot_pose, record, plan, plan_t0):
+    def add(self, step: StepRecord):
+        t, record, plan, plan_t0 = step.t, step.replan, step.plan, step.plan_t0
         self.t.append(t)
-        self.intent.append(probabilities)
-        self.robot_pose_rows.append(np.asarray(robot_pose, dtype=float))
-        if record is None or record.intervention is None:
-            self.intervention.append(np.full(4, np.nan))
-        else:
-            i = record.intervention
-            self.intervention.append(np.array([i.x, i.y, t + i.t, i.cost]))
+        self.intent.append(step.probabilities)
+        self.robot_pose_rows.append(np.asarray(step.robot_pose, dtype=float))
+        self.target_changes.append(step.target_changes)
+        for rows, chosen in (
+            (self.intervention, None if record is None else record.intervention),
+            (self.proposed, None if record is None else record.proposed),
+        ):
+            rows.append(
+                np.full(4, np.nan) if chosen is None else np.array([chosen.x, chosen.y, t + chosen.t, chosen.cost])
+            )
         self.latency.append([np.nan if record is None else 1000 * record.latency_s[s] for s in STAGES])
         self.robot_plan_failed.append(record is not None and record.robot_plan_error is not None)
         if plan is None:
@@ -310,6 +376,12 @@ class _Log:
         else:
             self.predicted.append(record.prediction.positions.astype(np.float32))
             self.weights.append(record.prediction.weights)
+
+    def proposal_moves(self, tolerance_m: float) -> int:
+        """How often the planner's proposal moved farther than ``tolerance_m`` from its previous one."""
+        proposed = np.array(self.proposed).reshape(-1, 4)[:, :2]
+        proposed = proposed[np.all(np.isfinite(proposed), axis=1)]
+        return int(np.sum(np.linalg.norm(np.diff(proposed, axis=0), axis=1) > tolerance_m))
 
     @property
     def robot_pose(self) -> np.ndarray:
@@ -342,6 +414,8 @@ class _Log:
             "intent": np.array(self.intent).reshape(n, self.n_goals),
             "robot_pose": self.robot_pose.reshape(n, 3),
             "intervention": np.array(self.intervention).reshape(n, 4),
+            "proposed": np.array(self.proposed).reshape(n, 4),
+            "target_changes": np.array(self.target_changes, dtype=np.int64),
             "latency_ms": np.array(self.latency).reshape(n, len(STAGES)),
             "plan_walker": np.array(self.plan_walker),
             "predicted": predicted,
