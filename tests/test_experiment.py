@@ -1,6 +1,7 @@
 """The experiment sweep end to end on a small config, its determinism across workers, and bad input."""
 
 import csv
+import re
 import shutil
 
 import numpy as np
@@ -26,11 +27,12 @@ def small_config(tmp_path_factory, bed_r_fields):
         "room": str(room_path("room2")),
         "dataset": {"out": str(models.parent / "data")},
         "models": {"out": str(models)},
+        "patients": {"out": str(folder / "patients"), "seed": 5},
         "starts": ["Bed_R"],
         "scenarios": 2,
         "methods": ["none", "mean_cvar"],
         "seed": 3,
-        "cem": "paper",
+        "scenario": {"cem": "paper", "replan": {"commit_margin": 0.05}},
     }
     path = folder / "small.yaml"
     path.write_text(yaml.safe_dump(config))
@@ -62,7 +64,11 @@ def test_files_and_columns(one_worker):
         none["mean_high"]
     )
     text = (one_worker / "summary.md").read_text()
-    assert "| Bed_R | mean_cvar |" in text and "Paired differences" in text
+    assert "| Bed_R | mean_cvar |" in text and "Paired differences against no intervention" in text
+    assert "## The paper's claims" in text and "| no intervention worst | Bed_R | cvar_30 | mean_cvar - none |" in text
+    claims = read(one_worker / "claims.csv")
+    assert {c["verdict"] for c in claims} <= {"holds", "does not hold", "undecided"}
+    assert int(none["failed_handoffs"]) == 0 and float(none["target_changes"]) == 0.0
     assert (one_worker / "figures" / "mean_and_cvar.png").stat().st_size > 10_000
     assert (one_worker / "figures" / "distribution_Bed_R.png").is_file()
     # The same patients for both methods (common random numbers).
@@ -71,6 +77,10 @@ def test_files_and_columns(one_worker):
         for m in ("none", "mean_cvar")
     ]
     assert runs[0]["patient"] == runs[1]["patient"]
+    # Distinct patients: scenario i is walk i of the experiment's patient set, not a training walk.
+    other = yaml.safe_load((one_worker / "scenarios" / "Bed_R" / "001" / "none" / "scenario.yaml").read_text())
+    assert other["patient"]["task"] != runs[0]["patient"]["task"]
+    assert runs[1]["config"]["patient"] == 0 and other["config"]["patient"] == 1
 
 
 def test_two_workers_give_the_same_summary(one_worker, small_config, tmp_path):
@@ -100,6 +110,11 @@ def test_resume_runs_only_what_is_missing(one_worker, small_config, tmp_path):
         ({"methods": ["hope"]}, "unknown method"),
         ({"scenarios": 0}, "scenarios"),
         ({"colour": "red"}, "unknown field"),
+        ({"scenario": {"objective": {"handoff": {"reach_m": -1.0}}}}, "scenario.objective.handoff: .*reach_m"),
+        ({"scenario": {"replan": {"keep_tolerance": 0.1}}}, "scenario.replan: unknown field 'keep_tolerance'"),
+        ({"scenario": {"cem": "fast"}}, "cem must be one of"),
+        ({"scenarios": "many"}, "scenarios: expected an integer"),
+        ({"dataset": {"out": "d", "generator": {"dt": 0}}}, "dataset.generator: .*dt"),
     ],
 )
 def test_bad_configs_exit_2(small_config, tmp_path, capsys, change, match):
@@ -109,7 +124,7 @@ def test_bad_configs_exit_2(small_config, tmp_path, capsys, change, match):
     path.write_text(yaml.safe_dump(config))
     assert main(["experiment", "--config", str(path), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err
-    assert match in err and err.count("\n") == 1
+    assert re.search(match, err) and err.count("\n") == 1, err
 
 
 def test_models_of_another_room_are_refused(small_config, tmp_path, capsys, bed_r_fields):

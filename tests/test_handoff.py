@@ -5,6 +5,7 @@ import pytest
 
 from fallplan.fallrisk import FallRiskModel
 from fallplan.planning.handoff import handoff_scores
+from fallplan.planning.handoff_rule import line_of_sight_for
 from fallplan.planning.objective import (
     ObjectiveConfig,
     evaluate_candidates,
@@ -38,12 +39,13 @@ def test_shapes_and_the_hand_off_step(setup):
     assert np.all(np.isfinite(scores.aided)) and np.all(np.isfinite(scores.unaided))
 
 
-def test_a_reachable_walker_lowers_the_objective(setup):
+def test_a_reachable_walker_lowers_the_objective(setup, room2):
     prediction, scores, _ = setup
     config = ObjectiveConfig(metric="mean_cvar")
     baseline = no_intervention_cost(scores, config)
     on_path = prediction.positions[:, 2].mean(axis=0)
-    values = evaluate_candidates(scores, np.array([[*on_path, 1.0], [9.0, 9.0, 1.0]]), config)
+    candidates = np.array([[*on_path, 1.0], [9.0, 9.0, 1.0]])
+    values = evaluate_candidates(scores, candidates, config, sight=line_of_sight_for(room2))
     assert values[0] < baseline
     assert values[1] == pytest.approx(baseline)
 

@@ -3,9 +3,11 @@
 import numpy as np
 import pytest
 
+from fallplan import risk
 from fallplan.errors import ConfigError
 from fallplan.patient import PatientMotionGenerator
 from fallplan.patient.dataset import load_dataset
+from fallplan.planning.handoff_rule import line_of_sight_for, within_reach
 from fallplan.robot import RobotMotionPlanner
 from fallplan.sim.replan import STAGES
 from fallplan.sim.scenario import ScenarioConfig, ScenarioResult, ScenarioRunner
@@ -58,3 +60,24 @@ def test_bad_scenarios(runner):
         runner.run(ScenarioConfig("Attic", "none"))
     with pytest.raises(ConfigError, match="unknown robot start"):
         runner.run(ScenarioConfig("Bed_R", "expected", robot_start="roof"))
+
+
+def test_a_bed_r_handoff_happens_within_reach_and_sight(runner, room2):
+    result = runner.run(ScenarioConfig("Bed_R", "mean_cvar", seed=2, cem="paper"))
+    a, s = result.arrays, result.summary
+    assert s["handoff"] is not None and s["failed_handoff"] is None
+    first = int(np.argmax(a["aided"]))
+    assert first > 0 and a["aided"][first:].all() and s["handoff"]["time_s"] == pytest.approx(a["t"][first])
+    walker = a["plan_walker"][-1, -1]  # the last plan's end: where the walker stood
+    rule = ScenarioConfig("Bed_R", "mean_cvar").handoff
+    assert within_reach(rule, line_of_sight_for(room2), a["xy"][first][None], walker[None])[0]
+    assert s["target_changes"] == int(a["target_changes"][-1])
+
+
+def test_planners_lower_the_executed_cvar_on_a_fixed_set_of_patients(runner):
+    """Seeds 1 and 2 (held-out walks of the small Bed_R set): some planner beats no intervention on CVaR."""
+    pooled = {}
+    for method in ("none", "deterministic", "mean_cvar"):
+        runs = [runner.run(ScenarioConfig("Bed_R", method, seed=seed, cem="paper")) for seed in (1, 2)]
+        pooled[method] = risk.cvar(np.concatenate([r.arrays["score"] for r in runs]), 0.3)
+    assert min(pooled["deterministic"], pooled["mean_cvar"]) < pooled["none"] - 0.1, pooled

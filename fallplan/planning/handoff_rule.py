@@ -49,7 +49,7 @@ class HandoffRule:
     line_of_sight : whether walls and furniture between patient and handle block the hand-off
     wait_for_t_i : whether the hand-off waits for the intervention time t_I (else: from placement)
     placed_speed_m_s : the walker counts as placed once arrived and slower than this (m/s)
-    body_radius_m : the part of the segment at the patient that is not checked for obstacles (m)
+    body_radius_m : how far a seated patient reaches out of the furniture they sit in (m)
     """
 
     reach_m: float = DEFAULT_REACH_M
@@ -85,29 +85,57 @@ class LineOfSight:
         shape = np.ceil((np.asarray(upper, dtype=float) - self.lower) / resolution).astype(int) + 1
         ix, iy = np.meshgrid(np.arange(shape[0]), np.arange(shape[1]), indexing="ij")
         centres = self.lower + resolution * np.column_stack([ix.ravel(), iy.ravel()])
-        self.blocked = ~geometry.in_free_space(centres).reshape(shape)
+        on_floor = geometry.on_floor(centres)
+        distance = geometry.min_signed_distance(centres) if len(geometry.obstacles) else np.full(len(centres), np.inf)
+        self.blocked = (~on_floor | (distance < 0)).reshape(shape)
+        # A lower bound on every point's distance to the nearest obstacle (the field is 1-Lipschitz).
+        self.clearance = np.where(on_floor, distance, -np.inf).reshape(shape) - resolution / np.sqrt(2)
 
-    def is_blocked(self, points: np.ndarray) -> np.ndarray:
-        """Whether each point (P, 2) lies in a blocked cell (outside the grid counts as blocked)."""
+    def _cells(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         index = np.rint((np.asarray(points, dtype=float) - self.lower) / self.resolution).astype(np.int64)
         inside = np.all((index >= 0) & (index < np.array(self.blocked.shape)), axis=-1)
+        return index, inside
+
+    def is_blocked(self, points: np.ndarray) -> np.ndarray:
+        """Whether each point (..., 2) lies in a blocked cell (outside the grid counts as blocked)."""
+        index, inside = self._cells(points)
         result = np.ones(index.shape[:-1], dtype=bool)
         result[inside] = self.blocked[index[inside, 0], index[inside, 1]]
         return result
 
-    def clear(self, patient_xy: np.ndarray, handle_xy: np.ndarray, skip_m: float = 0.0) -> np.ndarray:
-        """Whether each segment patient -> handle (P, 2 each) is free, its first ``skip_m`` metres unchecked."""
+    def clearance_at(self, points: np.ndarray) -> np.ndarray:
+        """A lower bound on each point's distance (P, 2) to the nearest obstacle; -inf off the grid or floor."""
+        index, inside = self._cells(points)
+        result = np.full(index.shape[:-1], -np.inf)
+        result[inside] = self.clearance[index[inside, 0], index[inside, 1]]
+        return result
+
+    def clear(self, patient_xy: np.ndarray, handle_xy: np.ndarray, skip_m: float = 0.0, clearances=None) -> np.ndarray:
+        """Whether each segment patient -> handle (P, 2 each) is free (the patient's seat ignored for ``skip_m``).
+
+        A segment covered by the two obstacle-free discs around its ends is free at once; the
+        others are sampled every half cell on the grid. ``clearances`` (patient, handle), each
+        (P,), are :meth:`clearance_at` of the ends when the caller has them already.
+        """
         patient_xy = np.asarray(patient_xy, dtype=float).reshape(-1, 2)
         handle_xy = np.asarray(handle_xy, dtype=float).reshape(-1, 2)
-        if len(patient_xy) == 0:
-            return np.zeros(0, dtype=bool)
         delta = handle_xy - patient_xy
         length = np.linalg.norm(delta, axis=1)
-        n = int(np.ceil(length.max() / (0.5 * self.resolution))) + 1
-        fraction = np.linspace(0.0, 1.0, n)
-        points = patient_xy[:, None, :] + fraction[None, :, None] * delta[:, None, :]  # (P, n, 2)
-        checked = fraction[None, :] * length[:, None] >= skip_m
-        return ~np.any(self.is_blocked(points) & checked, axis=1)
+        if clearances is None:
+            clearances = self.clearance_at(patient_xy), self.clearance_at(handle_xy)
+        at_patient, at_handle = clearances
+        result = (at_patient > 0) & (length <= at_patient + np.maximum(at_handle, 0.0))
+        hard = np.flatnonzero(~result)
+        if len(hard):
+            n = int(np.ceil(length[hard].max() / (0.5 * self.resolution))) + 1
+            fraction = np.linspace(0.0, 1.0, n)
+            points = patient_xy[hard, None, :] + fraction[None, :, None] * delta[hard, None, :]  # (P, n, 2)
+            blocked = self.is_blocked(points)
+            # A patient seated inside furniture reaches out of it: the blocked run that starts at
+            # the patient is not an obstacle while it stays within ``skip_m``.
+            seat = np.cumprod(blocked, axis=1).astype(bool) & (fraction[None, :] * length[hard, None] <= skip_m)
+            result[hard] = ~np.any(blocked & ~seat, axis=1)
+        return result
 
 
 _SIGHT: dict = {}
@@ -136,14 +164,14 @@ def within_reach(rule: HandoffRule, sight: LineOfSight | None, patient_xy, handl
     return result
 
 
-def unobstructed(rule: HandoffRule, sight: LineOfSight | None, patient_xy, handle_xy) -> np.ndarray:
+def unobstructed(rule: HandoffRule, sight: LineOfSight | None, patient_xy, handle_xy, clearances=None) -> np.ndarray:
     """The rule's line-of-sight part alone, for pairs (P, 2) already known to be within reach."""
     patient_xy = np.asarray(patient_xy, dtype=float).reshape(-1, 2)
     if not rule.line_of_sight or len(patient_xy) == 0:
         return np.ones(len(patient_xy), dtype=bool)
     if sight is None:
         raise ConfigError("hand-off rule: line_of_sight is on but no room occupancy grid (LineOfSight) was given")
-    return sight.clear(patient_xy, handle_xy, rule.body_radius_m)
+    return sight.clear(patient_xy, handle_xy, rule.body_radius_m, clearances)
 
 
 def walker_placed(rule: HandoffRule, time_in_plan: float, arrival_time: float, walker_speed: float) -> bool:

@@ -61,6 +61,13 @@ class HandoffScores:
         ):
             raise ConfigError("objective: the prediction's scores and positions must be finite")
 
+    def clearances(self, sight) -> np.ndarray:
+        """(S, H+1) :meth:`LineOfSight.clearance_at` of the predicted positions, computed once per grid."""
+        cache = self.__dict__.setdefault("_clearances", {})
+        if id(sight) not in cache:
+            cache[id(sight)] = (sight, sight.clearance_at(self.positions))
+        return cache[id(sight)][1]
+
     @cached_property
     def flat_positions(self) -> tuple[np.ndarray, np.ndarray]:
         """Positions as (S (H+1), 2) and their squared norms, for the hand-off distance test."""
@@ -165,11 +172,26 @@ def handoff_steps(
     possible = (norms[None] - 2.0 * xy @ points.T <= limit).reshape(-1, S, H1)
     start = candidates[:, 2] if rule.wait_for_t_i or placed_from is None else np.asarray(placed_from, dtype=float)
     possible &= scores.times[None, None, :] >= start[:, None, None] - 1e-9
-    if rule.line_of_sight and possible.any():
-        n, k, i = np.nonzero(possible)
-        possible[n, k, i] = unobstructed(rule, sight, scores.positions[k, i], xy[n])
     first = np.argmax(possible, axis=2)
-    return np.where(np.take_along_axis(possible, first[..., None], 2)[..., 0], first, H1)
+    found = np.take_along_axis(possible, first[..., None], 2)[..., 0]
+    if rule.line_of_sight:
+        # Check walls only at each pair's earliest step within reach; where a wall is in the way,
+        # drop that step and look at the next one.
+        verified = np.zeros_like(found)
+        at_patient = scores.clearances(sight) if sight is not None else None
+        at_handle = sight.clearance_at(xy) if sight is not None else None
+        while True:
+            n, k = np.nonzero(found & ~verified)
+            if not len(n):
+                break
+            i = first[n, k]
+            ends = None if sight is None else (at_patient[k, i], at_handle[n])
+            ok = unobstructed(rule, sight, scores.positions[k, i], xy[n], ends)
+            verified[n[ok], k[ok]] = True
+            possible[n[~ok], k[~ok], i[~ok]] = False
+            first = np.argmax(possible, axis=2)
+            found = np.take_along_axis(possible, first[..., None], 2)[..., 0]
+    return np.where(found, first, H1)
 
 
 def evaluate_candidates(

@@ -1,10 +1,18 @@
 """The paper's experiment: many closed-loop scenarios per start and method, tables of the outcome.
 
 An experiment config (YAML, e.g. ``experiments/paper.yaml``) names the room, the dataset and the
-models (built and cached when missing), the patient starts, the number of scenarios per start,
-the methods, the seed and the robot's start. Scenario i of a start gets the same seed for every
-method (common random numbers: the same true patient), derived with ``SeedSequence`` from the
-experiment seed, so results do not depend on the number of workers. Each scenario is saved under
+models (built and cached when missing), the patient set (generated when missing,
+:mod:`fallplan.sim.patients`), the patient starts, the number of scenarios per start, the
+methods, the seed and the scenario settings. Its sections are the dataclasses they configure
+(:class:`DatasetConfig` with the :class:`GeneratorConfig`, :class:`ModelsConfig`,
+:class:`PatientSetConfig`, :class:`ScenarioSettings` with the :class:`ObjectiveConfig`, its
+:class:`HandoffRule` and the :class:`ReplanConfig`), read by one loader, :func:`load_experiment`,
+with their defaults and one-line errors that name the file and the field.
+
+Scenario i of a start gets the same seed and the same true patient for every method (common
+random numbers), derived with ``SeedSequence`` from the experiment seed, so results do not depend
+on the number of workers. With a patient set, scenario i of a start is the set's i-th walk of that
+start, a distinct patient per scenario. Each scenario is saved under
 ``DIR/scenarios/START/NNN/METHOD/`` as soon as it ends; a rerun skips finished ones (resume).
 """
 
@@ -13,7 +21,9 @@ from __future__ import annotations
 import csv
 import io
 import time
-from dataclasses import dataclass
+import types
+import typing
+from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
 
 import numpy as np
@@ -25,10 +35,13 @@ from fallplan.errors import ConfigError
 from fallplan.io import atomic_path
 from fallplan.parallel import make_executor
 from fallplan.paths import room_path
-from fallplan.planning.handoff_rule import HandoffRule
+from fallplan.patient.config import GeneratorConfig
+from fallplan.planning.handoff_rule import AUTHORS_REACH_M, DEFAULT_REACH_M, HandoffRule  # noqa: F401 - config types
 from fallplan.planning.objective import ObjectiveConfig
 from fallplan.planning.planners import METHODS
 from fallplan.room.spec import load_room
+from fallplan.sim.patients import PatientSetConfig, ensure_patients
+from fallplan.sim.replan import ReplanConfig
 from fallplan.sim.scenario import ScenarioConfig, ScenarioResult
 
 SUMMARY_COLUMNS = (
@@ -43,7 +56,9 @@ SUMMARY_COLUMNS = (
     "cvar_low",
     "cvar_high",
     "handoff_rate",
+    "failed_handoffs",
     "time_to_handoff_s",
+    "target_changes",
     "robot_path_m",
     "latency_p50_ms",
     "latency_p95_ms",
@@ -52,94 +67,204 @@ SUMMARY_COLUMNS = (
 TIMING_COLUMNS = ("latency_p50_ms", "latency_p95_ms")
 POINT_COLUMNS = ("start", "scenario", "method", "t", "x", "y", "score", "aided")
 BOOTSTRAP_RESAMPLES = 1000
+#: Named values a config may give instead of a number.
+NAMED_VALUES = {"reach_m": {"authors": AUTHORS_REACH_M, "default": DEFAULT_REACH_M}}
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """The training dataset (``fallplan generate``'s settings); generated when ``out`` has none."""
+
+    out: Path
+    pairs: str = "all"
+    per_pair: int = 20
+    mode: str = "both"
+    seed: int = 0
+    test_fraction: float = 0.2
+    generator: GeneratorConfig = field(default_factory=GeneratorConfig)
+
+
+@dataclass(frozen=True)
+class ModelsConfig:
+    """The motion models (``fallplan train``'s settings); trained when ``out`` has none."""
+
+    out: Path
+    max_points: int = 600
+    prior_mean: str = "zero"
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class ScenarioSettings:
+    """What every scenario of the experiment shares (see :class:`ScenarioConfig`)."""
+
+    robot_start: str | None = None
+    cem: str = "paper"
+    objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
+    replan: ReplanConfig = field(default_factory=ReplanConfig)
+
+    def scenario(self, start: str, method: str, seed: int, patient: int | None = None) -> ScenarioConfig:
+        return ScenarioConfig(
+            start,
+            method,
+            seed=seed,
+            robot_start=self.robot_start,
+            cem=self.cem,
+            patient=patient,
+            objective=self.objective,
+            replan=self.replan,
+        )
 
 
 @dataclass(frozen=True)
 class ExperimentConfig:
     room_file: Path
-    dataset_dir: Path
-    dataset: dict
-    models_dir: Path
-    models: dict
+    dataset: DatasetConfig
+    models: ModelsConfig
     starts: tuple[str, ...]
-    scenarios: int
-    methods: tuple[str, ...]
-    seed: int
-    robot_start: str | None
-    cem: str
-    planning_reach_m: float | None = None
+    scenarios: int = 20
+    methods: tuple[str, ...] = ("none", "deterministic", "expected", "cvar", "mean_cvar")
+    seed: int = 0
+    patients: PatientSetConfig | None = None
+    scenario: ScenarioSettings = field(default_factory=ScenarioSettings)
+
+    @property
+    def dataset_dir(self) -> Path:
+        return self.dataset.out
+
+    @property
+    def models_dir(self) -> Path:
+        return self.models.out
 
     def scenario_seed(self, start_index: int, scenario: int) -> int:
         return int(np.random.SeedSequence(self.seed, spawn_key=(start_index, scenario)).generate_state(1)[0])
 
+    def scenario_config(self, start_index: int, scenario: int, method: str) -> ScenarioConfig:
+        patient = scenario if self.patients is not None else None
+        return self.scenario.scenario(
+            self.starts[start_index], method, self.scenario_seed(start_index, scenario), patient
+        )
+
 
 def load_experiment(path: str | Path, scenarios: int | None = None) -> ExperimentConfig:
-    """Read and check an experiment config; relative paths are relative to the config's folder."""
+    """Read and check an experiment config; relative paths are relative to the config's folder.
+
+    ``scenarios`` overrides the config's number of scenarios per start.
+    """
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{path}: no such experiment config")
-    data = yaml.safe_load(path.read_text())
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as error:
+        raise ConfigError(f"{path}: not valid YAML ({str(error).splitlines()[0]})") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: an experiment config is a mapping")
-    known = {
-        "room",
-        "dataset",
-        "models",
-        "starts",
-        "scenarios",
-        "methods",
-        "seed",
-        "robot_start",
-        "cem",
-        "planning_reach_m",
-    }
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise ConfigError(f"{path}: unknown field {unknown[0]!r}")
-    here = path.parent
-
-    def resolve(value, field_name):
-        if not isinstance(value, str):
-            raise ConfigError(f"{path}: {field_name}: expected a path, got {value!r}")
-        return (here / value).resolve()
-
-    room_value = data.get("room", "room2")
-    room_file = room_path(room_value) if "/" not in str(room_value) else resolve(room_value, "room")
-    dataset = dict(data.get("dataset") or {})
-    models = dict(data.get("models") or {})
-    for name, section in (("dataset", dataset), ("models", models)):
-        if "out" not in section:
+    data = dict(data)
+    room_value = data.pop("room", "room2")
+    if not isinstance(room_value, str):
+        raise ConfigError(f"{path}: room: expected a room name or a path, got {room_value!r}")
+    room_file = room_path(room_value) if "/" not in room_value else (path.parent / room_value).resolve()
+    if "room_file" in data:
+        raise ConfigError(f"{path}: unknown field 'room_file' (the room is 'room')")
+    if scenarios is not None:
+        data["scenarios"] = scenarios
+    for name in ("dataset", "models"):
+        if not isinstance(data.get(name), dict) or "out" not in data[name]:
             raise ConfigError(f"{path}: {name}.out: missing (the folder that holds or will hold the {name})")
-    config = ExperimentConfig(
-        room_file=Path(room_file),
-        dataset_dir=resolve(dataset.pop("out"), "dataset.out"),
-        dataset=dataset,
-        models_dir=resolve(models.pop("out"), "models.out"),
-        models=models,
-        starts=tuple(data.get("starts", ())),
-        scenarios=int(scenarios if scenarios is not None else data.get("scenarios", 20)),
-        methods=tuple(data.get("methods", ("none", "deterministic", "expected", "cvar", "mean_cvar"))),
-        seed=int(data.get("seed", 0)),
-        robot_start=data.get("robot_start"),
-        cem=str(data.get("cem", "paper")),
-        planning_reach_m=None if data.get("planning_reach_m") is None else float(data["planning_reach_m"]),
-    )
+    config = _Reader(path).build(ExperimentConfig, {**data, "room_file": str(room_file)}, "")
+    _check_against_room(config, path)
+    return config
+
+
+class _Reader:
+    """Builds nested frozen dataclasses from YAML mappings, checking names and types."""
+
+    def __init__(self, path: Path):
+        self.path = path
+
+    def fail(self, where: str, message: str):
+        raise ConfigError(f"{self.path}: {where}: {message}" if where else f"{self.path}: {message}")
+
+    def build(self, cls, data, where: str):
+        if cls is GeneratorConfig:
+            try:
+                return GeneratorConfig.from_dict(data)
+            except ConfigError as error:
+                self.fail(where, str(error))
+        if not isinstance(data, dict):
+            self.fail(where, f"expected a mapping, got {data!r}")
+        hints = typing.get_type_hints(cls)
+        names = [f.name for f in fields(cls)]
+        unknown = sorted(set(data) - set(names))
+        if unknown:
+            self.fail(where, f"unknown field {unknown[0]!r} (known: {', '.join(names)})")
+        values = {name: self.value(hints[name], data[name], _join(where, name)) for name in names if name in data}
+        try:
+            return cls(**values)
+        except (ConfigError, TypeError) as error:
+            self.fail(where, str(error))
+
+    def value(self, kind, value, where: str):
+        name = where.rsplit(".", 1)[-1]
+        if isinstance(value, str) and value in NAMED_VALUES.get(name, {}):
+            return NAMED_VALUES[name][value]
+        origin, arguments = typing.get_origin(kind), typing.get_args(kind)
+        if origin in (typing.Union, types.UnionType):
+            if value is None and type(None) in arguments:
+                return None
+            options = [a for a in arguments if a is not type(None)]
+            return self.value(options[0], value, where)
+        if origin is tuple:
+            if not isinstance(value, (list, tuple)):
+                self.fail(where, f"expected a list, got {value!r}")
+            return tuple(self.value(arguments[0], v, where) for v in value)
+        if is_dataclass(kind):
+            return self.build(kind, value, where)
+        if kind is Path:
+            if not isinstance(value, str):
+                self.fail(where, f"expected a path, got {value!r}")
+            return (self.path.parent / value).resolve()
+        if kind is bool:
+            if not isinstance(value, bool):
+                self.fail(where, f"expected true or false, got {value!r}")
+            return value
+        if kind is int:
+            if isinstance(value, bool) or not isinstance(value, int):
+                self.fail(where, f"expected an integer, got {value!r}")
+            return value
+        if kind is float:
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                self.fail(where, f"expected a number, got {value!r}")
+            return float(value)
+        if kind is str and not isinstance(value, str):
+            self.fail(where, f"expected a string, got {value!r}")
+        return value
+
+
+def _join(where: str, name: str) -> str:
+    return f"{where}.{name}" if where else name
+
+
+def _check_against_room(config: ExperimentConfig, path: Path) -> None:
     room = load_room(config.room_file)
     if config.scenarios < 1:
         raise ConfigError(f"{path}: scenarios: must be >= 1, got {config.scenarios}")
+    if not config.starts:
+        raise ConfigError(f"{path}: starts: name at least one patient start")
     for start in config.starts:
         if start not in room.goal_sets:
             raise ConfigError(f"{path}: starts: unknown start {start!r}; {room.name} has {', '.join(room.goal_sets)}")
-    if not config.starts:
-        raise ConfigError(f"{path}: starts: name at least one patient start")
     for method in config.methods:
         if method not in METHODS:
             raise ConfigError(f"{path}: methods: unknown method {method!r}; choose from {', '.join(METHODS)}")
-    if config.robot_start is not None and config.robot_start not in [s.name for s in room.robot_starts]:
-        raise ConfigError(f"{path}: robot_start: unknown {config.robot_start!r}")
-    if config.cem not in ("paper", "robust"):
-        raise ConfigError(f"{path}: cem: must be 'paper' or 'robust', got {config.cem!r}")
-    return config
+    robot_start = config.scenario.robot_start
+    if robot_start is not None and robot_start not in [s.name for s in room.robot_starts]:
+        raise ConfigError(f"{path}: scenario.robot_start: unknown {robot_start!r}")
+    try:
+        config.scenario.scenario(config.starts[0], config.methods[0], 0)
+    except ConfigError as error:
+        raise ConfigError(f"{path}: scenario: {error}") from None
 
 
 def ensure_models(
@@ -162,7 +287,12 @@ def ensure_models(
             scheduler=scheduler,
             resume=resume,
             progress=progress,
-            **config.dataset,
+            pairs=config.dataset.pairs,
+            per_pair=config.dataset.per_pair,
+            mode=config.dataset.mode,
+            seed=config.dataset.seed,
+            test_fraction=config.dataset.test_fraction,
+            config=config.dataset.generator,
         )
         timings["dataset_s"] = time.perf_counter() - began
     dataset = load_dataset(config.dataset_dir)
@@ -174,9 +304,26 @@ def ensure_models(
     if not (config.models_dir / "models.yaml").is_file():
         began = time.perf_counter()
         goal_xy = {p.name: p.goal.pose.xy for p in room.places if p.goal is not None}
-        train_models(dataset, goal_xy, config.models_dir, **config.models)
+        models = config.models
+        train_models(
+            dataset, goal_xy, models.out, max_points=models.max_points, prior_mean=models.prior_mean, seed=models.seed
+        )
         timings["models_s"] = time.perf_counter() - began
     check_models_room(config.models_dir, room)
+    if config.patients is not None:
+        began = time.perf_counter()
+        ensure_patients(
+            config.patients,
+            config.room_file,
+            room,
+            config.starts,
+            config.scenarios,
+            dataset,
+            workers,
+            scheduler,
+            progress,
+        )
+        timings["patients_s"] = time.perf_counter() - began
     return timings
 
 
@@ -195,9 +342,13 @@ def check_models_room(models_dir: str | Path, room) -> dict:
 _RUNNERS: dict = {}
 
 
-def make_runner(room_file: str, dataset_dir: str, models_dir: str):
-    """A ScenarioRunner for these files, built once per process."""
-    key = (room_file, dataset_dir, models_dir)
+def make_runner(room_file: str, dataset_dir: str, models_dir: str, patients_dir: str | None = None):
+    """A ScenarioRunner for these files, built once per process.
+
+    The aided continuations use the generator settings of the dataset's manifest; ``patients_dir``
+    is a patient set's folder (one dataset per start, :mod:`fallplan.sim.patients`).
+    """
+    key = (room_file, dataset_dir, models_dir, patients_dir)
     if key not in _RUNNERS:
         from fallplan.patient import PatientMotionGenerator
         from fallplan.patient.dataset import load_dataset
@@ -210,15 +361,26 @@ def make_runner(room_file: str, dataset_dir: str, models_dir: str):
         _, models = load_models(models_dir)
         lower, upper = room.bounds
         fields = {mode: CachedField(model, lower, upper, 0.05) for mode, model in models.items()}
-        _RUNNERS[key] = ScenarioRunner(
-            room, load_dataset(dataset_dir), fields, RobotMotionPlanner(room), PatientMotionGenerator(room)
-        )
+        dataset = load_dataset(dataset_dir)
+        generator = PatientMotionGenerator(room, GeneratorConfig.from_dict(dataset.manifest.get("generator")))
+        patients = None
+        if patients_dir is not None:
+            from fallplan.sim.patients import folder_name
+
+            patients = {
+                start: load_dataset(Path(patients_dir) / folder_name(start))
+                for start in room.goal_sets
+                if (Path(patients_dir) / folder_name(start) / "manifest.yaml").is_file()
+            }
+        _RUNNERS[key] = ScenarioRunner(room, dataset, fields, RobotMotionPlanner(room), generator, patients=patients)
     return _RUNNERS[key]
 
 
-def run_task(room_file: str, dataset_dir: str, models_dir: str, scenario: ScenarioConfig, out_dir: str) -> str:
+def run_task(
+    room_file: str, dataset_dir: str, models_dir: str, patients_dir: str | None, scenario: ScenarioConfig, out_dir: str
+) -> str:
     """Run one scenario in this process and save it; returns its folder."""
-    runner = make_runner(room_file, dataset_dir, models_dir)
+    runner = make_runner(room_file, dataset_dir, models_dir, patients_dir)
     result = runner.run(scenario)
     result.save(out_dir)
     return out_dir
@@ -235,25 +397,24 @@ def run_experiment(
     out = Path(out)
     timings = ensure_models(config, workers, scheduler, progress)
     tasks = []
-    for s, start in enumerate(config.starts):
-        for i in range(config.scenarios):
+    # Scenario by scenario across the starts: an interrupted run leaves the first scenarios of every start.
+    for i in range(config.scenarios):
+        for s, start in enumerate(config.starts):
             for method in config.methods:
                 folder = scenario_dir(out, start, i, method)
                 if (folder / "scenario.yaml").is_file():
                     continue
-                rule = (
-                    HandoffRule() if config.planning_reach_m is None else HandoffRule(reach_m=config.planning_reach_m)
-                )
-                scenario = ScenarioConfig(
-                    start,
-                    method,
-                    seed=config.scenario_seed(s, i),
-                    robot_start=config.robot_start,
-                    cem=config.cem,
-                    objective=ObjectiveConfig(handoff=rule),
-                )
+                scenario = config.scenario_config(s, i, method)
+                patients = None if config.patients is None else str(config.patients.out)
                 tasks.append(
-                    (str(config.room_file), str(config.dataset_dir), str(config.models_dir), scenario, str(folder))
+                    (
+                        str(config.room_file),
+                        str(config.dataset_dir),
+                        str(config.models_dir),
+                        patients,
+                        scenario,
+                        str(folder),
+                    )
                 )
     began = time.perf_counter()
     with make_executor(workers, scheduler) as executor:
@@ -280,7 +441,7 @@ def _collect(config: ExperimentConfig, out: Path):
 
 
 def _bootstrap(per_scenario_scores: list[np.ndarray], statistic, rng) -> tuple[float, float, float]:
-    """Statistic of the pooled scores and its 95 % interval, resampling whole scenarios."""
+    """Statistic of the pooled scores and its 95 % interval, resampling whole scenarios (patients)."""
     pooled = np.concatenate(per_scenario_scores)
     values = []
     n = len(per_scenario_scores)
@@ -291,17 +452,47 @@ def _bootstrap(per_scenario_scores: list[np.ndarray], statistic, rng) -> tuple[f
     return float(statistic(pooled)), float(low), float(high)
 
 
+def _cvar_30(z) -> float:
+    return float(risk.cvar(z, 0.3))
+
+
+STATISTICS = {"mean": lambda z: float(np.mean(z)), "cvar_30": _cvar_30}
+
+
+def paired_difference(groups_a: list[list], groups_b: list[list], statistic, rng) -> tuple[float, float, float]:
+    """Statistic(a) - statistic(b) of the pooled scores, with a paired 95 % bootstrap interval.
+
+    ``groups_a[g][i]`` and ``groups_b[g][i]`` are the scores of patient i of group g (a start)
+    under two methods; each resample draws the same patients for both, within every group.
+    """
+
+    def pooled(groups, picks):
+        return np.concatenate([groups[g][k] for g, pick in enumerate(picks) for k in pick])
+
+    everyone = [np.arange(len(group)) for group in groups_a]
+    value = statistic(pooled(groups_a, everyone)) - statistic(pooled(groups_b, everyone))
+    draws = []
+    for _ in range(BOOTSTRAP_RESAMPLES):
+        picks = [rng.integers(len(group), size=len(group)) for group in groups_a]
+        draws.append(statistic(pooled(groups_a, picks)) - statistic(pooled(groups_b, picks)))
+    low, high = np.percentile(draws, [2.5, 97.5])
+    return float(value), float(low), float(high)
+
+
 def summarize(config: ExperimentConfig, per_run: dict) -> tuple[list[dict], list[dict]]:
-    """Per (start, method) rows of SUMMARY_COLUMNS, and paired differences against no intervention."""
+    """Per (start, method) rows of SUMMARY_COLUMNS, and paired differences against the baselines.
+
+    The paired rows compare each method with no intervention and with the deterministic
+    baseline on the same patients (mean and CVaR 30 % of the pooled scores).
+    """
     rng = np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(2**20,)))
-    cvar = lambda z: risk.cvar(z, 0.3)  # noqa: E731 - the worst 30 %
     summary, paired = [], []
     for start in config.starts:
         for method in config.methods:
             runs = [per_run[start, i, method] for i in range(config.scenarios)]
             scores = [r.arrays["score"] for r in runs]
             mean, mean_low, mean_high = _bootstrap(scores, np.mean, rng)
-            tail, tail_low, tail_high = _bootstrap(scores, cvar, rng)
+            tail, tail_low, tail_high = _bootstrap(scores, _cvar_30, rng)
             handoffs = [r.summary["handoff"] for r in runs if r.summary["handoff"] is not None]
             latency = np.concatenate(
                 [np.nansum(r.arrays["latency_ms"], axis=1) for r in runs if method != "none"] or [np.array([np.nan])]
@@ -319,88 +510,209 @@ def summarize(config: ExperimentConfig, per_run: dict) -> tuple[list[dict], list
                     "cvar_low": tail_low,
                     "cvar_high": tail_high,
                     "handoff_rate": len(handoffs) / len(runs),
+                    "failed_handoffs": int(sum(r.summary.get("failed_handoff") is not None for r in runs)),
                     "time_to_handoff_s": float(np.mean([h["time_s"] for h in handoffs])) if handoffs else float("nan"),
+                    "target_changes": float(np.mean([r.summary.get("target_changes", 0) for r in runs])),
                     "robot_path_m": float(np.mean([r.summary["robot_path_length_m"] for r in runs])),
                     "latency_p50_ms": float(np.percentile(latency, 50)) if np.isfinite(latency).all() else float("nan"),
                     "latency_p95_ms": float(np.percentile(latency, 95)) if np.isfinite(latency).all() else float("nan"),
                 }
             )
-            if method != "none" and "none" in config.methods:
-                for name, statistic in (("mean", np.mean), ("cvar_30", cvar)):
-                    differences = np.array(
-                        [
-                            statistic(per_run[start, i, method].arrays["score"])
-                            - statistic(per_run[start, i, "none"].arrays["score"])
-                            for i in range(config.scenarios)
-                        ]
+        for baseline in ("none", "deterministic"):
+            if baseline not in config.methods:
+                continue
+            for method in config.methods:
+                if method == baseline:
+                    continue
+                for name, statistic in STATISTICS.items():
+                    value, low, high = paired_difference(
+                        [_scores(per_run, config, start, method)],
+                        [_scores(per_run, config, start, baseline)],
+                        statistic,
+                        rng,
                     )
-                    draws = [
-                        differences[rng.integers(len(differences), size=len(differences))].mean()
-                        for _ in range(BOOTSTRAP_RESAMPLES)
-                    ]
-                    low, high = np.percentile(draws, [2.5, 97.5])
                     paired.append(
                         {
                             "start": start,
                             "method": method,
+                            "baseline": baseline,
                             "statistic": name,
-                            "difference": float(differences.mean()),
-                            "low": float(low),
-                            "high": float(high),
+                            "difference": value,
+                            "low": low,
+                            "high": high,
                         }
                     )
     return summary, paired
 
 
+def _scores(per_run: dict, config: ExperimentConfig, start: str, method: str) -> list[np.ndarray]:
+    return [per_run[start, i, method].arrays["score"] for i in range(config.scenarios)]
+
+
+def verdict(low: float, high: float) -> str:
+    """For a claim "a is lower than b" on a 95 % interval of a - b."""
+    if high < 0:
+        return "holds"
+    if low > 0:
+        return "does not hold"
+    return "undecided"
+
+
+def claims(config: ExperimentConfig, per_run: dict) -> list[dict]:
+    """The claims of the paper's Section IV-B, each as paired differences with 95 % intervals and a verdict.
+
+    1. No intervention is worst (per start, mean and CVaR): every method is lower than none;
+       the row shows the method closest to none.
+    2. CVaR and expected + CVaR are best on CVaR (pooled over the starts, resampled per start):
+       each is lower than the deterministic baseline and than expected cost.
+    3. Where the robot must choose (Bed_R), expected + CVaR is best (mean and CVaR): lower than
+       every other method.
+    """
+    rng = np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(2**21,)))
+    methods, starts, rows = config.methods, config.starts, []
+
+    def compare(method, other, statistic, among):
+        groups = [_scores(per_run, config, s, method) for s in among]
+        others = [_scores(per_run, config, s, other) for s in among]
+        return paired_difference(groups, others, STATISTICS[statistic], rng)
+
+    if "none" in methods:
+        for start in starts:
+            for statistic in STATISTICS:
+                results = {m: compare(m, "none", statistic, [start]) for m in methods if m != "none"}
+                if not results:
+                    continue
+                verdicts = [verdict(low, high) for _, low, high in results.values()]
+                overall = (
+                    "holds"
+                    if all(v == "holds" for v in verdicts)
+                    else "does not hold"
+                    if any(v == "does not hold" for v in verdicts)
+                    else "undecided"
+                )
+                closest = max(results, key=lambda m: results[m][0])
+                rows.append(
+                    _claim_row(
+                        "no intervention worst", start, statistic, f"{closest} - none", results[closest], overall
+                    )
+                )
+    for best in ("cvar", "mean_cvar"):
+        for other in ("deterministic", "expected"):
+            if best in methods and other in methods:
+                result = compare(best, other, "cvar_30", starts)
+                rows.append(_claim_row("CVaR-based best on CVaR", "all starts", "cvar_30", f"{best} - {other}", result))
+    if "Bed_R" in starts and "mean_cvar" in methods:
+        for statistic in STATISTICS:
+            for other in methods:
+                if other != "mean_cvar":
+                    result = compare("mean_cvar", other, statistic, ["Bed_R"])
+                    rows.append(
+                        _claim_row(
+                            "expected + CVaR best where the robot must choose",
+                            "Bed_R",
+                            statistic,
+                            f"mean_cvar - {other}",
+                            result,
+                        )
+                    )
+    return rows
+
+
+def _claim_row(claim, starts, statistic, comparison, result, outcome=None) -> dict:
+    value, low, high = result
+    return {
+        "claim": claim,
+        "starts": starts,
+        "statistic": statistic,
+        "comparison": comparison,
+        "difference": value,
+        "low": low,
+        "high": high,
+        "verdict": outcome or verdict(low, high),
+    }
+
+
 def write_tables(config: ExperimentConfig, out: Path) -> list[dict]:
-    """``points.csv``, ``summary.csv`` and ``summary.md`` from the saved scenarios."""
+    """``points.csv``, ``summary.csv``, ``claims.csv`` and ``summary.md`` from the saved scenarios."""
     rows, per_run = _collect(config, out)
     _write_csv(out / "points.csv", POINT_COLUMNS, rows)
     summary, paired = summarize(config, per_run)
+    claim_rows = claims(config, per_run)
     _write_csv(out / "summary.csv", SUMMARY_COLUMNS, [[_fmt(r[c]) for c in SUMMARY_COLUMNS] for r in summary])
+    if claim_rows:
+        columns = list(claim_rows[0])
+        _write_csv(out / "claims.csv", columns, [[_fmt(r[c]) for c in columns] for r in claim_rows])
     with atomic_path(out / "summary.md") as temporary:
-        temporary.write_text(summary_markdown(config, summary, paired))
+        temporary.write_text(summary_markdown(config, summary, paired, claim_rows))
     return summary
 
 
-def summary_markdown(config: ExperimentConfig, summary: list[dict], paired: list[dict]) -> str:
+def summary_markdown(config: ExperimentConfig, summary: list[dict], paired: list[dict], claim_rows=()) -> str:
+    patients = (
+        "each scenario of a start is a distinct walk of the experiment's patient set"
+        if config.patients is not None
+        else "patients are held-out test walks of the dataset (they may repeat across scenarios)"
+    )
     lines = [
         f"# Experiment: {', '.join(config.starts)}; {config.scenarios} scenarios per start; seed {config.seed}",
         "",
-        "Fall scores pooled along the executed paths; CVaR is the mean of the worst 30 %; brackets are 95 % "
-        "bootstrap intervals over scenarios.",
+        f"Fall scores pooled along the executed paths; CVaR is the mean of the worst 30 %; brackets are 95 % "
+        f"bootstrap intervals over patients ({patients}). Failed: hand-offs whose aided walk did not solve "
+        "(not counted as hand-offs). Target changes: per scenario, how often the robot turned to a new point.",
         "",
-        "| start | method | mean | CVaR 30 % | hand-off rate | time to hand-off (s) | robot path (m) "
-        "| replan p50 / p95 (ms) |",
-        "|---|---|---|---|---|---|---|---|",
+        "| start | method | mean | CVaR 30 % | hand-off rate | failed | time to hand-off (s) | target changes "
+        "| robot path (m) | replan p50 / p95 (ms) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in summary:
         lines.append(
             f"| {r['start']} | {r['method']} | {r['mean']:.2f} [{r['mean_low']:.2f}, {r['mean_high']:.2f}] | "
             f"{r['cvar_30']:.2f} [{r['cvar_low']:.2f}, {r['cvar_high']:.2f}] | {r['handoff_rate']:.2f} | "
-            f"{r['time_to_handoff_s']:.1f} | {r['robot_path_m']:.2f} | "
-            f"{r['latency_p50_ms']:.0f} / {r['latency_p95_ms']:.0f} |"
+            f"{r['failed_handoffs']} | {r['time_to_handoff_s']:.1f} | {r['target_changes']:.1f} | "
+            f"{r['robot_path_m']:.2f} | {r['latency_p50_ms']:.0f} / {r['latency_p95_ms']:.0f} |"
         )
-    if paired:
+    for baseline, title in (("none", "no intervention"), ("deterministic", "the deterministic baseline")):
+        rows = [p for p in paired if p["baseline"] == baseline]
+        if not rows:
+            continue
         lines += [
             "",
-            "Paired differences against no intervention (same patients), mean over scenarios [95 % interval]:",
+            f"Paired differences against {title} (same patients; pooled statistic, method minus baseline) "
+            "[95 % interval]:",
             "",
             "| start | method | Δ mean | Δ CVaR 30 % |",
             "|---|---|---|---|",
         ]
         for start in config.starts:
             for method in config.methods:
-                cells = {p["statistic"]: p for p in paired if p["start"] == start and p["method"] == method}
+                cells = {p["statistic"]: p for p in rows if p["start"] == start and p["method"] == method}
                 if cells:
                     lines.append(
                         f"| {start} | {method} | "
                         + " | ".join(
-                            f"{cells[s]['difference']:+.2f} [{cells[s]['low']:+.2f}, {cells[s]['high']:+.2f}]"
-                            for s in ("mean", "cvar_30")
+                            f"{cells[s]['difference']:+.3f} [{cells[s]['low']:+.3f}, {cells[s]['high']:+.3f}]"
+                            for s in STATISTICS
                         )
                         + " |"
                     )
+    if claim_rows:
+        lines += [
+            "",
+            "## The paper's claims (Section IV-B)",
+            "",
+            "Each row: a paired difference (first method minus second, same patients) with its 95 % interval; "
+            "a claim that one method is lower holds when the interval lies below 0, does not hold when it "
+            'lies above 0, and is undecided otherwise. For "no intervention worst" the row shows the method '
+            "closest to no intervention and the verdict covers every method.",
+            "",
+            "| claim | starts | statistic | comparison | difference [95 %] | verdict |",
+            "|---|---|---|---|---|---|",
+        ]
+        for r in claim_rows:
+            lines.append(
+                f"| {r['claim']} | {r['starts']} | {r['statistic']} | {r['comparison']} | "
+                f"{r['difference']:+.3f} [{r['low']:+.3f}, {r['high']:+.3f}] | {r['verdict']} |"
+            )
     return "\n".join(lines) + "\n"
 
 

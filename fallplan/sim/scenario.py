@@ -156,6 +156,22 @@ class StepRecord:
     target_changes: int
 
 
+def patient_takes_walker(rule, sight, replan_state: ReplanState, patient_xy, now: float) -> bool:
+    """The execution's hand-off test: does the patient at ``patient_xy`` take the walker at time ``now``?
+
+    The walker is where the robot's current plan has it; it is placed once the plan has arrived
+    and the walker is still (:func:`walker_placed`); the committed target's t_I is the time rule's.
+    """
+    plan = replan_state.plan
+    if plan is None:
+        return False
+    time_in_plan = now - replan_state.plan_t0
+    speed = float(np.linalg.norm(plan.walker_velocity_at(time_in_plan)))
+    placed = walker_placed(rule, time_in_plan, plan.arrival_time, speed)
+    target_time = replan_state.target.t if replan_state.target is not None else np.inf
+    return takes_walker(rule, sight, patient_xy, plan.walker_at(time_in_plan), now, placed, target_time)
+
+
 class ClosedLoop:
     """One scenario's closed loop, advanced one dt at a time (see the module's docstring)."""
 
@@ -170,9 +186,9 @@ class ClosedLoop:
         if config.patient is None:
             self.patient = choose_patient(runner.dataset, room, config.start, np.random.default_rng(patient_seed))
         else:
-            if runner.patients is None:
-                raise ConfigError("scenario: a patient index needs a runner with a patient set")
-            self.patient = patient_walk(runner.patients, config.start, config.patient)
+            if runner.patients is None or config.start not in runner.patients:
+                raise ConfigError(f"scenario: a patient index needs a runner with a patient set for {config.start!r}")
+            self.patient = patient_walk(runner.patients[config.start], config.start, config.patient)
         self.replanner = Replanner(
             room,
             runner.fields,
@@ -220,13 +236,8 @@ class ClosedLoop:
             return LoopState(i + 1, state.robot_pose, replan_state, None, True), log
         pose, handoff, plan = state.robot_pose, None, replan_state.plan
         if plan is not None:
-            time_in_plan = t + dt - replan_state.plan_t0
-            pose = plan.base_at(time_in_plan)
-            speed = float(np.linalg.norm(plan.walker_velocity_at(time_in_plan)))
-            placed = walker_placed(self.rule, time_in_plan, plan.arrival_time, speed)
-            target_time = replan_state.target.t if replan_state.target is not None else np.inf
-            walker = plan.walker_at(time_in_plan)
-            if takes_walker(self.rule, self.sight, patient.xy[i + 1], walker, t + dt, placed, target_time):
+            pose = plan.base_at(t + dt - replan_state.plan_t0)
+            if patient_takes_walker(self.rule, self.sight, replan_state, patient.xy[i + 1], t + dt):
                 handoff = i + 1
         return LoopState(i + 1, pose, replan_state, handoff, handoff is not None), log
 
@@ -255,7 +266,7 @@ class ScenarioRunner:
     robot : RobotMotionPlanner (its reach lattice is shared)
     generator : PatientMotionGenerator for the aided continuation after the hand-off (built
         with the dataset's generator settings, :func:`fallplan.sim.experiment.make_runner`)
-    patients : optional patient set (a Dataset) that ``ScenarioConfig.patient`` indexes
+    patients : optional patient set, {start: Dataset}, that ``ScenarioConfig.patient`` indexes
     """
 
     def __init__(self, room, dataset, fields, robot, generator, fall_model: FallRiskModel | None = None, patients=None):

@@ -1,0 +1,33 @@
+# The paper's experiment (Section IV-B and the supplement): room2, four initial patient poses,
+# 20 scenarios each; hand-off reach the authors planned with (sqrt(0.4) m) in planning and execution. Paths are relative to this file.
+#   fallplan experiment --config experiments/paper_authors_reach.yaml --workers 2 --out out/paper/experiment_authors_reach
+room: room2                       # the bundled room (or a path to a room YAML)
+dataset:                          # the training walks; generated when missing (fallplan generate)
+  out: ../out/paper/dataset
+  pairs: all
+  per_pair: 20
+  mode: both
+  seed: 0
+models:                           # trained when missing (fallplan train)
+  out: ../out/paper/models
+  max_points: 600
+  prior_mean: zero
+  seed: 0
+patients:                         # the true patients: one distinct walk per scenario, generated when missing
+  out: ../out/paper/patients_20   # goals from each start's prior, the dataset's generator settings
+  seed: 1                         # not the dataset's seed: no training walk comes back
+starts: [Bed_R, Bed_L, Toilet, Chair-Visitor]
+scenarios: 20
+methods: [none, deterministic, expected, cvar, mean_cvar]
+seed: 0
+scenario:
+  robot_start: main_door          # robot (6.1, 2.9), walker ahead of it, as in the reference README
+  cem: paper                      # N = 100, elite 10 %, KL stop 0.2, nothing else; "robust" adds restarts
+  objective:
+    handoff:                      # one rule for planning and execution (fallplan/planning/handoff_rule.py)
+      reach_m: authors            # sqrt(0.4) m, as the authors planned (walls still block)
+      line_of_sight: true         # no hand-off across a wall or furniture
+      wait_for_t_i: true          # the hand-off happens at t_I or later
+  replan:
+    commit_margin: 0.05           # keep the current intervention unless a new one is 5 % better (null: never keep)
+    keep_tolerance_m: 0.25
