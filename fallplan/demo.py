@@ -15,7 +15,14 @@ from pathlib import Path
 from fallplan.fallrisk import FallRiskModel
 from fallplan.paths import room_path
 from fallplan.room.spec import load_room
-from fallplan.sim.experiment import ExperimentConfig, run_experiment, scenario_dir
+from fallplan.sim.experiment import (
+    DatasetConfig,
+    ExperimentConfig,
+    ModelsConfig,
+    ScenarioSettings,
+    run_experiment,
+    scenario_dir,
+)
 from fallplan.sim.scenario import ScenarioResult
 
 DEMO_START = "Bed_R"
@@ -25,16 +32,13 @@ DEMO_METHODS = ("none", "deterministic", "expected", "cvar", "mean_cvar")
 def demo_config(out: Path) -> ExperimentConfig:
     return ExperimentConfig(
         room_file=room_path("room2"),
-        dataset_dir=out / "dataset",
-        dataset={"pairs": "Bed_R:Toilet,Bed_R:Main Door", "per_pair": 8, "mode": "both", "seed": 0},
-        models_dir=out / "models",
-        models={"max_points": 400, "seed": 0},
+        dataset=DatasetConfig(out / "dataset", pairs="Bed_R:Toilet,Bed_R:Main Door", per_pair=8, mode="both", seed=0),
+        models=ModelsConfig(out / "models", max_points=400, seed=0),
         starts=(DEMO_START,),
         scenarios=1,
         methods=DEMO_METHODS,
         seed=1,
-        robot_start=None,
-        cem="robust",
+        scenario=ScenarioSettings(cem="robust"),
     )
 
 

@@ -76,6 +76,11 @@ class ScenarioConfig:
     def handoff(self):
         return self.objective.handoff
 
+    @property
+    def handoff_distance_m(self) -> float:
+        """The hand-off reach, in planning and execution alike."""
+        return self.objective.handoff.reach_m
+
 
 @dataclass
 class ScenarioResult:
