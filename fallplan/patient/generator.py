@@ -26,6 +26,8 @@ DENSE_SAMPLES_PER_SEGMENT = 10
 #: The warm start walks the grid path at these fractions of the speed and acceleration limits.
 WARM_START_SPEED_FRACTION = 0.95
 WARM_START_ACCELERATION_FRACTION = 0.9
+#: The horizon allows for a walk at this fraction of the speed limit (detours to supports included).
+HORIZON_SPEED_FRACTION = 0.85
 
 
 class PatientMotionGenerator:
@@ -197,8 +199,14 @@ class PatientMotionGenerator:
         )
 
     def _horizon_for(self, length: float, max_speed: float) -> int:
+        """Steps for the walk: its cruise at ``HORIZON_SPEED_FRACTION`` of the limit, two ramps, three to spare.
+
+        The solution arrives about as fast as the limits allow (see :func:`timed_path`); the
+        steps after its arrival are spent standing near the goal or a support, and a long tail of
+        them is a flat, nearly degenerate part of the problem.
+        """
         config = self.config
-        cruise_steps = length / (0.7 * max_speed * config.dt)
+        cruise_steps = length / (HORIZON_SPEED_FRACTION * max_speed * config.dt)
         ramp_steps = max_speed / (config.max_acceleration * config.dt)
         horizon = int(np.ceil(cruise_steps + 2 * ramp_steps)) + 3
         if horizon > config.max_horizon:
