@@ -177,7 +177,13 @@ def _cmd_train(args) -> int:
         raise ConfigError(f"{room.source}: not the room the dataset {args.dataset} was generated in (SHA-256 differs)")
     goal_positions = {p.name: p.goal.pose.xy for p in room.places if p.goal is not None}
     description = train_models(
-        dataset, goal_positions, args.out, max_points=args.max_points, prior_mean=args.prior_mean, seed=args.seed
+        dataset,
+        goal_positions,
+        args.out,
+        max_points=args.max_points,
+        prior_mean=args.prior_mean,
+        seed=args.seed,
+        bounds=room.bounds,
     )
     for mode, goals in description["modes"].items():
         print(f"{mode}: one GP pair per goal for {', '.join(goals)}")

@@ -80,3 +80,20 @@ def test_every_reachable_point_is_on_free_floor(reach, room2):
     reachable = np.isfinite(reach.lookup(points)[0])
     assert reachable.sum() > 500
     assert reach.space.geometry.in_free_space(points[reachable], 0.1).all()
+
+
+@pytest.mark.parametrize("room_name", ["room2", "outboard"])
+def test_free_nodes_equal_the_test_of_every_footprint_point(room_name):
+    from fallplan import room_path
+    from fallplan.robot.reach import footprint_points
+    from fallplan.room import load_room
+
+    geometry = RoomGeometry(load_room(room_path(room_name)))
+    space = ConfigurationSpace(geometry, resolution=0.1, headings=8)
+    body = footprint_points() - [WALKER_OFFSET_M, 0.0]
+    for k, theta in enumerate(space.headings):
+        c, s = np.cos(theta), np.sin(theta)
+        points = (space.cells[:, None, :] + (body @ np.array([[c, s], [-s, c]]))[None]).reshape(-1, 2)
+        expected = geometry.in_free_space(points, space.margin).reshape(len(space.cells), -1).all(axis=1)
+        np.testing.assert_array_equal(space.free[:, k], expected)
+    assert space.free.any()

@@ -1,11 +1,17 @@
 """A motion model's predictive mean and variance cached on a grid, with bilinear interpolation.
 
-Sampling K trajectories then costs K * H lookups instead of K * H GP predictions.
+Sampling K trajectories then costs K * H lookups instead of K * H GP predictions. A field can be
+saved (npz, no pickle) beside its model and read back, so that it is computed once, at training.
 """
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
+
+from fallplan.errors import FallplanError
+from fallplan.io import atomic_path
 
 
 class CachedField:
@@ -31,6 +37,48 @@ class CachedField:
             mean, std = model.predict_step(goal, points)
             self.mean[g] = mean.reshape(*self.shape, 2)
             self.variance[g] = (std**2).reshape(*self.shape, 2)
+
+    def covers(self, lower, upper, resolution: float) -> bool:
+        """Whether this field is the grid ``CachedField(model, lower, upper, resolution)`` would build."""
+        shape = tuple(int(n) for n in np.ceil((np.asarray(upper) - np.asarray(lower)) / resolution).astype(int) + 1)
+        return (
+            np.array_equal(self.lower, np.asarray(lower, dtype=float))
+            and self.resolution == float(resolution)
+            and self.shape == shape
+        )
+
+    def save(self, path: str | Path, source_sha256: str = "") -> None:
+        """Write the field to ``path`` (npz), atomically; ``source_sha256`` names the model it came from."""
+        arrays = {
+            "goals": np.array(self.goals, dtype="U64"),
+            "lower": self.lower,
+            "resolution": np.array(self.resolution),
+            "mean": self.mean,
+            "variance": self.variance,
+            "source_sha256": np.array(source_sha256, dtype="U64"),
+        }
+        with atomic_path(Path(path), suffix=".npz") as temporary, open(temporary, "wb") as handle:
+            np.savez(handle, **arrays)
+
+    @classmethod
+    def load(cls, path: str | Path) -> tuple[CachedField, str]:
+        """A field written by :meth:`save`, and the SHA-256 of the model it came from."""
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                arrays = {key: data[key] for key in data.files}
+            field = cls.__new__(cls)
+            field.goals = [str(g) for g in arrays["goals"]]
+            field.lower = arrays["lower"].astype(float)
+            field.resolution = float(arrays["resolution"])
+            field.mean, field.variance = arrays["mean"].astype(float), arrays["variance"].astype(float)
+            source = str(arrays["source_sha256"])
+        except (OSError, ValueError, KeyError) as error:
+            raise FallplanError(f"{path}: not a cached field ({error})") from None
+        field.shape = tuple(int(n) for n in field.mean.shape[1:3])
+        if field.mean.shape != (len(field.goals), *field.shape, 2) or field.variance.shape != field.mean.shape:
+            raise FallplanError(f"{path}: mean and variance do not match the goals and the grid")
+        return field, source
 
     def lookup(self, goal_index, xy) -> tuple[np.ndarray, np.ndarray]:
         """Bilinear mean (N, 2) and variance (N, 2) at positions xy (N, 2) for goal indices (N,)."""

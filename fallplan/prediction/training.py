@@ -1,11 +1,15 @@
 """Train the unaided and aided motion models of a dataset and keep them in a model folder.
 
 ``MODEL_DIR/models.yaml`` names the dataset, its room's SHA-256 and the settings;
-``unaided.{npz,yaml}`` and ``aided.{npz,yaml}`` hold each mode's per-goal GPs.
+``unaided.{npz,yaml}`` and ``aided.{npz,yaml}`` hold each mode's per-goal GPs, and
+``field_unaided.npz`` and ``field_aided.npz`` their cached fields over the room (when the room's
+extent was given), so that planning starts without predicting the GPs over the grid. A folder
+without them (trained before, or for another grid) still works: :func:`load_fields` builds them.
 """
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 
 import yaml
@@ -13,7 +17,11 @@ import yaml
 from fallplan.errors import FallplanError
 from fallplan.io import atomic_path
 from fallplan.patient.dataset import Dataset
+from fallplan.prediction.field import CachedField
 from fallplan.prediction.motion_model import MotionModel
+
+#: The grid spacing (m) of the fields planning uses.
+FIELD_RESOLUTION_M = 0.05
 
 
 def train_models(
@@ -23,8 +31,13 @@ def train_models(
     max_points: int = 600,
     prior_mean: str = "zero",
     seed: int = 0,
+    bounds=None,
 ) -> dict:
-    """Fit and save one MotionModel per mode present in the dataset's training split."""
+    """Fit and save one MotionModel per mode present in the dataset's training split.
+
+    With ``bounds`` (the room's lower and upper corners), each model's :class:`CachedField` at
+    ``FIELD_RESOLUTION_M`` is saved beside it.
+    """
     out = Path(out)
     trained = {}
     for aided, name in ((False, "unaided"), (True, "aided")):
@@ -35,6 +48,8 @@ def train_models(
         by_goal = {g: dataset.trajectories(split="train", aided=aided, goal=g) for g in goals}
         model = MotionModel(max_points=max_points, prior_mean=prior_mean, seed=seed).fit(by_goal, goal_positions)
         model.save(out, name)
+        if bounds is not None:
+            CachedField(model, *bounds, FIELD_RESOLUTION_M).save(_field_path(out, name), _model_sha256(out, name))
         trained[name] = goals
     if not trained:
         raise FallplanError(f"{dataset.path}: the dataset has no training trajectories")
@@ -60,3 +75,30 @@ def load_models(directory: str | Path) -> tuple[dict, dict[str, MotionModel]]:
         raise FallplanError(f"{directory}: not a model folder (models.yaml is missing)")
     description = yaml.safe_load(path.read_text())
     return description, {name: MotionModel.load(directory, name) for name in description["modes"]}
+
+
+def load_fields(directory: str | Path, models: dict[str, MotionModel], lower, upper, resolution=FIELD_RESOLUTION_M):
+    """The :class:`CachedField` of each model (by mode name) of a model folder over ``lower``..``upper``.
+
+    A field saved at training is used when it was computed from the model file now in the folder
+    and on the same grid; otherwise (an older folder, another grid) it is built from the model.
+    """
+    directory = Path(directory)
+    fields = {}
+    for name, model in models.items():
+        path = _field_path(directory, name)
+        if path.is_file():
+            field, source = CachedField.load(path)
+            if source == _model_sha256(directory, name) and field.covers(lower, upper, resolution):
+                fields[name] = field
+                continue
+        fields[name] = CachedField(model, lower, upper, resolution)
+    return fields
+
+
+def _field_path(directory: Path, name: str) -> Path:
+    return Path(directory) / f"field_{name}.npz"
+
+
+def _model_sha256(directory: Path, name: str) -> str:
+    return hashlib.sha256((Path(directory) / f"{name}.npz").read_bytes()).hexdigest()

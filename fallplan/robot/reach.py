@@ -97,18 +97,36 @@ class ConfigurationSpace:
         )
 
     def _free_nodes(self) -> np.ndarray:
+        """Free (cell, heading) nodes: every footprint point on the floor and ``margin`` from the room.
+
+        The answer is the point test's on every point, computed without the pairs that cannot
+        change it: an obstacle farther than the footprint's reach plus the margin from a cell is
+        farther than the margin from all its points (signed distance is 1-Lipschitz), and a cell
+        deeper than that reach inside a floor area has all its points on the floor.
+        """
         body = footprint_points() - [WALKER_OFFSET_M, 0.0]  # relative to the walker
+        reach = float(np.linalg.norm(body, axis=1).max()) + 1e-9
         free = np.zeros((len(self.cells), len(self.headings)), dtype=bool)
         # The walker's box contains a disc of its half length about its centre: cells closer than
         # that to the room are never free, whatever the heading.
         candidates = np.flatnonzero(self.geometry.in_free_space(self.cells, self.margin + FOOTPRINT_BOXES[1][2]))
+        cells = self.cells[candidates]
+        obstacles = self.geometry.obstacles
+        near = obstacles.distances(cells) <= reach + self.margin if len(obstacles) else np.zeros((len(cells), 0), bool)
+        on_floor_whatever_heading = _deep_inside(cells, [area.polygon for area in self.geometry.room.areas], reach)
         for k, theta in enumerate(self.headings):
             c, s = np.cos(theta), np.sin(theta)
-            rotated = body @ np.array([[c, s], [-s, c]])
-            points = (self.cells[candidates, None, :] + rotated[None]).reshape(-1, 2)
-            free[candidates, k] = (
-                self.geometry.in_free_space(points, self.margin).reshape(len(candidates), -1).all(axis=1)
-            )
+            points = cells[:, None, :] + (body @ np.array([[c, s], [-s, c]]))[None]
+            ok = np.ones(len(cells), dtype=bool)
+            for m in range(near.shape[1]):
+                rows = np.flatnonzero(near[:, m] & ok)
+                if len(rows):
+                    distance = obstacles.subset([m]).distances(points[rows].reshape(-1, 2))
+                    ok[rows] = distance.reshape(len(rows), -1).min(axis=1) >= self.margin
+            rows = np.flatnonzero(ok & ~on_floor_whatever_heading)
+            if len(rows):
+                ok[rows] = self.geometry.on_floor(points[rows].reshape(-1, 2)).reshape(len(rows), -1).all(axis=1)
+            free[candidates, k] = ok
         return free
 
     def _build_graph(self):
@@ -241,6 +259,22 @@ class RobotReach:
             + wrap_angle(poses[0, 2] - self.start_pose[2])
         )
         return np.vstack([self.start_pose, poses])
+
+
+def _deep_inside(points, polygons_, depth: float) -> np.ndarray:
+    """Whether each point (P, 2) lies inside some polygon farther than ``depth`` from its edges."""
+    from fallplan.room import polygons
+
+    result = np.zeros(len(points), dtype=bool)
+    for polygon in polygons_:
+        corners = np.asarray(polygon, float)
+        start, end = corners, np.roll(corners, -1, axis=0)
+        edge = end - start
+        along = np.einsum("pek,ek->pe", points[:, None, :] - start[None], edge) / np.sum(edge * edge, axis=1)
+        closest = start[None] + np.clip(along, 0.0, 1.0)[..., None] * edge[None]
+        edge_distance = np.linalg.norm(points[:, None, :] - closest, axis=-1).min(axis=1)
+        result |= polygons.contains(corners, points) & (edge_distance > depth)
+    return result
 
 
 def walker_position(base_poses) -> np.ndarray:

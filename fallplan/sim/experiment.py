@@ -172,7 +172,7 @@ def ensure_models(
     if not (config.models_dir / "models.yaml").is_file():
         began = time.perf_counter()
         goal_xy = {p.name: p.goal.pose.xy for p in room.places if p.goal is not None}
-        train_models(dataset, goal_xy, config.models_dir, **config.models)
+        train_models(dataset, goal_xy, config.models_dir, bounds=room.bounds, **config.models)
         timings["models_s"] = time.perf_counter() - began
     check_models_room(config.models_dir, room)
     return timings
@@ -199,15 +199,14 @@ def make_runner(room_file: str, dataset_dir: str, models_dir: str):
     if key not in _RUNNERS:
         from fallplan.patient import PatientMotionGenerator
         from fallplan.patient.dataset import load_dataset
-        from fallplan.prediction import CachedField
-        from fallplan.prediction.training import load_models
+        from fallplan.prediction.training import load_fields, load_models
         from fallplan.robot import RobotMotionPlanner
         from fallplan.sim.scenario import ScenarioRunner
 
         room = load_room(room_file)
         _, models = load_models(models_dir)
         lower, upper = room.bounds
-        fields = {mode: CachedField(model, lower, upper, 0.05) for mode, model in models.items()}
+        fields = load_fields(models_dir, models, lower, upper)
         _RUNNERS[key] = ScenarioRunner(
             room, load_dataset(dataset_dir), fields, RobotMotionPlanner(room), PatientMotionGenerator(room)
         )
