@@ -118,3 +118,34 @@ def test_reach_and_plan_agree_on_random_targets(room2, planner, start, reach):
         f"agreement {agree / 200:.3f}; on the {reachable} reachable targets {reachable_agree / max(reachable, 1):.3f}"
     )
     assert agree >= 190
+
+
+def test_programs_are_built_once_and_updated_with_the_same_results(room2, planner, start, reach):
+    targets = [np.array([4.9, 3.5]), np.array([5.2, 4.4]), np.array([4.9, 3.5])]
+    plans = [planner.plan(start, t, reach.lookup(t[None])[0][0] + 1.5, reach=reach) for t in targets]
+    programs = dict(planner._programs)
+    again = planner.plan(start, targets[1], reach.lookup(targets[1][None])[0][0] + 1.5, reach=reach)
+    assert planner._programs == programs  # no new program for a structure already built
+    fresh = RobotMotionPlanner(room2, space=planner.space)
+    for target, plan in ((targets[1], again), (targets[0], plans[2])):
+        expected = fresh.plan(start, target, reach.lookup(target[None])[0][0] + 1.5, reach=reach)
+        np.testing.assert_allclose(plan.base, expected.base, atol=1e-6)
+        fresh = RobotMotionPlanner(room2, space=planner.space)
+
+
+def test_a_facing_the_lattice_cannot_reach_is_reported_without_solving(planner, start, reach):
+    target = np.array([4.9, 3.5])
+    heading = reach.path_to(target)[-1, 2]
+    # Every heading the lattice reaches at the target, and the bearing farthest from all of them.
+    cell, _ = reach.space.cell_of(target[None])
+    reachable = reach.space.headings[np.isfinite(reach.node_length[cell[0]])]
+    candidates = np.linspace(-np.pi, np.pi, 721)
+    gap = np.array([np.min(np.abs((c - reachable + np.pi) % (2 * np.pi) - np.pi)) for c in candidates])
+    bearing = candidates[np.argmax(gap)]
+    cfg = planner.config
+    if gap.max() <= cfg.facing_tolerance + cfg.trust_angle:
+        pytest.skip(f"every facing is reachable at {target.tolist()} (lattice heading {heading:.2f})")
+    patient = target + 0.5 * np.array([np.cos(bearing), np.sin(bearing)])
+    with pytest.raises(InfeasibleError) as caught:
+        planner.plan(start, target, 20.0, facing_xy=patient, reach=reach)
+    assert caught.value.status == "facing_unreachable"

@@ -27,7 +27,6 @@ a dense SceneGraph check of the motion between knots (knots are doubled when it 
 
 from __future__ import annotations
 
-import logging
 import time
 from dataclasses import dataclass, replace
 
@@ -37,8 +36,9 @@ from pydrake.multibody.inverse_kinematics import (
     MinimumDistanceLowerBoundConstraint,
     PositionConstraint,
 )
-from pydrake.solvers import MathematicalProgram, SnoptSolver, SolverOptions
+from pydrake.solvers import MathematicalProgram
 
+from fallplan import solving
 from fallplan.errors import ConfigError, InfeasibleError
 from fallplan.robot.reach import (
     WALKER_OFFSET_M,
@@ -158,6 +158,7 @@ class RobotMotionPlanner:
         self.base_index = np.array([j.position_start() for j in joints])
         self.walker_frame = plant.GetBodyByName("walker", self.scene.walker).body_frame()
         self.walker_offset = self._walker_offset()
+        self._programs: dict[int, _MotionProgram] = {}
         if abs(self.walker_offset - WALKER_OFFSET_M) > 1e-9:
             raise ConfigError(
                 f"robot motion: the models put the walker {self.walker_offset} m ahead, "
@@ -219,7 +220,17 @@ class RobotMotionPlanner:
         knots = int(np.clip(np.ceil(length / cfg.knot_spacing), cfg.min_knots, cfg.max_knots))
         arrival_guess = float(reach.lookup(target_xy[None])[0][0])
         final_heading = None if facing is None else lattice[-1, 2] + float(wrap_angle(facing - lattice[-1, 2]))
-        start_clearance = self.min_distance(start_pose)
+        if final_heading is not None and abs(final_heading - lattice[-1, 2]) > cfg.facing_tolerance + cfg.trust_angle:
+            # The lattice reaches the target only turned away from the patient: no plan near it faces them.
+            raise InfeasibleError(
+                f"robot motion to {np.round(target_xy, 3).tolist()}: the walker reaches it only turned "
+                f"{abs(final_heading - lattice[-1, 2]):.2f} rad away from the patient",
+                status="facing_unreachable",
+                infeasible_constraints=["facing_patient"],
+            )
+        request = _Request(
+            start_pose, target_xy, final_heading, np.asarray(start_velocity, float), self.min_distance(start_pose)
+        )
         # Arrive soon after the reach field says the robot can (10 % slack keeps the speed limit from
         # binding at every knot); failing that, use all the time there is.
         durations = [deadline_s]
@@ -227,9 +238,8 @@ class RobotMotionPlanner:
             durations.insert(0, max(ARRIVAL_SLACK * arrival_guess, 0.5))
         for duration in durations:
             try:
-                guess = self._initial_guess(lattice, knots + 1, duration)
                 plan = self._plan_with_duration(
-                    start_pose, target_xy, duration, knots, guess, final_heading, start_velocity, start_clearance
+                    request, duration, knots, self._initial_guess(lattice, knots + 1, duration)
                 )
             except InfeasibleError as failure:
                 error = failure
@@ -237,20 +247,18 @@ class RobotMotionPlanner:
             return replace(plan, solve_time=time.perf_counter() - started)
         raise error
 
-    def _plan_with_duration(
-        self, start_pose, target_xy, duration, knots, guess, final_heading, start_velocity, start_clearance
-    ):
+    def _plan_with_duration(self, request: _Request, duration: float, knots: int, guess: np.ndarray) -> RobotPlan:
         for _refinement in range(3):
-            program, q, middle = self._program(
-                start_pose, target_xy, duration, knots, final_heading, start_velocity, start_clearance
-            )
-            self._add_trust_region(program, q, guess)
-            program.SetInitialGuess(q, guess)
-            program.SetInitialGuess(middle, 0.5 * (guess[:-1] + guess[1:]))
-            result = self._solve(program)
-            if not (result.is_success() or self._feasible_iterate(program, result)):
-                raise self._failure(program, result, target_xy, duration)
-            solution = result.GetSolution(q)
+            program = self._program_for(knots)
+            result = program.solve(request, duration, guess)
+            if not (result.is_success() or solving.feasible_iterate(program.program, result)):
+                raise solving.failure(
+                    program.program,
+                    result,
+                    f"robot motion to {np.round(request.target_xy, 3).tolist()} by {duration:.2f} s",
+                    "snopt",
+                )
+            solution = result.GetSolution(program.q)
             if self._touching_segment(solution) is None:
                 base = solution[:, self.base_index]
                 return RobotPlan(np.linspace(0.0, duration, knots + 1), base, walker_position(base), 0.0)
@@ -259,40 +267,18 @@ class RobotMotionPlanner:
             guess[0::2], guess[1::2] = solution, 0.5 * (solution[:-1] + solution[1:])
             knots *= 2
         raise InfeasibleError(
-            f"robot motion to {np.round(target_xy, 3).tolist()} in {duration:.2f} s: the motion between knots "
+            f"robot motion to {np.round(request.target_xy, 3).tolist()} in {duration:.2f} s: the motion between knots "
             "touches the room even at a finer spacing",
             solver="snopt",
             status="dense_check",
             infeasible_constraints=["clearance_between_knots"],
         )
 
-    def _add_trust_region(self, program, q, guess) -> None:
-        """Keep the knots near the collision-free warm start: the solver smooths and times that path."""
-        cfg = self.config
-        radius = np.array([cfg.trust_radius, cfg.trust_radius, cfg.trust_angle])
-        for k in range(1, len(guess)):
-            center = guess[k, self.base_index]
-            program.AddBoundingBoxConstraint(
-                center - radius, center + radius, q[k, self.base_index]
-            ).evaluator().set_description(f"near_warm_start[{k}]")
-
-    @staticmethod
-    def _feasible_iterate(program, result) -> bool:
-        """SNOPT stopped at its iteration limit on a point that satisfies every constraint: a usable plan."""
-        return result.get_solution_result().name == "kIterationLimit" and not result.GetInfeasibleConstraintNames(
-            program, tol=1e-6
-        )
-
-    def _failure(self, program, result, target_xy, deadline_s) -> InfeasibleError:
-        names = sorted(set(result.GetInfeasibleConstraintNames(program, tol=1e-4)))
-        status = result.get_solution_result().name
-        return InfeasibleError(
-            f"robot motion to {np.round(target_xy, 3).tolist()} by {deadline_s:.2f} s: snopt failed ({status}); "
-            f"infeasible constraints: {', '.join(names[:8]) or 'none reported'}",
-            solver="snopt",
-            status=status,
-            infeasible_constraints=names,
-        )
+    def _program_for(self, knots: int) -> _MotionProgram:
+        """The program with ``knots`` intervals, built on first use and then only updated."""
+        if knots not in self._programs:
+            self._programs[knots] = _MotionProgram(self, knots)
+        return self._programs[knots]
 
     def _check_inputs(self, start_pose, target_xy, deadline_s, facing_xy, start_velocity):
         start_pose = pose_array(start_pose)
@@ -315,95 +301,6 @@ class RobotMotionPlanner:
             )
         return start_pose, target_xy
 
-    def _program(self, start_pose, target_xy, duration, knots, facing, start_velocity, start_clearance):
-        cfg, plant, n = self.config, self.scene.plant, knots + 1
-        h = duration / knots
-        program = MathematicalProgram()
-        q = program.NewContinuousVariables(n * self.nq, "q").reshape(n, self.nq)
-        turn = program.NewContinuousVariables(n - 1, "turn")  # |theta_{k+1} - theta_k|
-        xs, ys, thetas = (q[:, i] for i in self.base_index)
-
-        difference = np.eye(n - 1, n, 1) - np.eye(n - 1, n)
-        effort = 2 * knots * difference.T @ difference
-        for name, v in (("effort_x", xs), ("effort_y", ys), ("effort_theta", thetas)):
-            program.AddQuadraticCost(effort, np.zeros(n), v, is_convex=True).evaluator().set_description(name)
-
-        q_start = np.zeros(self.nq)
-        q_start[self.base_index] = start_pose
-        program.AddBoundingBoxConstraint(q_start, q_start, q[0]).evaluator().set_description("start")
-        arm = np.setdiff1d(np.arange(self.nq), self.base_index)
-        program.AddBoundingBoxConstraint(
-            np.zeros((n - 1) * arm.size), np.zeros((n - 1) * arm.size), q[1:, arm].ravel()
-        ).evaluator().set_description("arm_holds_walker")
-        tolerance = np.array([cfg.target_tolerance, cfg.target_tolerance, 1.0])
-        target = np.array([target_xy[0], target_xy[1], 0.0])
-        at_target = PositionConstraint(
-            plant,
-            plant.world_frame(),
-            target - tolerance,
-            target + tolerance,
-            self.walker_frame,
-            np.zeros(3),
-            self.plant_context,
-        )
-        program.AddConstraint(at_target, q[-1]).evaluator().set_description("walker_at_target")
-        if facing is not None:
-            program.AddBoundingBoxConstraint(
-                facing - cfg.facing_tolerance, facing + cfg.facing_tolerance, thetas[-1]
-            ).evaluator().set_description("facing_patient")
-
-        # Yaw rate: |dtheta| <= turn_k <= omega h.
-        program.AddBoundingBoxConstraint(0.0, cfg.max_yaw_rate * h, turn).evaluator().set_description("yaw_rate")
-        for sign in (1.0, -1.0):
-            program.AddLinearConstraint(
-                np.hstack([np.eye(n - 1), -sign * difference]),
-                np.zeros(n - 1),
-                np.full(n - 1, np.inf),
-                np.concatenate([turn, thetas]),
-            ).evaluator().set_description("turn")
-        # Walker speed: ||dp|| + d |dtheta| <= v h (the walker moves with the base and swings with its turn).
-        for k in range(n - 1):
-            rows = np.array([[0, 0, 0, 0, -self.walker_offset], [-1, 1, 0, 0, 0], [0, 0, -1, 1, 0]], dtype=float)
-            program.AddLorentzConeConstraint(
-                rows, [cfg.max_speed * h, 0, 0], [xs[k], xs[k + 1], ys[k], ys[k + 1], turn[k]]
-            ).evaluator().set_description(f"walker_speed[{k}]")
-        # Acceleration of the base's translation, from the current velocity, to rest at the end.
-        bound = cfg.max_acceleration * h * h
-        v0 = np.asarray(start_velocity, dtype=float) * h
-        first = np.array([[0, 0, 0, 0], [-1, 1, 0, 0], [0, 0, -1, 1]], dtype=float)
-        program.AddLorentzConeConstraint(
-            first, [bound, -v0[0], -v0[1]], [xs[0], xs[1], ys[0], ys[1]]
-        ).evaluator().set_description("acceleration[0]")
-        program.AddLorentzConeConstraint(
-            first, [bound, 0, 0], [xs[-2], xs[-1], ys[-2], ys[-1]]
-        ).evaluator().set_description(f"acceleration[{n - 1}]")
-        second = np.array([[0, 0, 0, 0, 0, 0], [1, -2, 1, 0, 0, 0], [0, 0, 0, 1, -2, 1]], dtype=float)
-        for k in range(1, n - 1):
-            program.AddLorentzConeConstraint(
-                second, [bound, 0, 0], [xs[k - 1], xs[k], xs[k + 1], ys[k - 1], ys[k], ys[k + 1]]
-            ).evaluator().set_description(f"acceleration[{k}]")
-
-        # A robot that starts closer to the room than the bound may keep that distance for the first knot.
-        near_start = MinimumDistanceLowerBoundConstraint(
-            plant, min(cfg.clearance, 0.5 * start_clearance), self.plant_context, None, 0.05
-        )
-        clearance = MinimumDistanceLowerBoundConstraint(plant, cfg.clearance, self.plant_context, None, 0.05)
-        for k in range(1, n):
-            program.AddConstraint(near_start if k == 1 else clearance, q[k]).evaluator().set_description(
-                f"clearance[{k}]"
-            )
-        # Segment midpoints too: knots at the bound on either side of a corner would cut it.
-        middle = program.NewContinuousVariables((n - 1) * self.nq, "q_mid").reshape(n - 1, self.nq)
-        halves = np.hstack([np.eye(self.nq), -0.5 * np.eye(self.nq), -0.5 * np.eye(self.nq)])
-        for k in range(n - 1):
-            program.AddLinearEqualityConstraint(
-                halves, np.zeros(self.nq), np.concatenate([middle[k], q[k], q[k + 1]])
-            ).evaluator().set_description(f"midpoint[{k}]")
-            program.AddConstraint(near_start if k == 0 else clearance, middle[k]).evaluator().set_description(
-                f"clearance_mid[{k}]"
-            )
-        return program, q, middle
-
     def _initial_guess(self, lattice: np.ndarray, n: int, duration: float) -> np.ndarray:
         """Plant positions (n, nq) along a lattice path of base poses, timed by a trapezoidal speed profile.
 
@@ -417,20 +314,6 @@ class RobotMotionPlanner:
         for column, index in enumerate(self.base_index):
             guess[:, index] = np.interp(s, arc, lattice[:, column])
         return guess
-
-    def _solve(self, program):
-        solver = SnoptSolver()
-        if not solver.available():
-            raise InfeasibleError("robot motion: SNOPT is not available in this Drake build", solver="snopt")
-        options = SolverOptions()
-        options.SetOption(solver.id(), "Major iterations limit", self.config.major_iterations)
-        drake_logger = logging.getLogger("drake")
-        level = drake_logger.level
-        drake_logger.setLevel(logging.ERROR)
-        try:
-            return solver.Solve(program, solver_options=options)
-        finally:
-            drake_logger.setLevel(level)
 
     def min_distance(self, base_pose) -> float:
         """Smallest signed distance (m) between the robot-plus-walker and the room at a base pose."""
@@ -451,6 +334,183 @@ class RobotMotionPlanner:
                 if self._min_distance_at((1 - f) * q[k] + f * q[k + 1]) < 0:
                     return k
         return None
+
+
+@dataclass
+class _Request:
+    """What one plan asks of every program it solves."""
+
+    start_pose: np.ndarray  # (x, y, theta)
+    target_xy: np.ndarray
+    final_heading: float | None  # facing the patient, or None
+    start_velocity: np.ndarray  # the walker's, m/s
+    start_clearance: float  # the robot's, to the room, m
+
+
+class _MotionProgram:
+    """The robot's MathematicalProgram for one number of knots: built once, its parameters updated.
+
+    Decision variables in named blocks: the plant's positions ``q`` (N + 1, nq), of which
+    ``position`` (N + 1, 2) and ``heading`` (N + 1,) are the base's; ``turn`` (N,) bounds the
+    heading steps; ``middle`` (N, nq) are the segment midpoints. A solve updates what depends on
+    the request and the duration (h = T / N): the start, the target, the facing band, the speed,
+    acceleration and yaw-rate bounds, the trust region and the warm start.
+    """
+
+    def __init__(self, planner: RobotMotionPlanner, knots: int):
+        cfg, plant, nq = planner.config, planner.scene.plant, planner.nq
+        self.planner, self.config, self.knots = planner, cfg, knots
+        n = knots + 1
+        self.program = program = MathematicalProgram()
+        self.q = program.NewContinuousVariables(n * nq, "q").reshape(n, nq)
+        self.turn = program.NewContinuousVariables(n - 1, "turn")
+        self.middle = program.NewContinuousVariables((n - 1) * nq, "q_mid").reshape(n - 1, nq)
+        base = planner.base_index
+        self.position, self.heading = self.q[:, base[:2]], self.q[:, base[2]]
+        difference = np.eye(n - 1, n, 1) - np.eye(n - 1, n)  # (v_{k+1} - v_k) over the knots
+
+        effort = 2 * knots * difference.T @ difference
+        for name, block in (("effort_x", self.position[:, 0]), ("effort_y", self.position[:, 1])):
+            program.AddQuadraticCost(effort, np.zeros(n), block, is_convex=True).evaluator().set_description(name)
+        program.AddQuadraticCost(effort, np.zeros(n), self.heading, is_convex=True).evaluator().set_description(
+            "effort_theta"
+        )
+
+        self.start = program.AddBoundingBoxConstraint(np.zeros(nq), np.zeros(nq), self.q[0])
+        self.start.evaluator().set_description("start")
+        arm = np.setdiff1d(np.arange(nq), base)
+        arm_positions = self.q[1:, arm].ravel()
+        program.AddBoundingBoxConstraint(0.0, 0.0, arm_positions).evaluator().set_description("arm_holds_walker")
+        at_target = PositionConstraint(
+            plant,
+            plant.world_frame(),
+            np.zeros(3),
+            np.zeros(3),
+            planner.walker_frame,
+            np.zeros(3),
+            planner.plant_context,
+        )
+        self.at_target = program.AddConstraint(at_target, self.q[-1])
+        self.at_target.evaluator().set_description("walker_at_target")
+        self.facing = program.AddBoundingBoxConstraint(-np.inf, np.inf, self.heading[-1])
+        self.facing.evaluator().set_description("facing_patient")
+
+        # Yaw rate: |theta_{k+1} - theta_k| <= turn_k <= omega h.
+        self.yaw_rate = program.AddBoundingBoxConstraint(0.0, np.inf, self.turn)
+        self.yaw_rate.evaluator().set_description("yaw_rate")
+        identity = np.eye(n - 1)
+        for sign, name in ((1.0, "turn_up"), (-1.0, "turn_down")):
+            program.AddLinearConstraint(
+                np.hstack([identity, -sign * difference]),
+                np.zeros(n - 1),
+                np.full(n - 1, np.inf),
+                np.concatenate([self.turn, self.heading]),
+            ).evaluator().set_description(name)
+
+        # Walker speed: ||p_{k+1} - p_k|| + d turn_k <= v h (the walker moves with the base and swings with its turn).
+        eye2, zero2 = np.eye(2), np.zeros((1, 2))
+        self.speed_matrix = np.block(
+            [[np.array([[-planner.walker_offset]]), zero2, zero2], [np.zeros((2, 1)), -eye2, eye2]]
+        )
+        self.speed = [
+            program.AddLorentzConeConstraint(
+                self.speed_matrix, np.zeros(3), np.concatenate([[self.turn[k]], self.position[k], self.position[k + 1]])
+            )
+            for k in range(n - 1)
+        ]
+        # Acceleration of the base's translation, from the current velocity, to rest at the end.
+        self.first_difference = np.block([[zero2, zero2], [-eye2, eye2]])
+        self.second_difference = np.block([[zero2, zero2, zero2], [eye2, -2 * eye2, eye2]])
+        self.acceleration = [
+            program.AddLorentzConeConstraint(
+                self.first_difference, np.zeros(3), np.concatenate([self.position[0], self.position[1]])
+            )
+        ]
+        for k in range(1, n - 1):
+            block = np.concatenate([self.position[k - 1], self.position[k], self.position[k + 1]])
+            self.acceleration.append(program.AddLorentzConeConstraint(self.second_difference, np.zeros(3), block))
+        self.acceleration.append(
+            program.AddLorentzConeConstraint(
+                self.first_difference, np.zeros(3), np.concatenate([self.position[-2], self.position[-1]])
+            )
+        )
+        for k, binding in enumerate(self.speed):
+            binding.evaluator().set_description(f"walker_speed[{k}]")
+        for k, binding in enumerate(self.acceleration):
+            binding.evaluator().set_description(f"acceleration[{k}]")
+
+        # Clearance at the knots and the segment midpoints (knots at the bound on either side of a
+        # corner would cut it); the first knot and midpoint get the start's own bound (see solve).
+        self.clearance = MinimumDistanceLowerBoundConstraint(plant, cfg.clearance, planner.plant_context, None, 0.05)
+        for k in range(2, n):
+            program.AddConstraint(self.clearance, self.q[k]).evaluator().set_description(f"clearance[{k}]")
+        halves = np.hstack([np.eye(nq), -0.5 * np.eye(nq), -0.5 * np.eye(nq)])
+        for k in range(n - 1):
+            program.AddLinearEqualityConstraint(
+                halves, np.zeros(nq), np.concatenate([self.middle[k], self.q[k], self.q[k + 1]])
+            ).evaluator().set_description(f"midpoint[{k}]")
+        for k in range(1, n - 1):
+            program.AddConstraint(self.clearance, self.middle[k]).evaluator().set_description(f"clearance_mid[{k}]")
+        self._near_start_bound, self._near_start = None, []
+        self.trust = program.AddBoundingBoxConstraint(
+            np.zeros(3 * knots), np.zeros(3 * knots), self.q[1:, base].ravel()
+        )
+        self.trust.evaluator().set_description("near_warm_start")
+
+    def _set_near_start(self, start_clearance: float) -> None:
+        """A robot that starts closer to the room than the bound may keep that distance for the first knot."""
+        bound = min(self.config.clearance, 0.5 * start_clearance)
+        if bound == self._near_start_bound:
+            return
+        for binding in self._near_start:
+            self.program.RemoveConstraint(binding)
+        planner = self.planner
+        constraint = (
+            self.clearance
+            if bound == self.config.clearance
+            else MinimumDistanceLowerBoundConstraint(planner.scene.plant, bound, planner.plant_context, None, 0.05)
+        )
+        self._near_start = [
+            self.program.AddConstraint(constraint, self.q[1]),
+            self.program.AddConstraint(constraint, self.middle[0]),
+        ]
+        self._near_start[0].evaluator().set_description("clearance[1]")
+        self._near_start[1].evaluator().set_description("clearance_mid[0]")
+        self._near_start_bound = bound
+
+    def solve(self, request: _Request, duration: float, guess: np.ndarray):
+        """Update the parameters for ``request`` in ``duration`` s from ``guess`` (N + 1, nq), and solve."""
+        cfg, planner = self.config, self.planner
+        h = duration / self.knots
+        q_start = np.zeros(planner.nq)
+        q_start[planner.base_index] = request.start_pose
+        self.start.evaluator().set_bounds(q_start, q_start)
+        tolerance = np.array([cfg.target_tolerance, cfg.target_tolerance, 1.0])
+        target = np.array([request.target_xy[0], request.target_xy[1], 0.0])
+        self.at_target.evaluator().set_bounds(target - tolerance, target + tolerance)
+        if request.final_heading is None:
+            self.facing.evaluator().set_bounds([-np.inf], [np.inf])
+        else:
+            band = request.final_heading + np.array([-1.0, 1.0]) * cfg.facing_tolerance
+            self.facing.evaluator().set_bounds(band[:1], band[1:])
+        self.yaw_rate.evaluator().set_bounds(np.zeros(self.knots), np.full(self.knots, cfg.max_yaw_rate * h))
+        for binding in self.speed:
+            binding.evaluator().UpdateCoefficients(self.speed_matrix, [cfg.max_speed * h, 0.0, 0.0])
+        bound = cfg.max_acceleration * h * h
+        initial = request.start_velocity * h
+        self.acceleration[0].evaluator().UpdateCoefficients(self.first_difference, [bound, -initial[0], -initial[1]])
+        for binding in self.acceleration[1:-1]:
+            binding.evaluator().UpdateCoefficients(self.second_difference, [bound, 0.0, 0.0])
+        self.acceleration[-1].evaluator().UpdateCoefficients(self.first_difference, [bound, 0.0, 0.0])
+        self._set_near_start(request.start_clearance)
+        # Keep the knots near the collision-free warm start: the solver smooths and times that path.
+        radius = np.array([cfg.trust_radius, cfg.trust_radius, cfg.trust_angle])
+        centers = guess[1:, planner.base_index]
+        self.trust.evaluator().set_bounds((centers - radius).ravel(), (centers + radius).ravel())
+        self.program.SetInitialGuess(self.q, guess)
+        self.program.SetInitialGuess(self.middle, 0.5 * (guess[:-1] + guess[1:]))
+        self.program.SetInitialGuess(self.turn, np.abs(np.diff(guess[:, planner.base_index[2]])))
+        return solving.solve(self.program, "snopt", {"Major iterations limit": cfg.major_iterations})
 
 
 def _step_lengths(poses: np.ndarray) -> np.ndarray:
