@@ -1,6 +1,16 @@
 PYTHON ?= .venv/bin/python
 FALLPLAN ?= .venv/bin/fallplan
 DATA ?= out/room2
+BENCH ?= out/bench
+
+# Run one benchmark with --json into $(BENCH)/NAME.json (the previous run's file kept as
+# NAME.prev.json) and print its figures beside the previous run's.
+define run_bench
+	@mkdir -p $(BENCH)
+	@if [ -f $(BENCH)/$(1).json ]; then mv $(BENCH)/$(1).json $(BENCH)/$(1).prev.json; fi
+	$(PYTHON) benchmarks/$(1).py $(2) --json $(BENCH)/$(1).json
+	@$(PYTHON) benchmarks/figures.py $(BENCH)/$(1).json $(BENCH)/$(1).prev.json
+endef
 
 .PHONY: demo test bench bench-prediction bench-replan
 
@@ -11,9 +21,9 @@ test:
 	python3 quickstart.py test
 
 bench:
-	$(PYTHON) benchmarks/bench_fallrisk.py
-	$(PYTHON) benchmarks/bench_gp.py
-	$(PYTHON) benchmarks/bench_patient.py
+	$(call run_bench,bench_fallrisk,)
+	$(call run_bench,bench_gp,)
+	$(call run_bench,bench_patient,)
 
 $(DATA)/trajectories.npz:
 	$(FALLPLAN) generate --room models/rooms/room2.yaml --pairs all --per-pair 20 --mode both \
@@ -26,4 +36,4 @@ $(DATA)-models/models.yaml: $(DATA)/trajectories.npz
 	$(FALLPLAN) train $(DATA) --out $(DATA)-models
 
 bench-replan: $(DATA)-models/models.yaml
-	$(PYTHON) benchmarks/bench_replan.py $(DATA)-models
+	$(call run_bench,bench_replan,$(DATA)-models)

@@ -6,6 +6,7 @@ wall times and the speed-up; the targets are >= 20x and < 1 s at 0.05 m.
 
 from __future__ import annotations
 
+import argparse
 import sys
 import time
 from pathlib import Path
@@ -14,6 +15,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from figures import Figures, json_argument
 from loop_fallrisk import baseline_grid_loop
 
 from fallplan import room_path
@@ -31,6 +33,10 @@ def best_time(function, repeats):
 
 
 def main():
+    parser = argparse.ArgumentParser()
+    json_argument(parser)
+    args = parser.parse_args()
+    figures = Figures("bench_fallrisk")
     room = load_room(room_path("room2"))
     print(f"{'resolution':>10} {'cells':>8} {'vectorised (s)':>15} {'loop (s)':>10} {'speed-up':>9} {'max |diff|':>11}")
     for resolution in (0.2, 0.05):
@@ -40,6 +46,10 @@ def main():
             f"{resolution:>10g} {fast.size:>8d} {fast_time:>15.4f} {loop_time:>10.2f} "
             f"{loop_time / fast_time:>8.0f}x {np.abs(fast - slow).max():>11.2e}"
         )
+        figures.add(f"grid at {resolution:g} m", fast_time, "s")
+        figures.add(f"speed-up at {resolution:g} m", loop_time / fast_time, "x", lower_is_better=False)
+        figures.add(f"max |diff| at {resolution:g} m", np.abs(fast - slow).max())
+    figures.write(args.json)
 
 
 if __name__ == "__main__":

@@ -9,13 +9,19 @@ Run: ``python benchmarks/bench_gp.py [--sizes 500 1000]``.
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 
 from fallplan.prediction import ExactGP
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from figures import Figures, json_argument
 
 
 def step_data(n, seed=0):
@@ -47,7 +53,10 @@ def best_of(repeats, fit, X, y):
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--sizes", type=int, nargs="+", default=[500, 1000, 2000])
+    json_argument(parser)
     args = parser.parse_args()
+    threads = os.environ.get("OPENBLAS_NUM_THREADS", "default")
+    figures = Figures(f"bench_gp (OpenBLAS threads: {threads})")
     print(f"{'n':>6} {'ExactGP (s)':>12} {'sklearn (s)':>12} {'ratio':>6} {'LML ours':>12} {'LML sklearn':>12}")
     step_data(10)
     ExactGP().fit(*step_data(50))  # warm up BLAS and imports
@@ -60,12 +69,20 @@ def main():
             f"{n:>6} {ours_time:>12.2f} {their_time:>12.2f} {ours_time / their_time:>6.2f} "
             f"{ours.log_marginal_likelihood_value_:>12.3f} {theirs.log_marginal_likelihood_value_:>12.3f}"
         )
+        figures.add(f"ExactGP fit n={n}", ours_time, "s")
+        figures.add(f"ExactGP / sklearn n={n}", ours_time / their_time, "")
+        figures.add(
+            f"LML ours - sklearn n={n}",
+            ours.log_marginal_likelihood_value_ - theirs.log_marginal_likelihood_value_,
+            lower_is_better=False,
+        )
+    if args.json and threads != "default":
+        args.json = args.json.replace(".json", ".single-thread.json")
+    figures.write(args.json)
 
 
 if __name__ == "__main__":
-    import os
     import subprocess
-    import sys
 
     threads = os.environ.get("OPENBLAS_NUM_THREADS", "default")
     print(f"OpenBLAS threads: {threads}")

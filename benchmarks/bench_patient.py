@@ -7,7 +7,7 @@
    (collisions) and of their speed, acceleration and turn-rate limits.
 3. The speed-up of 2 workers over 1 on the same tasks.
 
-Run: ``python benchmarks/bench_patient.py [--quick]`` (or ``make bench``).
+Run: ``python benchmarks/bench_patient.py [--quick] [--solves-only] [--json FILE]`` (or ``make bench``).
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import shutil
+import sys
 import tempfile
 import time
 from dataclasses import replace
@@ -33,6 +34,9 @@ from fallplan.patient.generate import generate_dataset
 from fallplan.patient.generator import SceneGraphClearance
 from fallplan.room import load_room
 from fallplan.trajectory import densify
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from figures import Figures, json_argument
 
 
 def capture_problems(generator, pairs, seeds):
@@ -124,7 +128,7 @@ def solve_with_slsqp(program, z):
     return bool(result.success and violation < 1e-5)
 
 
-def time_solvers(room, n_seeds):
+def time_solvers(room, n_seeds, figures):
     generator = PatientMotionGenerator(room, GeneratorConfig(horizon=20, jitter=0.0), check_with_scenegraph=False)
     pairs = [(s, g) for s, goals in room.goal_sets.items() for g in goals]
     problems = capture_problems(generator, pairs, range(n_seeds))
@@ -149,6 +153,9 @@ def time_solvers(room, n_seeds):
             f"{solver:>8} {solved:>4}/{len(problems):<3} "
             f"{np.percentile(times, 50):>9.3f} {np.percentile(times, 95):>9.3f}"
         )
+        figures.add(f"{solver} solved at the first attempt", solved, f"of {len(problems)}", lower_is_better=False)
+        figures.add(f"{solver} solve p50", np.percentile(times, 50), "s")
+        figures.add(f"{solver} solve p95", np.percentile(times, 95), "s")
 
 
 def recheck(dataset, room, config):
@@ -184,10 +191,16 @@ def full_dataset(room_file, per_pair, workers, out):
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--quick", action="store_true", help="fewer problems (a smoke run)")
+    parser.add_argument("--solves-only", action="store_true", help="only part 1, the per-solve times")
+    json_argument(parser)
     args = parser.parse_args()
+    figures = Figures("bench_patient" + (" --quick" if args.quick else ""))
     room_file = room_path("room2")
     room = load_room(room_file)
-    time_solvers(room, n_seeds=1 if args.quick else 3)
+    time_solvers(room, 1 if args.quick else 3, figures)
+    if args.solves_only:
+        figures.write(args.json)
+        return
 
     per_pair = 3 if args.quick else 20
     work = Path(tempfile.mkdtemp(prefix="fallplan-bench-"))
@@ -202,6 +215,10 @@ def main():
             f"   all: {counts['solved']}/{counts['requested']} ({100 * counts['solved'] / counts['requested']:.1f} %)"
         )
         collisions, violations, worst = recheck(load_dataset(work / "full"), room, GeneratorConfig())
+        figures.add("dataset time on 2 workers", seconds, "s")
+        figures.add("dataset solved", 100 * counts["solved"] / counts["requested"], "%", lower_is_better=False)
+        figures.add("dataset trajectories with a collision", collisions)
+        figures.add("dataset trajectories over a limit", violations)
         print(
             f"   dense re-check against SceneGraph: {collisions} trajectories with a collision, "
             f"{violations} over a speed or acceleration limit; smallest clearance {worst:.3f} m"
@@ -231,6 +248,8 @@ def main():
             f"\n3. {18 * n} unaided trajectories: 1 worker {timings[1]:.1f} s, 2 workers {timings[2]:.1f} s, "
             f"speed-up {timings[1] / timings[2]:.2f}x"
         )
+        figures.add("2-worker speed-up", timings[1] / timings[2], "x", lower_is_better=False)
+        figures.write(args.json)
     finally:
         shutil.rmtree(work, ignore_errors=True)
 

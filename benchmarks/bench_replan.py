@@ -17,7 +17,9 @@ names must have Toilet walks). Prints p50/p95 per stage in milliseconds.
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -27,12 +29,14 @@ from fallplan.patient.dataset import load_dataset
 from fallplan.planning import PAPER, ROBUST
 from fallplan.planning.objective import ObjectiveConfig, evaluate_candidates
 from fallplan.planning.planners import CEMPlanner
-from fallplan.prediction import CachedField
 from fallplan.prediction.sampler import step_kinematics
-from fallplan.prediction.training import load_models
+from fallplan.prediction.training import load_fields, load_models
 from fallplan.robot import RobotMotionPlanner
 from fallplan.room import load_room
 from fallplan.sim.replan import STAGES, Replanner
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from figures import Figures, json_argument
 
 START = "Toilet"
 
@@ -94,12 +98,14 @@ def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("models")
     parser.add_argument("--replans", type=int, default=40)
+    json_argument(parser)
     args = parser.parse_args()
+    figures = Figures("bench_replan")
     description, models = load_models(args.models)
     dataset = load_dataset(description["dataset"])
     room = load_room(dataset.manifest["room_file"])
     lower, upper = room.bounds
-    fields = {mode: CachedField(model, lower, upper, 0.05) for mode, model in models.items()}
+    fields = load_fields(args.models, models, lower, upper)
     walks = [w for w in dataset.trajectories(split="test", aided=False, start=START)]
     robot = RobotMotionPlanner(room)
     robot_pose = room.robot_starts[0].robot
@@ -121,6 +127,11 @@ def main():
         print(f"{'ms':>4} {header}")
         for q in (50, 95):
             print(f"p{q:<3} " + " ".join(f"{v:14.2f}" for v in np.percentile(rows, q, axis=0)))
+        tag = name.split(" (")[0]
+        figures.add(f"{tag}: failed robot plans", failures, f"of {len(records)}")
+        for column, stage in enumerate((*STAGES, "total")):
+            for q in (50, 95):
+                figures.add(f"{tag}: {stage} p{q}", np.percentile(rows[:, column], q), "ms")
 
     record = records[len(records) // 2]
     config = ObjectiveConfig()
@@ -137,6 +148,9 @@ def main():
         f"\none population of 100 candidates: vectorised on shared hand-off scores {1000 * vectorised:.2f} ms; "
         f"per-candidate loop with fresh aided predictions {1000 * naive:.0f} ms; ratio {naive / vectorised:.0f}x"
     )
+    figures.add("population of 100, vectorised", 1000 * vectorised, "ms")
+    figures.add("population of 100, per-candidate loop", 1000 * naive, "ms")
+    figures.write(args.json)
 
 
 if __name__ == "__main__":

@@ -169,6 +169,95 @@ def _preflight(room: Room, config: GeneratorConfig, pairs) -> None:
             raise ConfigError(f"pair {start}:{goal}: {error}") from None
 
 
+@dataclass(frozen=True)
+class DatasetPlan:
+    """Everything a dataset run is: the room, its tasks in order, their chunks and the settings."""
+
+    room: Room
+    room_file: Path
+    room_text: str
+    seed: int
+    config: GeneratorConfig
+    tasks: list[Task]
+    chunks: list[list[Task]]
+    description: dict
+
+
+def chunk_path(out: Path, k: int) -> Path:
+    """Where chunk ``k`` of a run in ``out`` is kept."""
+    return Path(out) / CHUNK_DIR / f"chunk_{k:05d}.npz"
+
+
+def plan_dataset(
+    room_file: str | Path,
+    pairs: str = "all",
+    per_pair: int = 20,
+    mode: str = "both",
+    seed: int = 0,
+    config: GeneratorConfig | None = None,
+    test_fraction: float = 0.2,
+    chunk_size: int = 4,
+) -> DatasetPlan:
+    """Check the request against the room and lay out its tasks and chunks (nothing is written)."""
+    from fallplan.room import load_room
+
+    room_file = Path(room_file)
+    room = load_room(room_file)
+    config = config or GeneratorConfig()
+    pair_list = parse_pairs(room, pairs)
+    tasks = plan_tasks(pair_list, per_pair, mode, seed, test_fraction)
+    if chunk_size < 1:
+        raise ConfigError(f"chunk size must be >= 1, got {chunk_size}")
+    description = _run_description(room, room_file, pair_list, per_pair, mode, seed, test_fraction, chunk_size, config)
+    _preflight(room, config, pair_list)
+    chunks = [tasks[i : i + chunk_size] for i in range(0, len(tasks), chunk_size)]
+    return DatasetPlan(room, room_file, room_file.read_text(), seed, config, tasks, chunks, description)
+
+
+def run_chunks(
+    plan: DatasetPlan,
+    out: Path,
+    workers: int = 1,
+    scheduler: str | None = None,
+    progress: bool = True,
+    stop_after_chunks: int | None = None,
+) -> int:
+    """Generate the chunks not yet in ``out`` (at most ``stop_after_chunks``); the number now done."""
+    missing = [k for k in range(len(plan.chunks)) if not chunk_path(out, k).is_file()]
+    pending = missing if stop_after_chunks is None else missing[:stop_after_chunks]
+    chunk_path(out, 0).parent.mkdir(parents=True, exist_ok=True)
+    bar = _progress_bar(len(plan.tasks), len(plan.tasks) - sum(len(plan.chunks[k]) for k in missing), progress)
+    failures = 0
+    # Local runs keep only a few chunks in flight, so that each is written as soon as it is done
+    # (an interruption loses at most those); a cluster gets them all at once.
+    max_in_flight = len(pending) if scheduler else 2 * workers
+    queue = iter(pending)
+    with make_executor(workers, scheduler) as executor:
+        in_flight = {}
+
+        def submit_next() -> None:
+            k = next(queue, None)
+            if k is not None:
+                tasks = [asdict(t) for t in plan.chunks[k]]
+                arguments = (plan.room_text, str(plan.room_file), plan.config.to_dict(), plan.seed, tasks)
+                in_flight[executor.submit(run_chunk, *arguments)] = k
+
+        for _ in range(max_in_flight):
+            submit_next()
+        while in_flight:
+            done, _ = wait(in_flight, return_when=FIRST_COMPLETED)
+            for future in done:
+                k = in_flight.pop(future)
+                arrays = future.result()
+                write_arrays(chunk_path(out, k), arrays)
+                failures += len(arrays["failed_task"])
+                bar.update(len(plan.chunks[k]))
+                bar.set_postfix(failed=failures)
+                submit_next()
+    bar.close()
+    return sum(chunk_path(out, k).is_file() for k in range(len(plan.chunks)))
+
+
 def generate_dataset(
     room_file: str | Path,
     out: str | Path,
@@ -185,69 +274,20 @@ def generate_dataset(
     progress: bool = True,
     stop_after_chunks: int | None = None,
 ) -> dict:
-    """Generate a dataset into ``out`` and return its manifest.
+    """Generate a dataset into ``out``: :func:`plan_dataset`, :func:`run_chunks`, :func:`merge_chunks`.
 
-    ``stop_after_chunks`` stops the run after that many new chunks (as an interruption would);
-    call again with ``resume=True`` to finish it.
+    Returns the run's status, ``complete``, ``chunks_done`` and ``chunks``, which a complete run's
+    manifest (as written) holds too. A run stopped early (``stop_after_chunks`` chunks, as an
+    interruption would) returns only the status; call again with ``resume=True`` to finish it.
     """
-    from fallplan.room import load_room
-
-    room_file = Path(room_file)
     out = Path(out)
-    room = load_room(room_file)
-    config = config or GeneratorConfig()
-    pair_list = parse_pairs(room, pairs)
-    tasks = plan_tasks(pair_list, per_pair, mode, seed, test_fraction)
-    if chunk_size < 1:
-        raise ConfigError(f"chunk size must be >= 1, got {chunk_size}")
-    description = _run_description(room, room_file, pair_list, per_pair, mode, seed, test_fraction, chunk_size, config)
-    _preflight(room, config, pair_list)
-    _prepare_output(out, description, resume)
-
-    chunks = [tasks[i : i + chunk_size] for i in range(0, len(tasks), chunk_size)]
-    chunk_dir = out / CHUNK_DIR
-    chunk_dir.mkdir(parents=True, exist_ok=True)
-    missing = [k for k in range(len(chunks)) if not (chunk_dir / f"chunk_{k:05d}.npz").is_file()]
-    pending = missing if stop_after_chunks is None else missing[:stop_after_chunks]
-    room_text = room_file.read_text()
-    done_before = len(tasks) - sum(len(chunks[k]) for k in missing)
-
-    bar = _progress_bar(len(tasks), done_before, progress)
-    failures = 0
-    # Local runs keep only a few chunks in flight, so that each is written as soon as it is done
-    # (an interruption loses at most those); a cluster gets them all at once.
-    max_in_flight = len(pending) if scheduler else 2 * workers
-    queue = iter(pending)
-    with make_executor(workers, scheduler) as executor:
-        in_flight = {}
-
-        def submit_next() -> None:
-            k = next(queue, None)
-            if k is not None:
-                tasks_of_chunk = [asdict(t) for t in chunks[k]]
-                in_flight[
-                    executor.submit(run_chunk, room_text, str(room_file), config.to_dict(), seed, tasks_of_chunk)
-                ] = k
-
-        for _ in range(max_in_flight):
-            submit_next()
-        while in_flight:
-            done, _ = wait(in_flight, return_when=FIRST_COMPLETED)
-            for future in done:
-                k = in_flight.pop(future)
-                arrays = future.result()
-                write_arrays(chunk_dir / f"chunk_{k:05d}.npz", arrays)
-                failures += len(arrays["failed_task"])
-                bar.update(len(chunks[k]))
-                bar.set_postfix(failed=failures)
-                submit_next()
-    bar.close()
-    if any(not (chunk_dir / f"chunk_{k:05d}.npz").is_file() for k in range(len(chunks))):
-        return {
-            "complete": False,
-            "chunks_done": sum((chunk_dir / f"chunk_{k:05d}.npz").is_file() for k in range(len(chunks))),
-        }
-    return _merge(out, room, description, tasks, len(chunks))
+    plan = plan_dataset(room_file, pairs, per_pair, mode, seed, config, test_fraction, chunk_size)
+    _prepare_output(out, plan.description, resume)
+    done = run_chunks(plan, out, workers, scheduler, progress, stop_after_chunks)
+    status = {"complete": done == len(plan.chunks), "chunks_done": done, "chunks": len(plan.chunks)}
+    if not status["complete"]:
+        return status
+    return merge_chunks(plan, out)
 
 
 def _progress_bar(total: int, initial: int, enabled: bool):
@@ -256,14 +296,16 @@ def _progress_bar(total: int, initial: int, enabled: bool):
     return tqdm(total=total, initial=initial, unit="traj", desc="trajectories", disable=not enabled, dynamic_ncols=True)
 
 
-def _merge(out: Path, room: Room, description: dict, tasks: list[Task], n_chunks: int) -> dict:
-    parts = [read_arrays(out / CHUNK_DIR / f"chunk_{k:05d}.npz") for k in range(n_chunks)]
+def merge_chunks(plan: DatasetPlan, out: Path) -> dict:
+    """Merge the chunks of ``out`` in task order into ``trajectories.npz`` and write ``manifest.yaml``."""
+    parts = [read_arrays(chunk_path(out, k)) for k in range(len(plan.chunks))]
     place_names = [str(n) for n in parts[0]["place_names"]]
     merged = _concatenate(parts)
     merged["place_names"] = np.array(place_names, dtype="U64")
     write_arrays(out / "trajectories.npz", merged)
     failed = {int(t): str(r) for part in parts for t, r in zip(part["failed_task"], part["failed_reason"])}
-    manifest = _manifest(room, description, tasks, merged, failed)
+    manifest = _manifest(plan.room, plan.description, plan.tasks, merged, failed)
+    manifest.update(complete=True, chunks_done=len(plan.chunks), chunks=len(plan.chunks))
     with atomic_path(out / "manifest.yaml") as temporary:
         temporary.write_text(yaml.safe_dump(manifest, sort_keys=False, width=120))
     return manifest

@@ -28,6 +28,10 @@ WARM_START_SPEED_FRACTION = 0.95
 WARM_START_ACCELERATION_FRACTION = 0.9
 #: The horizon allows for a walk at this fraction of the speed limit (detours to supports included).
 HORIZON_SPEED_FRACTION = 0.85
+#: Where the optimum stands still (near a support, before the last steps), SNOPT leaves steps of a
+#: millimetre or so in arbitrary directions; steps shorter than this (m) are held still, so that
+#: they do not show as turns, unless that moves a step onto a limit. The dense post-check checks the result.
+STANDING_STEP_M = 5e-3
 
 
 class PatientMotionGenerator:
@@ -131,8 +135,13 @@ class PatientMotionGenerator:
         last_away = np.flatnonzero(~arrived).max()
         waypoints = waypoints[: last_away + 2].copy()
         waypoints[-1] = goal_xy
-        self.check_walk(waypoints, problem, start_clearance, goal_clearance)
-        return waypoints
+        held = hold_standing(waypoints, STANDING_STEP_M)
+        try:
+            self.check_walk(held, problem, start_clearance, goal_clearance)
+            return held
+        except InfeasibleError:  # holding moved a step onto a limit: the solver's own waypoints, checked
+            self.check_walk(waypoints, problem, start_clearance, goal_clearance)
+            return waypoints
 
     def _warm_start_path(self, start_xy, goal_xy, clearance: float) -> np.ndarray:
         """Grid path at the mode's clearance, or at the warm-start clearance when that has none."""
@@ -332,6 +341,15 @@ class PatientMotionGenerator:
             t0=t0,
         )
         return activities.make_trajectory(arrays, "", goal, True, {"max_speed": max_speed, "support_weight": 0.0})
+
+
+def hold_standing(waypoints: np.ndarray, tolerance: float) -> np.ndarray:
+    """A copy of ``waypoints`` where each step shorter than ``tolerance`` (m) from the position held stays there."""
+    held = np.array(waypoints, dtype=float)
+    for k in range(1, len(held)):
+        if np.linalg.norm(held[k] - held[k - 1]) < tolerance:
+            held[k] = held[k - 1]
+    return held
 
 
 def timed_path(path, n_points: int, dt: float, speed: float, acceleration: float, initial_speed: float = 0.0):
