@@ -263,7 +263,13 @@ def _cmd_simulate(args) -> int:
     config = ScenarioConfig(args.start, args.method, seed=args.seed, robot_start=args.robot_start, cem=args.cem)
     if load_dataset(dataset_dir).manifest.get("room_sha256") != room.sha256:
         raise ConfigError(f"{dataset_dir}: the dataset was generated for another room than {args.room}")
-    result = make_runner(str(args.room), str(dataset_dir), str(args.models)).run(config)
+    runner = make_runner(str(args.room), str(dataset_dir), str(args.models))
+    if args.engine == "drake":
+        result = _simulate_in_diagram(runner, config, args)
+    else:
+        if args.live or args.html:
+            raise ConfigError("simulate: --live and --html need --engine drake (use fallplan replay for a loop run)")
+        result = runner.run(config)
     result.save(args.out)
     s = result.summary
     handoff = "no hand-off" if s["handoff"] is None else f"hand-off at {s['handoff']['time_s']:.1f} s"
@@ -272,6 +278,40 @@ def _cmd_simulate(args) -> int:
         f"CVaR 30 % {s['scores']['cvar_30']:.2f}; wrote {args.out}/scenario.npz and scenario.yaml"
     )
     return 0
+
+
+def _simulate_in_diagram(runner, config, args):
+    """The scenario through a Diagram and Simulator; with --live or --html, in Meshcat as it runs."""
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+
+    from fallplan.sim.systems import build_closed_loop, simulate
+
+    builder = DiagramBuilder()
+    loop = build_closed_loop(builder, runner, config)
+    visualizer = meshcat = None
+    if args.live or args.html:
+        from fallplan.viz.live import add_live_view
+        from fallplan.viz.meshcat import start_meshcat
+
+        meshcat = start_meshcat()
+        visualizer, _ = add_live_view(builder, loop, meshcat, top_view=args.top)
+        print(f"Meshcat: {meshcat.web_url()}", flush=True)
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    simulator.set_target_realtime_rate(args.realtime_rate if args.live else 0.0)
+    if visualizer is not None:
+        visualizer.StartRecording()
+    result = simulate(loop, simulator)
+    if visualizer is not None:
+        diagram.ForcedPublish(simulator.get_context())
+        visualizer.PublishRecording()
+    if args.html:
+        from fallplan.viz.meshcat import write_replay_html
+
+        write_replay_html(meshcat, args.html)
+        print(f"wrote {args.html}")
+    return result
 
 
 def _cmd_experiment(args) -> int:
@@ -370,6 +410,18 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--robot-start", help="one of the room's robot_starts (default the first)")
     simulate.add_argument("--cem", choices=("robust", "paper"), default="robust")
     simulate.add_argument("--out", required=True, help="output folder")
+    simulate.add_argument(
+        "--engine",
+        choices=("loop", "drake"),
+        default="loop",
+        help="the plain loop, or a Drake Diagram run by Simulator (the same result)",
+    )
+    simulate.add_argument("--live", action="store_true", help="with --engine drake: watch it in Meshcat as it runs")
+    simulate.add_argument(
+        "--realtime-rate", type=_positive_float, default=1.0, help="with --live: simulated seconds per second (1)"
+    )
+    simulate.add_argument("--html", help="with --engine drake: write the run's Meshcat recording to this HTML file")
+    simulate.add_argument("--top", action="store_true", help="with --live or --html: a top view")
     simulate.set_defaults(handler=_cmd_simulate)
 
     experiment = commands.add_parser("experiment", help="run the paper's experiment (or any sweep config)")

@@ -144,6 +144,17 @@ def build_scene(
         raise ValueError("a welded walker needs the robot")
     builder = builder or DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=time_step)
+    robot, walker_instance = populate_plant(plant, room, with_robot, walker)
+    if with_robot:
+        _filter_robot_self_collisions(plant, scene_graph, [m for m in (robot, walker_instance) if m is not None])
+    return RoomScene(room, builder, plant, scene_graph, robot, walker_instance, walker == "welded")
+
+
+def populate_plant(plant: MultibodyPlant, room: Room, with_robot: bool = True, walker: str | None = "free"):
+    """Add the room, the robot and the walker (free, welded or None) to ``plant`` and finalize it.
+
+    Returns the robot's and the walker's model instances (None when not added).
+    """
     add_room(plant, room)
     parser = configure_parser(Parser(plant))
     robot = parser.AddModels(url=ROBOT_URL)[0] if with_robot else None
@@ -155,9 +166,7 @@ def build_scene(
             RigidTransform(RotationMatrix.MakeZRotation(np.pi), np.zeros(3)),
         )
     plant.Finalize()
-    if with_robot:
-        _filter_robot_self_collisions(plant, scene_graph, [m for m in (robot, walker_instance) if m is not None])
-    return RoomScene(room, builder, plant, scene_graph, robot, walker_instance, walker == "welded")
+    return robot, walker_instance
 
 
 def _filter_robot_self_collisions(plant, scene_graph, instances) -> None:

@@ -71,19 +71,18 @@ class RoomView:
     top_view : bool -- an orthographic view from above
     """
 
-    def __init__(self, meshcat: Meshcat, room: Room, fall_model: FallRiskModel | None = None, top_view: bool = False):
+    def __init__(
+        self,
+        meshcat: Meshcat,
+        room: Room,
+        fall_model: FallRiskModel | None = None,
+        top_view: bool = False,
+        with_scene: bool = True,
+    ):
         self.meshcat, self.room = meshcat, room
         self.fall_model = fall_model or FallRiskModel(room)
-        builder = DiagramBuilder()
-        self.scene = build_scene(room, with_robot=True, walker="welded", builder=builder)
-        self.visualizer = MeshcatVisualizer.AddToBuilder(
-            builder, self.scene.scene_graph, meshcat, MeshcatVisualizerParams(role=Role.kIllustration, prefix="room")
-        )
-        self.diagram = builder.Build()
-        self.context = self.diagram.CreateDefaultContext()
-        self.plant_context = self.scene.plant.GetMyMutableContextFromRoot(self.context)
-        joints = [self.scene.plant.GetJointByName(n, self.scene.robot) for n in ("base_x", "base_y", "base_theta")]
-        self._base_index = [j.position_start() for j in joints]
+        if with_scene:  # else the caller's own diagram draws the room, the robot and the walker
+            self._build_scene()
         self.goals = [p.name for p in room.places if p.goal is not None]
         self.goal_xy = {p.name: p.goal.pose.xy for p in room.places if p.goal is not None}
         self._draw_risk_map()
@@ -101,6 +100,21 @@ class RoomView:
                 lower[1] - margin,
                 upper[1] + margin,
             )
+
+    def _build_scene(self) -> None:
+        builder = DiagramBuilder()
+        self.scene = build_scene(self.room, with_robot=True, walker="welded", builder=builder)
+        self.visualizer = MeshcatVisualizer.AddToBuilder(
+            builder,
+            self.scene.scene_graph,
+            self.meshcat,
+            MeshcatVisualizerParams(role=Role.kIllustration, prefix="room"),
+        )
+        self.diagram = builder.Build()
+        self.context = self.diagram.CreateDefaultContext()
+        self.plant_context = self.scene.plant.GetMyMutableContextFromRoot(self.context)
+        joints = [self.scene.plant.GetJointByName(n, self.scene.robot) for n in ("base_x", "base_y", "base_theta")]
+        self._base_index = [j.position_start() for j in joints]
 
     def _draw_risk_map(self, resolution: float = 0.05) -> None:
         lower, upper = self.room.bounds
@@ -176,9 +190,14 @@ def _frame_contents(arrays: dict, r: int, goals: list[str]):
     """Observed path, predicted samples grouped by goal with the goal's weight, intervention and plan of replan r."""
     t = arrays["replan_t"][r]
     observed = arrays["xy"][arrays["t"] - arrays["t"][0] <= t + 1e-9]
+    predicted, weights = samples_by_goal(arrays["predicted"][r], arrays["predicted_weight"][r])
+    return observed, predicted, weights, arrays["intervention"][r, :2], arrays["plan_walker"][r]
+
+
+def samples_by_goal(positions, sample_weight) -> tuple[list, list]:
+    """Predicted samples (S, H+1, 2) grouped by goal, with each goal's total weight."""
     predicted, weights = [], []
-    positions, sample_weight = arrays["predicted"][r], arrays["predicted_weight"][r]
-    if positions.size:
+    if positions is not None and positions.size:
         # Samples come in blocks per goal (K each); their weights are equal within a block.
         valid = sample_weight > 0
         keys = np.round(sample_weight[valid], 12)
@@ -186,7 +205,7 @@ def _frame_contents(arrays: dict, r: int, goals: list[str]):
             rows = np.flatnonzero(valid)[keys == value]
             predicted.append(positions[rows].astype(float))
             weights.append(float(value * len(rows)))
-    return observed, predicted, weights, arrays["intervention"][r, :2], arrays["plan_walker"][r]
+    return predicted, weights
 
 
 def record_scenario(view: RoomView, arrays: dict, goals: list[str], seconds_per_replan: float = 0.5) -> None:

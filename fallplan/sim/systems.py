@@ -1,0 +1,583 @@
+"""fallplan's closed loop as Drake systems: the patient, the risk-aware planner and the robot in a Diagram.
+
+The systems are adapters around the core: each keeps its state in the Context (abstract state,
+updated by a periodic unrestricted event every dt) and calls the same functions as the plain loop
+in :mod:`fallplan.sim.scenario`, which stays the reference the Diagram reproduces exactly.
+
+``PatientSystem``
+    input ``walker_motion`` (the walker's pose over time, as the robot executes it);
+    outputs ``position`` (2), ``heading`` (1), ``activity`` (1), ``aided`` (1) and ``state``
+    (a :class:`PatientSample`). State: the path being followed and the hand-off step.
+``FallRiskMonitor``
+    inputs ``patient_state`` and ``aided``; output ``fall_score`` (1), from the FallRiskModel.
+``RiskAwarePlanner``
+    inputs ``patient_position`` (2), ``robot_pose`` (3, x y theta) and ``patient_aided`` (1);
+    outputs ``robot_plan`` (a :class:`PlanSegment`, or None before the first plan),
+    ``intervention`` (4: x, y, t_I in simulation time, cost; NaN when none), ``intent`` (one per
+    goal) and ``decision`` (a :class:`Decision`, what the planner saw and chose).
+``RobotPlanFollower``
+    input ``robot_plan``; outputs ``base_pose`` (3), ``positions`` (the plant's generalized
+    positions, into ``MultibodyPositionToGeometryPose``) and ``walker_motion``.
+
+The robot is kinematic: the follower puts the plan's base poses on the plant's planar joints and
+SceneGraph (and any visualizer) sees the robot and the walker it holds move. The plan is what the
+loop executes exactly; a PID on a continuous plant would track it with an error, so neither the
+hand-off nor the planner's next start would match the reference, at the cost of integrating
+dynamics nobody asked about. A user with a real base controller replaces the follower: the
+planner only needs the measured ``robot_pose``.
+
+Within one step the hand-off depends on the plan made at the same step. Drake's simultaneous
+updates cannot chain the two, so the patient applies the hand-off rule for the step just ended in
+a cache entry that its outputs read (the planner sees ``aided`` at the hand-off step, as the loop
+does) and its periodic update latches it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import SceneGraph
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder, EventStatus, LeafSystem, ValueProducer
+from pydrake.systems.primitives import LogVectorOutput
+from pydrake.systems.rendering import MultibodyPositionToGeometryPose
+
+from fallplan.errors import ConfigError, InfeasibleError
+from fallplan.planning import PAPER, ROBUST
+from fallplan.planning.objective import ObjectiveConfig
+from fallplan.planning.planners import make_planner
+from fallplan.robot.reach import pose_array
+from fallplan.room.scene import populate_plant
+from fallplan.sim.replan import Replanner
+from fallplan.sim.scenario import (
+    ScenarioConfig,
+    ScenarioResult,
+    ScenarioRunner,
+    _Log,
+    _takes_walker,
+    choose_patient,
+)
+from fallplan.trajectory import Trajectory
+
+_TIME_EPS = 1e-9
+
+
+def _step_at(t: float, dt: float) -> int:
+    return int(np.floor(t / dt + _TIME_EPS))
+
+
+def _child_seed(root: np.random.SeedSequence, k: int) -> np.random.SeedSequence:
+    """The k-th child ``root.spawn`` gives on its first call, made anew (spawning mutates its parent)."""
+    return np.random.SeedSequence(root.entropy, spawn_key=(*root.spawn_key, k), pool_size=root.pool_size)
+
+
+@dataclass(frozen=True)
+class PlanSegment:
+    """A robot plan and the simulation time (s) at which it starts."""
+
+    plan: object  # RobotPlan
+    t0: float
+
+    def base_at(self, t: float) -> np.ndarray:
+        return self.plan.base_at(t - self.t0)
+
+    def walker_at(self, t: float) -> np.ndarray:
+        return self.plan.walker_at(t - self.t0)
+
+
+@dataclass(frozen=True)
+class PatientSample:
+    """The patient at one time: position, heading, speed, turn rate, activity code, aided flag."""
+
+    t: float
+    xy: np.ndarray
+    heading: float
+    speed: float
+    turn_rate: float
+    activity: int
+    aided: bool
+
+
+@dataclass(frozen=True)
+class PatientState:
+    """The path the patient follows (arrays per dt sample), the hand-off step and the last step applied."""
+
+    path: dict
+    handoff: int | None = None
+    handoff_error: str | None = None
+    last_step: int = -1
+
+    @property
+    def samples(self) -> int:
+        return len(self.path["t"])
+
+    def sample(self, t: float, dt: float) -> PatientSample:
+        """The patient at time t: a path sample at a step time, positions interpolated in between."""
+        k = min(_step_at(t, dt), self.samples - 1)
+        fraction = min(max(t / dt - k, 0.0), 1.0)
+        xy = self.path["xy"][k]
+        if fraction > _TIME_EPS and k + 1 < self.samples:
+            xy = (1 - fraction) * xy + fraction * self.path["xy"][k + 1]
+        p = self.path
+        return PatientSample(
+            float(t),
+            np.array(xy, dtype=float),
+            float(p["heading"][k]),
+            float(p["speed"][k]),
+            float(p["turn_rate"][k]),
+            int(p["activity"][k]),
+            bool(p["aided"][k]),
+        )
+
+
+def _path_of(trajectory: Trajectory, aided: bool, start: int = 0) -> dict:
+    n = len(trajectory.t) - start
+    return {
+        "t": trajectory.t[start:],
+        "xy": trajectory.xy[start:],
+        "heading": trajectory.heading[start:],
+        "speed": trajectory.speed[start:],
+        "activity": trajectory.activity[start:],
+        "turn_rate": trajectory.turn_rate[start:],
+        "aided": np.full(n, aided),
+    }
+
+
+class PatientSystem(LeafSystem):
+    """The true patient: a held-out walk until the walker is taken, then an aided walk to the same goal.
+
+    Parameters
+    ----------
+    walk : the held-out unaided walk (samples dt apart)
+    continue_aided : callable(walk, step) -> Trajectory, the aided walk from the hand-off step
+        (raises InfeasibleError when none exists; the patient then walks on unaided)
+    dt : step, s
+    handoff_distance_m : the hand-off rule's reach
+    """
+
+    def __init__(self, walk: Trajectory, continue_aided, dt: float, handoff_distance_m: float):
+        super().__init__()
+        self.walk, self.dt, self.handoff_distance_m = walk, dt, handoff_distance_m
+        self._continue_aided = continue_aided
+        self._state_index = self.DeclareAbstractState(AbstractValue.Make(self.initial_state()))
+        self._walker = self.DeclareAbstractInputPort("walker_motion", AbstractValue.Make(None))
+        self._now = self.DeclareCacheEntry(
+            "the patient with the hand-off rule applied up to now",
+            ValueProducer(allocate=lambda: AbstractValue.Make(self.initial_state()), calc=self._CalcNow),
+            {self.time_ticket(), self.abstract_state_ticket(self._state_index), self._walker.ticket()},
+        )
+        self.DeclareVectorOutputPort("position", 2, lambda c, o: o.SetFromVector(self._sample(c).xy))
+        self.DeclareVectorOutputPort("heading", 1, lambda c, o: o.SetAtIndex(0, self._sample(c).heading))
+        self.DeclareVectorOutputPort("activity", 1, lambda c, o: o.SetAtIndex(0, self._sample(c).activity))
+        self.DeclareVectorOutputPort("aided", 1, lambda c, o: o.SetAtIndex(0, float(self._sample(c).aided)))
+        self.DeclareAbstractOutputPort(
+            "state", lambda: AbstractValue.Make(self.initial_state().sample(0.0, dt)), self._CalcSample
+        )
+        self.DeclarePeriodicUnrestrictedUpdateEvent(dt, 0.0, self._Latch)
+
+    def initial_state(self) -> PatientState:
+        return PatientState(_path_of(self.walk, aided=False))
+
+    def get_state(self, context) -> PatientState:
+        """The patient's latched state in this system's context."""
+        return context.get_abstract_state(self._state_index).get_value()
+
+    def finished(self, context) -> bool:
+        """Whether the last sample of the path has been reached and applied."""
+        state = self.get_state(context)
+        return state.last_step >= state.samples - 1
+
+    def _CalcNow(self, context, value) -> None:
+        state = self.get_state(context)
+        k = _step_at(context.get_time(), self.dt)
+        if k > state.last_step:
+            state = self._apply_step(state, k, self._walker.Eval(context))
+        value.set_value(state)
+
+    def _apply_step(self, state: PatientState, k: int, motion: PlanSegment | None) -> PatientState:
+        """Step k: the walker taken during [t_k-1, t_k] (the loop's rule) switches to the aided walk at k."""
+        walk_steps = len(self.walk.t)
+        if state.handoff is not None or motion is None or not 1 <= k < walk_steps:
+            return replace(state, last_step=k)
+        dt = self.dt
+        start_s = (k - 1) * dt - motion.t0
+        taken = _takes_walker(motion.plan, start_s, dt, self.walk.xy[k - 1], self.walk.xy[k], self.handoff_distance_m)
+        if not taken:
+            return replace(state, last_step=k)
+        head = {name: values[:k] for name, values in _path_of(self.walk, aided=False).items()}
+        error = None
+        try:
+            tail = _path_of(self._continue_aided(self.walk, k), aided=True)
+        except InfeasibleError as failure:  # the walk goes on unaided; the summary says why
+            error = str(failure)
+            tail = _path_of(self.walk, aided=False, start=k)
+        path = {name: np.concatenate([head[name], tail[name]]) for name in head}
+        return PatientState(path, handoff=k, handoff_error=error, last_step=k)
+
+    def _now_state(self, context) -> PatientState:
+        return self._now.Eval(context)
+
+    def _sample(self, context) -> PatientSample:
+        return self._now_state(context).sample(context.get_time(), self.dt)
+
+    def _CalcSample(self, context, output) -> None:
+        output.set_value(self._sample(context))
+
+    def _Latch(self, context, state) -> None:
+        state.get_mutable_abstract_state(self._state_index).set_value(self._now_state(context))
+
+
+class FallRiskMonitor(LeafSystem):
+    """The patient's current fall score (the FallRiskModel with the motion factors)."""
+
+    def __init__(self, fall_model):
+        super().__init__()
+        self.fall_model = fall_model
+        self._state = self.DeclareAbstractInputPort("patient_state", AbstractValue.Make(None))
+        self._aided = self.DeclareVectorInputPort("aided", 1)
+        self.DeclareVectorOutputPort("fall_score", 1, self._CalcScore)
+
+    def _CalcScore(self, context, output) -> None:
+        sample = self._state.Eval(context)
+        aided = bool(self._aided.Eval(context)[0] > 0.5)
+        score = self.fall_model.score_points(
+            sample.xy[None], np.array([aided]), np.array([sample.activity]), np.array([sample.turn_rate])
+        )
+        output.SetAtIndex(0, float(score[0]))
+
+
+@dataclass
+class PlannerState:
+    """What the planner knows between replans: observations, intent, the current plan and its log."""
+
+    step: int
+    observed: list
+    log_posterior: np.ndarray
+    plan: PlanSegment | None
+    log: _Log
+    stopped: bool = False  # the patient has taken the walker
+
+    def __deepcopy__(self, memo):
+        return PlannerState(
+            self.step, list(self.observed), self.log_posterior.copy(), self.plan, _copy_log(self.log), self.stopped
+        )
+
+
+def _copy_log(log: _Log) -> _Log:
+    """A new log with the same rows (rows are never modified once logged, so they are shared)."""
+    copy = _Log(log.n_goals)
+    for name, rows in vars(log).items():
+        if isinstance(rows, list):
+            setattr(copy, name, list(rows))
+    return copy
+
+
+@dataclass(frozen=True)
+class Decision:
+    """One replan, for drawing: time, intent, observed path, predicted samples, intervention, plan."""
+
+    t: float
+    goals: tuple
+    intent: np.ndarray
+    observed: np.ndarray
+    predicted: np.ndarray | None  # (S, H+1, 2)
+    predicted_weight: np.ndarray | None
+    intervention: np.ndarray  # (x, y, t_I, cost), NaN when none
+    plan_walker: np.ndarray  # (PLAN_SAMPLES, 2), NaN when no plan
+
+
+class RiskAwarePlanner(LeafSystem):
+    """Every dt: observe the patient, update the intent, predict, choose the intervention, plan the robot.
+
+    Parameters
+    ----------
+    replanner : Replanner -- its models, planner and robot motion planner do the work; the
+        observed history and intent live in this system's Context
+    method : the planner's method name ("none" only observes)
+    seed : SeedSequence whose k-th child seeds the replan of step k
+    dt : s
+    """
+
+    def __init__(self, replanner: Replanner, method: str, seed: np.random.SeedSequence, dt: float):
+        super().__init__()
+        self.replanner, self.method, self.seed, self.dt = replanner, method, seed, dt
+        self.goals = tuple(replanner.estimator.goals)
+        self._state_index = self.DeclareAbstractState(AbstractValue.Make(self.initial_state()))
+        self._patient = self.DeclareVectorInputPort("patient_position", 2)
+        self._robot = self.DeclareVectorInputPort("robot_pose", 3)
+        self._aided = self.DeclareVectorInputPort("patient_aided", 1)
+        state_only = {self.abstract_state_ticket(self._state_index)}
+        self.DeclareAbstractOutputPort(
+            "robot_plan", lambda: AbstractValue.Make(None), self._CalcPlan, prerequisites_of_calc=state_only
+        )
+        self.DeclareVectorOutputPort("intervention", 4, self._CalcIntervention, prerequisites_of_calc=state_only)
+        self.DeclareVectorOutputPort("intent", len(self.goals), self._CalcIntent, prerequisites_of_calc=state_only)
+        self.DeclareAbstractOutputPort(
+            "decision", lambda: AbstractValue.Make(None), self._CalcDecision, prerequisites_of_calc=state_only
+        )
+        self.DeclarePeriodicUnrestrictedUpdateEvent(dt, 0.0, self._Replan)
+
+    def initial_state(self) -> PlannerState:
+        estimator = self.replanner.estimator
+        return PlannerState(0, [], estimator.log_prior.copy(), None, _Log(len(self.goals)))
+
+    def get_state(self, context) -> PlannerState:
+        return context.get_abstract_state(self._state_index).get_value()
+
+    def _Replan(self, context, state) -> None:
+        current = self.get_state(context)
+        if current.stopped or self._aided.Eval(context)[0] > 0.5:
+            if not current.stopped:
+                state.get_mutable_abstract_state(self._state_index).set_value(replace(current, stopped=True))
+            return
+        next_state = self.step(current, self._patient.Eval(context), self._robot.Eval(context))
+        state.get_mutable_abstract_state(self._state_index).set_value(next_state)
+
+    def step(self, current: PlannerState, patient_xy, robot_pose) -> PlannerState:
+        """One replan of the loop's step ``current.step`` (a pure function of the state and the inputs)."""
+        k, dt = current.step, self.dt
+        t = k * dt
+        replanner = self.replanner
+        replanner.observed = list(current.observed)
+        replanner.estimator.log_posterior = current.log_posterior.copy()
+        replanner._pending_intent_s = 0.0
+        replanner.observe(np.array(patient_xy))
+        robot_pose = np.array(robot_pose, dtype=float)
+        segment, record = current.plan, None
+        if self.method != "none":
+            plan, plan_t0 = (segment.plan, segment.t0) if segment is not None else (None, 0.0)
+            velocity = plan.walker_velocity_at(t - plan_t0) if plan is not None else np.zeros(2)
+            keep = ScenarioRunner._remaining(plan, plan_t0, t)
+            record = replanner.replan(robot_pose, seed=_child_seed(self.seed, k), robot_velocity=velocity, keep=keep)
+            if record.robot_plan is not None:
+                segment = PlanSegment(record.robot_plan, t)
+        log = _copy_log(current.log)
+        log.add(
+            t,
+            replanner.estimator.probabilities,
+            robot_pose,
+            record,
+            None if segment is None else segment.plan,
+            0.0 if segment is None else segment.t0,
+        )
+        return PlannerState(k + 1, list(replanner.observed), replanner.estimator.log_posterior.copy(), segment, log)
+
+    def _CalcPlan(self, context, output) -> None:
+        output.set_value(self.get_state(context).plan)
+
+    def _CalcIntervention(self, context, output) -> None:
+        log = self.get_state(context).log
+        output.SetFromVector(log.intervention[-1] if log.intervention else np.full(4, np.nan))
+
+    def _CalcIntent(self, context, output) -> None:
+        state = self.get_state(context)
+        log_p = state.log_posterior
+        output.SetFromVector(np.exp(log_p - np.logaddexp.reduce(log_p)))
+
+    def _CalcDecision(self, context, output) -> None:
+        state = self.get_state(context)
+        log = state.log
+        if not log.t:
+            output.set_value(None)
+            return
+        predicted, weight = log.predicted[-1], log.weights[-1]
+        output.set_value(
+            Decision(
+                float(log.t[-1]),
+                self.goals,
+                np.asarray(log.intent[-1]),
+                np.array(state.observed),
+                None if predicted is None else predicted.astype(float),
+                weight,
+                log.intervention[-1],
+                log.plan_walker[-1],
+            )
+        )
+
+
+class RobotPlanFollower(LeafSystem):
+    """Puts the robot plan's base poses on the plant's planar joints (a kinematic robot).
+
+    Parameters
+    ----------
+    plant : the finalized plant whose positions are output (the arm and any other joint stay at 0)
+    robot : the robot's model instance
+    start_pose : the base pose (x, y, theta) before the first plan
+    """
+
+    def __init__(self, plant: MultibodyPlant, robot, start_pose):
+        super().__init__()
+        self.start_pose = pose_array(start_pose)
+        joints = [plant.GetJointByName(name, robot) for name in ("base_x", "base_y", "base_theta")]
+        self.base_index = np.array([joint.position_start() for joint in joints])
+        self.nq = plant.num_positions()
+        self._plan = self.DeclareAbstractInputPort("robot_plan", AbstractValue.Make(None))
+        self.DeclareVectorOutputPort("base_pose", 3, lambda c, o: o.SetFromVector(self._base(c)))
+        self.DeclareVectorOutputPort("positions", self.nq, self._CalcPositions)
+        self.DeclareAbstractOutputPort("walker_motion", lambda: AbstractValue.Make(None), self._CalcWalker)
+
+    def _base(self, context) -> np.ndarray:
+        segment = self._plan.Eval(context)
+        return self.start_pose if segment is None else segment.base_at(context.get_time())
+
+    def _CalcPositions(self, context, output) -> None:
+        q = np.zeros(self.nq)
+        q[self.base_index] = self._base(context)
+        output.SetFromVector(q)
+
+    def _CalcWalker(self, context, output) -> None:
+        output.set_value(self._plan.Eval(context))
+
+
+def add_kinematic_robot(builder: DiagramBuilder, room, start_pose) -> tuple:
+    """SceneGraph, a plant with the room, the robot and the walker welded to its gripper, and a follower.
+
+    The plant is not simulated: ``MultibodyPositionToGeometryPose`` turns the follower's positions
+    into SceneGraph poses. Returns (follower, plant, scene_graph).
+    """
+    scene_graph = builder.AddNamedSystem("scene_graph", SceneGraph())
+    plant = MultibodyPlant(0.0)
+    plant.RegisterAsSourceForSceneGraph(scene_graph)
+    robot, _ = populate_plant(plant, room, with_robot=True, walker="welded")
+    follower = builder.AddNamedSystem("robot", RobotPlanFollower(plant, robot, start_pose))
+    to_pose = builder.AddNamedSystem("robot_to_geometry", MultibodyPositionToGeometryPose(plant))
+    builder.Connect(follower.GetOutputPort("positions"), to_pose.get_input_port())
+    builder.Connect(to_pose.get_output_port(), scene_graph.get_source_pose_port(plant.get_source_id()))
+    return follower, plant, scene_graph
+
+
+@dataclass
+class ClosedLoop:
+    """The systems :func:`build_closed_loop` added, and how to turn a simulated Context into a result."""
+
+    runner: ScenarioRunner
+    config: ScenarioConfig
+    walk: Trajectory
+    patient: PatientSystem
+    planner: RiskAwarePlanner
+    robot: RobotPlanFollower
+    monitor: FallRiskMonitor
+    plant: MultibodyPlant
+    scene_graph: SceneGraph
+    position_log: object
+    score_log: object
+    extras: dict = field(default_factory=dict)
+
+    def finished(self, root_context) -> bool:
+        return self.patient.finished(self.patient.GetMyContextFromRoot(root_context))
+
+    def monitor_callback(self, root_context):
+        """For ``Simulator.set_monitor``: stop once the patient's path has been walked."""
+        if self.finished(root_context):
+            return EventStatus.ReachedTermination(self.patient, "the patient has reached the end of the path")
+        return EventStatus.Succeeded()
+
+    def end_time(self, root_context) -> float:
+        """An upper bound of the simulated time: the walk, plus the longest aided walk the room allows."""
+        return self.config.replan.dt * (len(self.walk.t) + 10_000)
+
+    def result(self, root_context) -> ScenarioResult:
+        """The run as the loop reports it: executed path, fall scores from the monitor's log, per-replan log."""
+        patient = self.patient.get_state(self.patient.GetMyContextFromRoot(root_context))
+        planner = self.planner.get_state(self.planner.GetMyContextFromRoot(root_context))
+        n = patient.samples
+        if patient.last_step < n - 1:
+            raise ConfigError(f"closed loop: the simulation stopped at step {patient.last_step} of {n}")
+        log = self.score_log.FindLog(root_context)
+        scores = log.data()[0, :n].copy()
+        executed = {name: patient.path[name] for name in ("t", "xy", "activity", "turn_rate", "aided")}
+        dt = self.config.replan.dt
+        arrays = {**executed, "score": scores, **planner.log.arrays(), "goals": np.array(self.planner.goals)}
+        summary = self.runner._summary(
+            self.config, self.walk, patient.handoff, patient.handoff_error, scores, executed, planner.log, dt
+        )
+        return ScenarioResult(summary, arrays)
+
+
+def _scenario_parts(runner: ScenarioRunner, config: ScenarioConfig):
+    """The true patient, the replanner and the seeds of one scenario, exactly as the loop draws them."""
+    room = runner.room
+    if config.start not in room.goal_sets:
+        raise ConfigError(f"scenario: unknown start {config.start!r}; starts with goals: {', '.join(room.goal_sets)}")
+    patient_seed, planner_seed, aided_seed = np.random.SeedSequence(config.seed).spawn(3)
+    walk = choose_patient(runner.dataset, room, config.start, np.random.default_rng(patient_seed))
+    cem = ROBUST if config.cem == "robust" else PAPER
+    objective = (
+        ObjectiveConfig() if config.planning_reach_m is None else ObjectiveConfig(reach_m=config.planning_reach_m)
+    )
+    replanner = Replanner(
+        room,
+        runner.fields,
+        make_planner(config.method, objective, cem=cem),
+        config.start,
+        robot=runner.robot,
+        fall_model=runner.planning_fall_model,
+        space=runner.robot.space,
+        config=config.replan,
+    )
+    replanner.keep_tolerance_m = config.replan_tolerance_m
+    return walk, replanner, planner_seed, aided_seed
+
+
+def build_closed_loop(builder: DiagramBuilder, runner: ScenarioRunner, config: ScenarioConfig) -> ClosedLoop:
+    """Add one scenario's patient, planner, robot (in a MultibodyPlant) and fall-risk monitor to ``builder``.
+
+    Every port of the planner is connected: the patient's position and aided flag, the robot's
+    pose. To put a system of your own between two of them, build the parts yourself with
+    :func:`add_scenario_systems` and connect them as you like.
+    """
+    loop = add_scenario_systems(builder, runner, config)
+    builder.Connect(loop.patient.GetOutputPort("position"), loop.planner.GetInputPort("patient_position"))
+    return loop
+
+
+def add_scenario_systems(builder: DiagramBuilder, runner: ScenarioRunner, config: ScenarioConfig) -> ClosedLoop:
+    """Like :func:`build_closed_loop`, but the planner's ``patient_position`` input is left to the caller."""
+    walk, replanner, planner_seed, aided_seed = _scenario_parts(runner, config)
+    dt = config.replan.dt
+    start_pose = runner.robot_start(config.robot_start)
+
+    def continue_aided(walk: Trajectory, k: int) -> Trajectory:
+        heading = float(walk.heading[k])
+        velocity = walk.speed[k] * np.array([np.cos(heading), np.sin(heading)])
+        return runner.generator.continue_aided(
+            walk.xy[k], velocity, heading, walk.goal, seed=aided_seed, t0=float(walk.t[k])
+        )
+
+    patient = builder.AddNamedSystem("patient", PatientSystem(walk, continue_aided, dt, config.handoff_distance_m))
+    planner = builder.AddNamedSystem("planner", RiskAwarePlanner(replanner, config.method, planner_seed, dt))
+    monitor = builder.AddNamedSystem("fall_risk", FallRiskMonitor(runner.fall_model))
+    follower, plant, scene_graph = add_kinematic_robot(builder, runner.room, start_pose)
+    builder.Connect(planner.GetOutputPort("robot_plan"), follower.GetInputPort("robot_plan"))
+    builder.Connect(follower.GetOutputPort("walker_motion"), patient.GetInputPort("walker_motion"))
+    builder.Connect(follower.GetOutputPort("base_pose"), planner.GetInputPort("robot_pose"))
+    builder.Connect(patient.GetOutputPort("aided"), planner.GetInputPort("patient_aided"))
+    builder.Connect(patient.GetOutputPort("state"), monitor.GetInputPort("patient_state"))
+    builder.Connect(patient.GetOutputPort("aided"), monitor.GetInputPort("aided"))
+    position_log = LogVectorOutput(patient.GetOutputPort("position"), builder, dt)
+    score_log = LogVectorOutput(monitor.GetOutputPort("fall_score"), builder, dt)
+    return ClosedLoop(
+        runner, config, walk, patient, planner, follower, monitor, plant, scene_graph, position_log, score_log
+    )
+
+
+def simulate(loop: ClosedLoop, simulator: Simulator) -> ScenarioResult:
+    """Advance ``simulator`` (whose system holds ``loop``) until the patient's path ends; return the result."""
+    simulator.set_monitor(loop.monitor_callback)
+    context = simulator.get_context()
+    simulator.AdvanceTo(loop.end_time(context))
+    if not loop.finished(context):
+        raise ConfigError("closed loop: the simulation ended before the patient's path did")
+    return loop.result(context)
+
+
+def run_scenario(runner: ScenarioRunner, config: ScenarioConfig, realtime_rate: float = 0.0) -> ScenarioResult:
+    """One scenario through a Diagram and ``Simulator``: the same result as ``runner.run(config)``."""
+    builder = DiagramBuilder()
+    loop = build_closed_loop(builder, runner, config)
+    simulator = Simulator(builder.Build())
+    simulator.set_target_realtime_rate(realtime_rate)
+    return simulate(loop, simulator)
