@@ -14,6 +14,7 @@ OUTPUTS = {
     "03_train_and_predict.py": ["models/models.yaml", "prediction.npz"],
     "04_plan_intervention.py": ["decision.txt"],
     "05_closed_loop_meshcat.py": ["scenario/scenario.yaml", "replay.html"],
+    "06_drake_diagram.py": ["diagram/scenario.npz", "diagram/scenario.yaml"],
 }
 
 

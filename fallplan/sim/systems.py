@@ -558,7 +558,9 @@ def add_scenario_systems(builder: DiagramBuilder, runner: ScenarioRunner, config
     builder.Connect(patient.GetOutputPort("state"), monitor.GetInputPort("patient_state"))
     builder.Connect(patient.GetOutputPort("aided"), monitor.GetInputPort("aided"))
     position_log = LogVectorOutput(patient.GetOutputPort("position"), builder, dt)
+    position_log.set_name("patient_position_log")
     score_log = LogVectorOutput(monitor.GetOutputPort("fall_score"), builder, dt)
+    score_log.set_name("fall_score_log")
     return ClosedLoop(
         runner, config, walk, patient, planner, follower, monitor, plant, scene_graph, position_log, score_log
     )
