@@ -79,4 +79,7 @@ for name, result in (("exact observations (loop)", clean), ("noisy observer (dia
         f"{name}: Bed_R -> {s['patient']['goal']}, {handoff}; fall score mean {s['scores']['mean']:.2f}, "
         f"CVaR 30 % {s['scores']['cvar_30']:.2f}, {s['replans']} replans"
     )
+m = min(len(clean.arrays["intent"]), len(noisy.arrays["intent"]))
+shift = np.abs(noisy.arrays["intent"][:m] - clean.arrays["intent"][:m]).max()
+print(f"largest change of a goal's probability through the noise: {shift:.3f}")
 print(f"wrote {out / 'diagram'}/scenario.npz and scenario.yaml")

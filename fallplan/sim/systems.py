@@ -6,12 +6,13 @@ in :mod:`fallplan.sim.scenario`, which stays the reference the Diagram reproduce
 
 ``PatientSystem``
     input ``walker_motion`` (the walker's pose over time, as the robot executes it);
-    outputs ``position`` (2), ``heading`` (1), ``activity`` (1), ``aided`` (1) and ``state``
+    outputs ``position`` (2), ``heading`` (1), ``activity`` (1), ``aided`` (1), ``handoff`` (1) and ``state``
     (a :class:`PatientSample`). State: the path being followed and the hand-off step.
 ``FallRiskMonitor``
     inputs ``patient_state`` and ``aided``; output ``fall_score`` (1), from the FallRiskModel.
 ``RiskAwarePlanner``
-    inputs ``patient_position`` (2), ``robot_pose`` (3, x y theta) and ``patient_aided`` (1);
+    inputs ``patient_position`` (2), ``robot_pose`` (3, x y theta) and ``handoff`` (1: the
+    patient has taken the walker; the planner then stops);
     outputs ``robot_plan`` (a :class:`PlanSegment`, or None before the first plan),
     ``intervention`` (4: x, y, t_I in simulation time, cost; NaN when none), ``intent`` (one per
     goal) and ``decision`` (a :class:`Decision`, what the planner saw and chose).
@@ -44,6 +45,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, EventStatus, LeafSystem, ValueProducer
 from pydrake.systems.primitives import LogVectorOutput
 from pydrake.systems.rendering import MultibodyPositionToGeometryPose
+from pydrake.trajectories import PiecewisePolynomial
 
 from fallplan.errors import ConfigError, InfeasibleError
 from fallplan.planning import PAPER, ROBUST
@@ -86,6 +88,10 @@ class PlanSegment:
 
     def walker_at(self, t: float) -> np.ndarray:
         return self.plan.walker_at(t - self.t0)
+
+    def base_trajectory(self) -> PiecewisePolynomial:
+        """The base poses (x, y, theta) over simulation time, linear between knots (for a TrajectorySource)."""
+        return PiecewisePolynomial.FirstOrderHold(self.t0 + self.plan.times, self.plan.base.T)
 
 
 @dataclass(frozen=True)
@@ -173,6 +179,9 @@ class PatientSystem(LeafSystem):
         self.DeclareVectorOutputPort("heading", 1, lambda c, o: o.SetAtIndex(0, self._sample(c).heading))
         self.DeclareVectorOutputPort("activity", 1, lambda c, o: o.SetAtIndex(0, self._sample(c).activity))
         self.DeclareVectorOutputPort("aided", 1, lambda c, o: o.SetAtIndex(0, float(self._sample(c).aided)))
+        self.DeclareVectorOutputPort(
+            "handoff", 1, lambda c, o: o.SetAtIndex(0, float(self._now_state(c).handoff is not None))
+        )
         self.DeclareAbstractOutputPort(
             "state", lambda: AbstractValue.Make(self.initial_state().sample(0.0, dt)), self._CalcSample
         )
@@ -308,7 +317,7 @@ class RiskAwarePlanner(LeafSystem):
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(self.initial_state()))
         self._patient = self.DeclareVectorInputPort("patient_position", 2)
         self._robot = self.DeclareVectorInputPort("robot_pose", 3)
-        self._aided = self.DeclareVectorInputPort("patient_aided", 1)
+        self._handoff = self.DeclareVectorInputPort("handoff", 1)
         state_only = {self.abstract_state_ticket(self._state_index)}
         self.DeclareAbstractOutputPort(
             "robot_plan", lambda: AbstractValue.Make(None), self._CalcPlan, prerequisites_of_calc=state_only
@@ -329,7 +338,7 @@ class RiskAwarePlanner(LeafSystem):
 
     def _Replan(self, context, state) -> None:
         current = self.get_state(context)
-        if current.stopped or self._aided.Eval(context)[0] > 0.5:
+        if current.stopped or self._handoff.Eval(context)[0] > 0.5:
             if not current.stopped:
                 state.get_mutable_abstract_state(self._state_index).set_value(replace(current, stopped=True))
             return
@@ -554,7 +563,7 @@ def add_scenario_systems(builder: DiagramBuilder, runner: ScenarioRunner, config
     builder.Connect(planner.GetOutputPort("robot_plan"), follower.GetInputPort("robot_plan"))
     builder.Connect(follower.GetOutputPort("walker_motion"), patient.GetInputPort("walker_motion"))
     builder.Connect(follower.GetOutputPort("base_pose"), planner.GetInputPort("robot_pose"))
-    builder.Connect(patient.GetOutputPort("aided"), planner.GetInputPort("patient_aided"))
+    builder.Connect(patient.GetOutputPort("handoff"), planner.GetInputPort("handoff"))
     builder.Connect(patient.GetOutputPort("state"), monitor.GetInputPort("patient_state"))
     builder.Connect(patient.GetOutputPort("aided"), monitor.GetInputPort("aided"))
     position_log = LogVectorOutput(patient.GetOutputPort("position"), builder, dt)
