@@ -5,9 +5,10 @@ updated by a periodic unrestricted event every dt) and calls the same functions 
 in :mod:`fallplan.sim.scenario`, which stays the reference the Diagram reproduces exactly.
 
 ``PatientSystem``
-    input ``walker_motion`` (the walker's pose over time, as the robot executes it);
-    outputs ``position`` (2), ``heading`` (1), ``activity`` (1), ``aided`` (1), ``handoff`` (1) and ``state``
-    (a :class:`PatientSample`). State: the path being followed and the hand-off step.
+    input ``walker_motion`` (the walker's pose over time, as the robot executes it, and the
+    intervention time it is handed over at);
+    outputs ``position`` (2), ``heading`` (1), ``activity`` (1), ``aided`` (1), ``handoff`` (1)
+    and ``state`` (a :class:`PatientSample`). State: the path being followed and the hand-off step.
 ``FallRiskMonitor``
     inputs ``patient_state`` and ``aided``; output ``fall_score`` (1), from the FallRiskModel.
 ``RiskAwarePlanner``
@@ -27,15 +28,16 @@ hand-off nor the planner's next start would match the reference, at the cost of 
 dynamics nobody asked about. A user with a real base controller replaces the follower: the
 planner only needs the measured ``robot_pose``.
 
-Within one step the hand-off depends on the plan made at the same step. Drake's simultaneous
-updates cannot chain the two, so the patient applies the hand-off rule for the step just ended in
-a cache entry that its outputs read (the planner sees ``aided`` at the hand-off step, as the loop
-does) and its periodic update latches it.
+At an observation the loop first applies the hand-off rule (to the plan made at the step before)
+and only then replans. Drake's updates at one time are simultaneous and cannot chain the two, so
+the patient applies the rule in a cache entry that its outputs read (the planner sees ``handoff``
+at the hand-off step and does not replan, as the loop does) and its periodic update latches it.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+import copy
+from dataclasses import dataclass, replace
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -47,20 +49,19 @@ from pydrake.systems.primitives import LogVectorOutput
 from pydrake.systems.rendering import MultibodyPositionToGeometryPose
 from pydrake.trajectories import PiecewisePolynomial
 
-from fallplan.errors import ConfigError, InfeasibleError
-from fallplan.planning import PAPER, ROBUST
-from fallplan.planning.objective import ObjectiveConfig
-from fallplan.planning.planners import make_planner
+from fallplan.errors import ConfigError
 from fallplan.robot.reach import pose_array
 from fallplan.room.scene import populate_plant
-from fallplan.sim.replan import Replanner
+from fallplan.sim.replan import Replanner, ReplanState, Target
 from fallplan.sim.scenario import (
+    ClosedLoop,
+    LoopState,
     ScenarioConfig,
     ScenarioResult,
     ScenarioRunner,
+    StepRecord,
     _Log,
-    _takes_walker,
-    choose_patient,
+    patient_takes_walker,
 )
 from fallplan.trajectory import Trajectory
 
@@ -71,17 +72,22 @@ def _step_at(t: float, dt: float) -> int:
     return int(np.floor(t / dt + _TIME_EPS))
 
 
-def _child_seed(root: np.random.SeedSequence, k: int) -> np.random.SeedSequence:
-    """The k-th child ``root.spawn`` gives on its first call, made anew (spawning mutates its parent)."""
-    return np.random.SeedSequence(root.entropy, spawn_key=(*root.spawn_key, k), pool_size=root.pool_size)
+def _fresh(seed: np.random.SeedSequence) -> np.random.SeedSequence:
+    """A copy of ``seed`` that has spawned nothing yet (spawning mutates a SeedSequence; a rerun must not see it)."""
+    return np.random.SeedSequence(seed.entropy, spawn_key=seed.spawn_key, pool_size=seed.pool_size)
 
 
 @dataclass(frozen=True)
 class PlanSegment:
-    """A robot plan and the simulation time (s) at which it starts."""
+    """A robot plan, the simulation time (s) at which it starts and the committed intervention it serves."""
 
     plan: object  # RobotPlan
     t0: float
+    target: Target | None = None
+
+    def as_replan_state(self) -> ReplanState:
+        """The part of a replanner's state the hand-off rule reads: the plan, its start and the target."""
+        return ReplanState(np.empty((0, 2)), np.empty(0), target=self.target, plan=self.plan, plan_t0=self.t0)
 
     def base_at(self, t: float) -> np.ndarray:
         return self.plan.base_at(t - self.t0)
@@ -96,12 +102,11 @@ class PlanSegment:
 
 @dataclass(frozen=True)
 class PatientSample:
-    """The patient at one time: position, heading, speed, turn rate, activity code, aided flag."""
+    """The patient at one time: position, heading, turn rate, activity code, aided flag."""
 
     t: float
     xy: np.ndarray
     heading: float
-    speed: float
     turn_rate: float
     activity: int
     aided: bool
@@ -109,7 +114,10 @@ class PatientSample:
 
 @dataclass(frozen=True)
 class PatientState:
-    """The path the patient follows (arrays per dt sample), the hand-off step and the last step applied."""
+    """The path the patient follows (arrays per dt sample), the hand-off step and the last step applied.
+
+    ``handoff_error`` says why the aided walk could not be made (the patient then walks on unaided).
+    """
 
     path: dict
     handoff: int | None = None
@@ -132,42 +140,42 @@ class PatientState:
             float(t),
             np.array(xy, dtype=float),
             float(p["heading"][k]),
-            float(p["speed"][k]),
             float(p["turn_rate"][k]),
             int(p["activity"][k]),
             bool(p["aided"][k]),
         )
 
 
-def _path_of(trajectory: Trajectory, aided: bool, start: int = 0) -> dict:
-    n = len(trajectory.t) - start
-    return {
-        "t": trajectory.t[start:],
-        "xy": trajectory.xy[start:],
-        "heading": trajectory.heading[start:],
-        "speed": trajectory.speed[start:],
-        "activity": trajectory.activity[start:],
-        "turn_rate": trajectory.turn_rate[start:],
-        "aided": np.full(n, aided),
-    }
+def _walk_path(walk: Trajectory) -> dict:
+    keys = ("t", "xy", "heading", "activity", "turn_rate")
+    return {**{k: getattr(walk, k) for k in keys}, "aided": np.zeros(len(walk.t), dtype=bool)}
+
+
+def _travel_heading(xy: np.ndarray, initial: float) -> np.ndarray:
+    """Direction of travel at each sample of a path (the previous one held while standing)."""
+    heading = np.empty(len(xy))
+    current = initial
+    for k in range(len(xy)):
+        step = xy[min(k + 1, len(xy) - 1)] - xy[k]
+        if np.linalg.norm(step) > 1e-6:
+            current = float(np.arctan2(step[1], step[0]))
+        heading[k] = current
+    return heading
 
 
 class PatientSystem(LeafSystem):
-    """The true patient: a held-out walk until the walker is taken, then an aided walk to the same goal.
+    """The true patient: its walk until it takes the walker, then an aided walk to the same goal.
 
     Parameters
     ----------
-    walk : the held-out unaided walk (samples dt apart)
-    continue_aided : callable(walk, step) -> Trajectory, the aided walk from the hand-off step
-        (raises InfeasibleError when none exists; the patient then walks on unaided)
-    dt : step, s
-    handoff_distance_m : the hand-off rule's reach
+    scenario : the loop's :class:`fallplan.sim.scenario.ClosedLoop` of the scenario (its patient,
+        hand-off rule, line of sight, dt and seeds; its runner makes the aided walk)
     """
 
-    def __init__(self, walk: Trajectory, continue_aided, dt: float, handoff_distance_m: float):
+    def __init__(self, scenario: ClosedLoop):
         super().__init__()
-        self.walk, self.dt, self.handoff_distance_m = walk, dt, handoff_distance_m
-        self._continue_aided = continue_aided
+        self.scenario, self.walk, self.dt = scenario, scenario.patient, scenario.dt
+        dt = self.dt
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(self.initial_state()))
         self._walker = self.DeclareAbstractInputPort("walker_motion", AbstractValue.Make(None))
         self._now = self.DeclareCacheEntry(
@@ -188,7 +196,7 @@ class PatientSystem(LeafSystem):
         self.DeclarePeriodicUnrestrictedUpdateEvent(dt, 0.0, self._Latch)
 
     def initial_state(self) -> PatientState:
-        return PatientState(_path_of(self.walk, aided=False))
+        return PatientState(_walk_path(self.walk))
 
     def get_state(self, context) -> PatientState:
         """The patient's latched state in this system's context."""
@@ -207,24 +215,17 @@ class PatientSystem(LeafSystem):
         value.set_value(state)
 
     def _apply_step(self, state: PatientState, k: int, motion: PlanSegment | None) -> PatientState:
-        """Step k: the walker taken during [t_k-1, t_k] (the loop's rule) switches to the aided walk at k."""
-        walk_steps = len(self.walk.t)
-        if state.handoff is not None or motion is None or not 1 <= k < walk_steps:
+        """Observation k: the loop's hand-off rule on the walker as the plan of step k - 1 has put it."""
+        if state.handoff is not None or motion is None or not 1 <= k < len(self.walk.t):
             return replace(state, last_step=k)
-        dt = self.dt
-        start_s = (k - 1) * dt - motion.t0
-        taken = _takes_walker(motion.plan, start_s, dt, self.walk.xy[k - 1], self.walk.xy[k], self.handoff_distance_m)
-        if not taken:
+        scenario = self.scenario
+        now = (k - 1) * self.dt + self.dt  # the loop's clock arithmetic, to the last bit
+        if not patient_takes_walker(scenario.rule, scenario.sight, motion.as_replan_state(), self.walk.xy[k], now):
             return replace(state, last_step=k)
-        head = {name: values[:k] for name, values in _path_of(self.walk, aided=False).items()}
-        error = None
-        try:
-            tail = _path_of(self._continue_aided(self.walk, k), aided=True)
-        except InfeasibleError as failure:  # the walk goes on unaided; the summary says why
-            error = str(failure)
-            tail = _path_of(self.walk, aided=False, start=k)
-        path = {name: np.concatenate([head[name], tail[name]]) for name in head}
-        return PatientState(path, handoff=k, handoff_error=error, last_step=k)
+        executed, failure = scenario.runner.executed_path(self.walk, k, scenario.aided_seed)
+        tail = self.walk.heading[k:] if failure else _travel_heading(executed["xy"][k:], float(self.walk.heading[k]))
+        path = {**executed, "heading": np.concatenate([self.walk.heading[:k], tail])}
+        return PatientState(path, handoff=k, handoff_error=failure, last_step=k)
 
     def _now_state(self, context) -> PatientState:
         return self._now.Eval(context)
@@ -260,28 +261,24 @@ class FallRiskMonitor(LeafSystem):
 
 @dataclass
 class PlannerState:
-    """What the planner knows between replans: observations, intent, the current plan and its log."""
+    """What the planner knows between replans: the replanner's state, the next step and the log."""
 
     step: int
-    observed: list
-    log_posterior: np.ndarray
-    plan: PlanSegment | None
+    replan: ReplanState
     log: _Log
     stopped: bool = False  # the patient has taken the walker
 
     def __deepcopy__(self, memo):
-        return PlannerState(
-            self.step, list(self.observed), self.log_posterior.copy(), self.plan, _copy_log(self.log), self.stopped
-        )
+        return PlannerState(self.step, copy.deepcopy(self.replan, memo), _copy_log(self.log), self.stopped)
 
 
 def _copy_log(log: _Log) -> _Log:
     """A new log with the same rows (rows are never modified once logged, so they are shared)."""
-    copy = _Log(log.n_goals)
+    new = _Log(log.n_goals)
     for name, rows in vars(log).items():
         if isinstance(rows, list):
-            setattr(copy, name, list(rows))
-    return copy
+            setattr(new, name, list(rows))
+    return new
 
 
 @dataclass(frozen=True)
@@ -303,17 +300,17 @@ class RiskAwarePlanner(LeafSystem):
 
     Parameters
     ----------
-    replanner : Replanner -- its models, planner and robot motion planner do the work; the
-        observed history and intent live in this system's Context
-    method : the planner's method name ("none" only observes)
-    seed : SeedSequence whose k-th child seeds the replan of step k
-    dt : s
+    scenario : the loop's :class:`fallplan.sim.scenario.ClosedLoop` of the scenario: its
+        Replanner (models, planner, robot motion planner) does the work, its seeds seed the
+        replans; the replanner's state, the log and the step live in this system's Context
     """
 
-    def __init__(self, replanner: Replanner, method: str, seed: np.random.SeedSequence, dt: float):
+    def __init__(self, scenario: ClosedLoop):
         super().__init__()
-        self.replanner, self.method, self.seed, self.dt = replanner, method, seed, dt
-        self.goals = tuple(replanner.estimator.goals)
+        self.scenario = scenario
+        self.replanner: Replanner = scenario.replanner
+        self.method, self.dt = scenario.config.method, scenario.dt
+        self.goals = tuple(self.replanner.goals)
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(self.initial_state()))
         self._patient = self.DeclareVectorInputPort("patient_position", 2)
         self._robot = self.DeclareVectorInputPort("robot_pose", 3)
@@ -327,63 +324,64 @@ class RiskAwarePlanner(LeafSystem):
         self.DeclareAbstractOutputPort(
             "decision", lambda: AbstractValue.Make(None), self._CalcDecision, prerequisites_of_calc=state_only
         )
-        self.DeclarePeriodicUnrestrictedUpdateEvent(dt, 0.0, self._Replan)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(self.dt, 0.0, self._Replan)
 
     def initial_state(self) -> PlannerState:
-        estimator = self.replanner.estimator
-        return PlannerState(0, [], estimator.log_prior.copy(), None, _Log(len(self.goals)))
+        return PlannerState(0, self.replanner.initial_state(), _Log(len(self.goals)))
 
     def get_state(self, context) -> PlannerState:
         return context.get_abstract_state(self._state_index).get_value()
 
     def _Replan(self, context, state) -> None:
         current = self.get_state(context)
-        if current.stopped or self._handoff.Eval(context)[0] > 0.5:
-            if not current.stopped:
-                state.get_mutable_abstract_state(self._state_index).set_value(replace(current, stopped=True))
+        if current.stopped:
             return
-        next_state = self.step(current, self._patient.Eval(context), self._robot.Eval(context))
+        if self._handoff.Eval(context)[0] > 0.5:
+            next_state = replace(current, stopped=True)
+        else:
+            next_state = self.step(current, self._patient.Eval(context), self._robot.Eval(context))
         state.get_mutable_abstract_state(self._state_index).set_value(next_state)
 
     def step(self, current: PlannerState, patient_xy, robot_pose) -> PlannerState:
-        """One replan of the loop's step ``current.step`` (a pure function of the state and the inputs)."""
-        k, dt = current.step, self.dt
+        """The loop's observe-and-replan of step ``current.step`` (a function of the state and the inputs)."""
+        k, dt, replanner = current.step, self.dt, self.replanner
         t = k * dt
-        replanner = self.replanner
-        replanner.observed = list(current.observed)
-        replanner.estimator.log_posterior = current.log_posterior.copy()
-        replanner._pending_intent_s = 0.0
-        replanner.observe(np.array(patient_xy))
         robot_pose = np.array(robot_pose, dtype=float)
-        segment, record = current.plan, None
+        replan_state = replanner.observe(current.replan, np.array(patient_xy))
+        record = None
         if self.method != "none":
-            plan, plan_t0 = (segment.plan, segment.t0) if segment is not None else (None, 0.0)
-            velocity = plan.walker_velocity_at(t - plan_t0) if plan is not None else np.zeros(2)
-            keep = ScenarioRunner._remaining(plan, plan_t0, t)
-            record = replanner.replan(robot_pose, seed=_child_seed(self.seed, k), robot_velocity=velocity, keep=keep)
-            if record.robot_plan is not None:
-                segment = PlanSegment(record.robot_plan, t)
+            plan = replan_state.plan
+            velocity = plan.walker_velocity_at(t - replan_state.plan_t0) if plan is not None else np.zeros(2)
+            seed = _fresh(self.scenario.replan_seeds[k])
+            replan_state, record = replanner.replan(replan_state, robot_pose, seed=seed, robot_velocity=velocity, now=t)
+        probabilities = np.exp(replan_state.log_posterior)
         log = _copy_log(current.log)
         log.add(
-            t,
-            replanner.estimator.probabilities,
-            robot_pose,
-            record,
-            None if segment is None else segment.plan,
-            0.0 if segment is None else segment.t0,
+            StepRecord(
+                t,
+                probabilities / probabilities.sum(),
+                robot_pose,
+                record,
+                replan_state.plan,
+                replan_state.plan_t0,
+                replan_state.target_changes,
+            )
         )
-        return PlannerState(k + 1, list(replanner.observed), replanner.estimator.log_posterior.copy(), segment, log)
+        return PlannerState(k + 1, replan_state, log)
 
     def _CalcPlan(self, context, output) -> None:
-        output.set_value(self.get_state(context).plan)
+        replan = self.get_state(context).replan
+        if replan.plan is None:
+            output.set_value(None)
+            return
+        output.set_value(PlanSegment(replan.plan, replan.plan_t0, replan.target))
 
     def _CalcIntervention(self, context, output) -> None:
         log = self.get_state(context).log
         output.SetFromVector(log.intervention[-1] if log.intervention else np.full(4, np.nan))
 
     def _CalcIntent(self, context, output) -> None:
-        state = self.get_state(context)
-        log_p = state.log_posterior
+        log_p = self.get_state(context).replan.log_posterior
         output.SetFromVector(np.exp(log_p - np.logaddexp.reduce(log_p)))
 
     def _CalcDecision(self, context, output) -> None:
@@ -398,7 +396,7 @@ class RiskAwarePlanner(LeafSystem):
                 float(log.t[-1]),
                 self.goals,
                 np.asarray(log.intent[-1]),
-                np.array(state.observed),
+                np.array(state.replan.observed),
                 None if predicted is None else predicted.astype(float),
                 weight,
                 log.intervention[-1],
@@ -459,12 +457,14 @@ def add_kinematic_robot(builder: DiagramBuilder, room, start_pose) -> tuple:
 
 
 @dataclass
-class ClosedLoop:
-    """The systems :func:`build_closed_loop` added, and how to turn a simulated Context into a result."""
+class LoopSystems:
+    """The systems :func:`build_closed_loop` added, and how to turn a simulated Context into a result.
 
-    runner: ScenarioRunner
-    config: ScenarioConfig
-    walk: Trajectory
+    ``scenario`` is the plain loop's :class:`fallplan.sim.scenario.ClosedLoop` of the same
+    scenario: the systems take its patient, replanner, hand-off rule and seeds.
+    """
+
+    scenario: ClosedLoop
     patient: PatientSystem
     planner: RiskAwarePlanner
     robot: RobotPlanFollower
@@ -473,7 +473,14 @@ class ClosedLoop:
     scene_graph: SceneGraph
     position_log: object
     score_log: object
-    extras: dict = field(default_factory=dict)
+
+    @property
+    def runner(self) -> ScenarioRunner:
+        return self.scenario.runner
+
+    @property
+    def config(self) -> ScenarioConfig:
+        return self.scenario.config
 
     def finished(self, root_context) -> bool:
         return self.patient.finished(self.patient.GetMyContextFromRoot(root_context))
@@ -484,9 +491,9 @@ class ClosedLoop:
             return EventStatus.ReachedTermination(self.patient, "the patient has reached the end of the path")
         return EventStatus.Succeeded()
 
-    def end_time(self, root_context) -> float:
-        """An upper bound of the simulated time: the walk, plus the longest aided walk the room allows."""
-        return self.config.replan.dt * (len(self.walk.t) + 10_000)
+    def end_time(self) -> float:
+        """An upper bound of the simulated time (the monitor stops the simulation when the path ends)."""
+        return self.scenario.dt * (len(self.scenario.patient.t) + 10_000)
 
     def result(self, root_context) -> ScenarioResult:
         """The run as the loop reports it: executed path, fall scores from the monitor's log, per-replan log."""
@@ -495,71 +502,36 @@ class ClosedLoop:
         n = patient.samples
         if patient.last_step < n - 1:
             raise ConfigError(f"closed loop: the simulation stopped at step {patient.last_step} of {n}")
-        log = self.score_log.FindLog(root_context)
-        scores = log.data()[0, :n].copy()
+        scores = self.score_log.FindLog(root_context).data()[0, :n].copy()
         executed = {name: patient.path[name] for name in ("t", "xy", "activity", "turn_rate", "aided")}
-        dt = self.config.replan.dt
+        scenario, runner = self.scenario, self.scenario.runner
         arrays = {**executed, "score": scores, **planner.log.arrays(), "goals": np.array(self.planner.goals)}
-        summary = self.runner._summary(
-            self.config, self.walk, patient.handoff, patient.handoff_error, scores, executed, planner.log, dt
+        final = LoopState(planner.step, self.robot.start_pose, planner.replan, patient.handoff, True)
+        summary = runner.summary(
+            scenario.config, scenario.patient, final, patient.handoff_error, scores, planner.log, scenario.dt
         )
         return ScenarioResult(summary, arrays)
 
 
-def _scenario_parts(runner: ScenarioRunner, config: ScenarioConfig):
-    """The true patient, the replanner and the seeds of one scenario, exactly as the loop draws them."""
-    room = runner.room
-    if config.start not in room.goal_sets:
-        raise ConfigError(f"scenario: unknown start {config.start!r}; starts with goals: {', '.join(room.goal_sets)}")
-    patient_seed, planner_seed, aided_seed = np.random.SeedSequence(config.seed).spawn(3)
-    walk = choose_patient(runner.dataset, room, config.start, np.random.default_rng(patient_seed))
-    cem = ROBUST if config.cem == "robust" else PAPER
-    objective = (
-        ObjectiveConfig() if config.planning_reach_m is None else ObjectiveConfig(reach_m=config.planning_reach_m)
-    )
-    replanner = Replanner(
-        room,
-        runner.fields,
-        make_planner(config.method, objective, cem=cem),
-        config.start,
-        robot=runner.robot,
-        fall_model=runner.planning_fall_model,
-        space=runner.robot.space,
-        config=config.replan,
-    )
-    replanner.keep_tolerance_m = config.replan_tolerance_m
-    return walk, replanner, planner_seed, aided_seed
-
-
-def build_closed_loop(builder: DiagramBuilder, runner: ScenarioRunner, config: ScenarioConfig) -> ClosedLoop:
+def build_closed_loop(builder: DiagramBuilder, runner: ScenarioRunner, config: ScenarioConfig) -> LoopSystems:
     """Add one scenario's patient, planner, robot (in a MultibodyPlant) and fall-risk monitor to ``builder``.
 
-    Every port of the planner is connected: the patient's position and aided flag, the robot's
-    pose. To put a system of your own between two of them, build the parts yourself with
-    :func:`add_scenario_systems` and connect them as you like.
+    Every input is connected (the planner observes the patient's true position). To put a system
+    of your own between the patient and the planner, use :func:`add_scenario_systems`.
     """
     loop = add_scenario_systems(builder, runner, config)
     builder.Connect(loop.patient.GetOutputPort("position"), loop.planner.GetInputPort("patient_position"))
     return loop
 
 
-def add_scenario_systems(builder: DiagramBuilder, runner: ScenarioRunner, config: ScenarioConfig) -> ClosedLoop:
+def add_scenario_systems(builder: DiagramBuilder, runner: ScenarioRunner, config: ScenarioConfig) -> LoopSystems:
     """Like :func:`build_closed_loop`, but the planner's ``patient_position`` input is left to the caller."""
-    walk, replanner, planner_seed, aided_seed = _scenario_parts(runner, config)
-    dt = config.replan.dt
-    start_pose = runner.robot_start(config.robot_start)
-
-    def continue_aided(walk: Trajectory, k: int) -> Trajectory:
-        heading = float(walk.heading[k])
-        velocity = walk.speed[k] * np.array([np.cos(heading), np.sin(heading)])
-        return runner.generator.continue_aided(
-            walk.xy[k], velocity, heading, walk.goal, seed=aided_seed, t0=float(walk.t[k])
-        )
-
-    patient = builder.AddNamedSystem("patient", PatientSystem(walk, continue_aided, dt, config.handoff_distance_m))
-    planner = builder.AddNamedSystem("planner", RiskAwarePlanner(replanner, config.method, planner_seed, dt))
+    scenario = runner.closed_loop(config)
+    dt = scenario.dt
+    patient = builder.AddNamedSystem("patient", PatientSystem(scenario))
+    planner = builder.AddNamedSystem("planner", RiskAwarePlanner(scenario))
     monitor = builder.AddNamedSystem("fall_risk", FallRiskMonitor(runner.fall_model))
-    follower, plant, scene_graph = add_kinematic_robot(builder, runner.room, start_pose)
+    follower, plant, scene_graph = add_kinematic_robot(builder, runner.room, scenario.initial_state().robot_pose)
     builder.Connect(planner.GetOutputPort("robot_plan"), follower.GetInputPort("robot_plan"))
     builder.Connect(follower.GetOutputPort("walker_motion"), patient.GetInputPort("walker_motion"))
     builder.Connect(follower.GetOutputPort("base_pose"), planner.GetInputPort("robot_pose"))
@@ -570,16 +542,14 @@ def add_scenario_systems(builder: DiagramBuilder, runner: ScenarioRunner, config
     position_log.set_name("patient_position_log")
     score_log = LogVectorOutput(monitor.GetOutputPort("fall_score"), builder, dt)
     score_log.set_name("fall_score_log")
-    return ClosedLoop(
-        runner, config, walk, patient, planner, follower, monitor, plant, scene_graph, position_log, score_log
-    )
+    return LoopSystems(scenario, patient, planner, follower, monitor, plant, scene_graph, position_log, score_log)
 
 
-def simulate(loop: ClosedLoop, simulator: Simulator) -> ScenarioResult:
+def simulate(loop: LoopSystems, simulator: Simulator) -> ScenarioResult:
     """Advance ``simulator`` (whose system holds ``loop``) until the patient's path ends; return the result."""
     simulator.set_monitor(loop.monitor_callback)
     context = simulator.get_context()
-    simulator.AdvanceTo(loop.end_time(context))
+    simulator.AdvanceTo(loop.end_time())
     if not loop.finished(context):
         raise ConfigError("closed loop: the simulation ended before the patient's path did")
     return loop.result(context)
