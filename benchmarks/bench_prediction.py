@@ -1,13 +1,23 @@
-"""Benchmark: prediction on the room2 dataset.
+"""Benchmark: prediction on the room2 dataset (and on a dataset of another walking style).
 
-Trains the unaided motion models (zero and goal-directed prior means) on the training split of a
-dataset folder, measures the cached field's error against the exact GP on 10,000 random free
-points, times one intent update plus a full sample set (5 goals x 20 samples x 20 steps), and
-evaluates intent accuracy, ADE/FDE and NLL on the test split beside the constant-velocity
-baseline.
+Trains the unaided motion model (zero prior mean, as the paper; ``--prior-means`` adds others) on
+the training split of a dataset folder, or loads it from ``--models``, and measures
 
-Run: ``python benchmarks/bench_prediction.py DATASET_DIR`` (a dataset from
-``fallplan generate --room models/rooms/room2.yaml --pairs all --per-pair 20 --mode both``).
+- the cached field's error against the exact GP on 10,000 random free points;
+- one intent update plus a full sample set (5 goals x 20 samples x 20 steps), with and without
+  the room rule, interleaved in one run (p50 and p95);
+- the room rule: sampled futures from points of the held-out walks that put a position inside
+  furniture, a wall or off the floor, or touch or cross one along a step, with and without the
+  rule; and 10,000 futures of a step model that ignores the room (straight at every goal, 0.35 m
+  steps, 0.12 m noise) on room2 and on the second shipped room;
+- turning: from points a third of the way along the held-out walks, the share of walking points
+  above 0.2 and 0.4 rad/s in the walks (over the prediction horizon) and in the predicted samples,
+  per start;
+- the evaluation table (intent, ADE/FDE, NLL, coverage of the 50 % and 90 % regions of the next
+  step and of the position 2 s ahead, NLL 2 s ahead) on the held-out split, beside the
+  constant-velocity baseline, and the same on ``--other`` (all its walks: a style not trained on).
+
+Run: ``python benchmarks/bench_prediction.py DATASET_DIR [--models MODELS] [--other DATASET]``.
 """
 
 from __future__ import annotations
@@ -17,14 +27,14 @@ import time
 
 import numpy as np
 
+from fallplan import room_path
+from fallplan.fallrisk import WALKING
 from fallplan.patient.dataset import load_dataset
-from fallplan.prediction import (
-    CachedField,
-    IntentEstimator,
-    MotionModel,
-    TrajectorySampler,
-)
-from fallplan.prediction.evaluation import COLUMNS, constant_velocity_noise, evaluate
+from fallplan.prediction import CachedField, IntentEstimator, MotionModel, TrajectorySampler
+from fallplan.prediction.evaluation import COLUMNS, LEAD_STEPS, constant_velocity_noise, evaluate
+from fallplan.prediction.free_space import FreeSpace
+from fallplan.prediction.sampler import ActivityTimeline
+from fallplan.prediction.training import load_models
 from fallplan.room import RoomGeometry, load_room
 
 
@@ -38,63 +48,232 @@ def field_accuracy(model, field, room, steps, rng):
     return mean_error, mean_error / np.median(steps), variance_error, len(points)
 
 
-def replan_prediction_time(field, room, goal_xy, rng, repeats=200, free_space=None):
+def replan_prediction_times(field, room, goal_xy, free_space, repeats=300):
+    """p50 and p95 (ms) of intent update + sampling, without and with the room rule, interleaved."""
     priors = room.goals_of("Toilet")  # five goals
-    sampler = TrajectorySampler(field, goal_xy, samples_per_goal=20, horizon=20, free_space=free_space)
+    samplers = [
+        TrajectorySampler(field, goal_xy, samples_per_goal=20, horizon=20),
+        TrajectorySampler(field, goal_xy, samples_per_goal=20, horizon=20, free_space=free_space),
+    ]
     estimator = IntentEstimator(priors)
     start = room.place("Toilet").start.pose.xy + np.array([0.0, 0.3])
-    times = []
+    times = [[], []]
     for k in range(repeats):
-        began = time.perf_counter()
-        probabilities = estimator.update_from_field(field, start, start + np.array([0.02, 0.05]))
-        prediction = sampler.sample(start, dict(zip(estimator.goals, probabilities)), seed=k)
-        times.append(time.perf_counter() - began)
+        for which, sampler in enumerate(samplers):
+            began = time.perf_counter()
+            probabilities = estimator.update_from_field(field, start, start + np.array([0.02, 0.05]))
+            prediction = sampler.sample(start, dict(zip(estimator.goals, probabilities)), seed=k)
+            times[which].append(time.perf_counter() - began)
     assert prediction.positions.shape == (100, 21, 2)
-    return np.percentile(times, 50) * 1000, np.percentile(times, 95) * 1000
+    return [(np.percentile(t, 50) * 1000, np.percentile(t, 95) * 1000) for t in times]
+
+
+def held_out_points(test, stride=3):
+    """(walk, index into its walking points) pairs along the held-out walks."""
+    for trajectory in test:
+        walking = np.flatnonzero(trajectory.activity == WALKING)
+        for k in range(1, len(walking) - 1, stride):
+            yield trajectory, walking, k
+
+
+def room_rule_on_held_out(field, room, goal_xy, test, free_space, target=10_000):
+    counts = {}
+    for name, rule in (("without the rule", None), ("with the rule", free_space)):
+        sampler = TrajectorySampler(field, goal_xy, 20, 20, free_space=rule)
+        positions = []
+        for n, (trajectory, walking, k) in enumerate(held_out_points(test)):
+            priors = {g: p for g, p in room.goals_of(trajectory.start).items() if g in field.goals}
+            xy = trajectory.xy[walking]
+            prediction = sampler.sample(xy[k], priors, seed=n, previous_xy=xy[k - 1])
+            positions.append(prediction.positions)
+            if sum(len(p) for p in positions) >= target:
+                break
+        positions = np.concatenate(positions)
+        counts[name] = (len(positions), *free_space.violations(positions))
+    return counts
+
+
+class StraightToGoal:
+    """A step model that ignores the room (the one of tests/test_prediction.py)."""
+
+    def __init__(self, goal_xy):
+        self.goals_ = sorted(goal_xy)
+        self.goal_xy = goal_xy
+
+    def predict_step(self, goal, xy):
+        offset = self.goal_xy[goal] - xy
+        distance = np.linalg.norm(offset, axis=1, keepdims=True)
+        return offset / np.maximum(distance, 1e-9) * np.minimum(0.35, distance), np.full_like(xy, 0.12)
+
+
+def room_rule_adversarial(room, target=10_000, seed=0):
+    free_space = FreeSpace(room)
+    goal_xy = {p.name: p.goal.pose.xy for p in room.places if p.goal is not None}
+    field = CachedField(StraightToGoal(goal_xy), *room.bounds, 0.05)
+    rng = np.random.default_rng(seed)
+    starts = rng.uniform(*room.bounds, size=(20_000, 2))
+    starts = starts[free_space.exact_clearance(starts) > 0.02]
+    result = {}
+    for name, rule in (("without the rule", None), ("with the rule", free_space)):
+        sampler = TrajectorySampler(field, goal_xy, 20, 20, free_space=rule)
+        positions, stuck, k = [], 0, 0
+        while sum(len(p) for p in positions) < target:
+            prediction = sampler.sample(starts[k], {g: 1.0 for g in goal_xy}, seed=k)
+            positions.append(prediction.positions)
+            stuck += int(prediction.stuck.sum())
+            k += 1
+        positions = np.concatenate(positions)
+        result[name] = (len(positions), *free_space.violations(positions), stuck)
+    return result
+
+
+def turn_shares(field, room, goal_xy, test, free_space, horizon=20):
+    """Per start: shares of walking points above 0.2 and 0.4 rad/s, walks vs predictions."""
+    sampler = TrajectorySampler(
+        field, goal_xy, 20, horizon, free_space=free_space, step_correlation=field.step_correlation
+    )
+    by_start = {}
+    for n, trajectory in enumerate(test):
+        walking = np.flatnonzero(trajectory.activity == WALKING)
+        k = len(walking) // 3
+        if k < 1 or trajectory.goal not in field.goals:
+            continue
+        index = walking[k]
+        future = slice(index + 1, index + 1 + horizon)
+        true_rates = np.abs(trajectory.turn_rate[future][trajectory.activity[future] == WALKING])
+        priors = {g: p for g, p in room.goals_of(trajectory.start).items() if g in field.goals}
+        estimator = IntentEstimator(priors)
+        for m in range(k):
+            estimator.update_from_field(field, trajectory.xy[walking[m]], trajectory.xy[walking[m + 1]])
+        prediction = sampler.sample(
+            trajectory.xy[index], estimator.as_dict(), seed=n, previous_xy=trajectory.xy[walking[k - 1]]
+        )
+        moving = prediction.activities[:, 1:] == WALKING
+        rates = np.abs(prediction.turn_rates[:, 1:][moving])
+        weights = np.broadcast_to(prediction.weights[:, None], moving.shape)[moving]
+        entry = by_start.setdefault(trajectory.start, {"walks": [], "predicted": [], "weights": []})
+        entry["walks"].append(true_rates)
+        entry["predicted"].append(rates)
+        entry["weights"].append(weights / max(weights.sum(), 1e-12))
+    rows = []
+    for start, entry in sorted(by_start.items()):
+        walks = np.concatenate(entry["walks"])
+        predicted, weights = np.concatenate(entry["predicted"]), np.concatenate(entry["weights"])
+        rows.append(
+            (
+                start,
+                len(entry["walks"]),
+                100 * np.mean(walks > 0.2),
+                100 * np.mean(walks > 0.4),
+                100 * np.sum(weights * (predicted > 0.2)) / weights.sum(),
+                100 * np.sum(weights * (predicted > 0.4)) / weights.sum(),
+            )
+        )
+    return rows
+
+
+def print_table(rows):
+    print("  " + " ".join(f"{c[:13]:>13}" for c in COLUMNS))
+    for row in rows:
+        print("  " + " ".join(f"{row[c]:>13.3f}" if isinstance(row[c], float) else f"{row[c]:>13}" for c in COLUMNS))
 
 
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("dataset")
+    parser.add_argument("--models", help="a model folder (fallplan train) instead of training here")
+    parser.add_argument("--other", help="a dataset of the same room in another walking style")
+    parser.add_argument("--prior-means", nargs="+", default=["zero"], choices=("zero", "goal_directed"))
     args = parser.parse_args()
     dataset = load_dataset(args.dataset)
     room = load_room(dataset.manifest["room_file"])
+    free_space = FreeSpace(room)
     goal_xy = {p.name: p.goal.pose.xy for p in room.places if p.goal is not None}
     train = dataset.trajectories(split="train", aided=False)
     test = dataset.trajectories(split="test", aided=False)
     goals = sorted({t.goal for t in train})
     steps = np.concatenate([np.linalg.norm(np.diff(t.xy[t.activity == 0], axis=0), axis=1) for t in train])
     steps = steps[steps > 0.01]
-    cv_variance = constant_velocity_noise(train)
+    cv = constant_velocity_noise(train), constant_velocity_noise(train, LEAD_STEPS)
+    timeline = ActivityTimeline.from_generator(dataset.manifest["generator"], room)
     rng = np.random.default_rng(0)
     lower, upper = room.bounds
     print(f"dataset {args.dataset}: {len(train)} train / {len(test)} test unaided trajectories, goals {goals}")
-    for prior_mean in ("zero", "goal_directed"):
-        began = time.perf_counter()
-        model = MotionModel(prior_mean=prior_mean, seed=0).fit(
-            {g: [t for t in train if t.goal == g] for g in goals}, goal_xy
-        )
-        fit_time = time.perf_counter() - began
+
+    print("\nroom rule, a step model that ignores the room (futures, inside, crossing, stuck samples):")
+    for name in ("room2", "outboard"):
+        for rule, figures in room_rule_adversarial(load_room(room_path(name))).items():
+            print(
+                f"  {name:>9} {rule:>17}: {figures[0]} futures, {figures[1]} inside, {figures[2]} crossing"
+                f", {figures[3]} stuck"
+            )
+
+    for prior_mean in args.prior_means:
+        if args.models and prior_mean == "zero":
+            model = load_models(args.models)[1]["unaided"]
+            fit_time = float("nan")
+        else:
+            began = time.perf_counter()
+            model = MotionModel(prior_mean=prior_mean, seed=0).fit(
+                {g: [t for t in train if t.goal == g] for g in goals}, goal_xy
+            )
+            fit_time = time.perf_counter() - began
         began = time.perf_counter()
         field = CachedField(model, lower, upper, resolution=0.05)
         field_time = time.perf_counter() - began
         error, relative, variance_error, n = field_accuracy(model, field, room, steps, rng)
-        p50, p95 = replan_prediction_time(field, room, goal_xy, rng)
         print(
-            f"\nprior mean {prior_mean}: fit {fit_time:.1f} s ({len(goals)} goals x 2 GPs), "
-            f"field {field.shape} at 0.05 m in {field_time:.2f} s"
+            f"\nprior mean {prior_mean}: fit {fit_time:.1f} s ({len(goals)} goals x 2 GPs), field {field.shape} at"
+            f" 0.05 m in {field_time:.2f} s; variance scale {model.variance_scale_:.3f}, step correlation"
+            f" {model.step_correlation_:.3f} (held-out walks)"
         )
         print(
             f"  field vs exact GP on {n} free points: mean error {error * 1000:.2f} mm = {100 * relative:.2f} % of the "
             f"median step ({np.median(steps):.3f} m); variance error {100 * variance_error:.2f} % relative"
         )
-        print(f"  intent update + 5 goals x 20 samples x 20 steps: p50 {p50:.2f} ms, p95 {p95:.2f} ms")
-        rows = evaluate(field, test, room.goal_sets, goal_xy, cv_variance)
-        print("  " + " ".join(f"{c[:13]:>13}" for c in COLUMNS))
-        for row in rows:
+        (p50, p95), (p50_rule, p95_rule) = replan_prediction_times(field, room, goal_xy, free_space)
+        print(
+            f"  intent update + 5 goals x 20 samples x 20 steps: p50 {p50:.2f} ms, p95 {p95:.2f} ms without the "
+            f"room rule; p50 {p50_rule:.2f} ms, p95 {p95_rule:.2f} ms with it"
+        )
+        for rule, figures in room_rule_on_held_out(field, room, goal_xy, test, free_space).items():
             print(
-                "  " + " ".join(f"{row[c]:>13.3f}" if isinstance(row[c], float) else f"{row[c]:>13}" for c in COLUMNS)
+                f"  from held-out points, {rule}: {figures[0]} futures, {figures[1]} with a position inside "
+                f"furniture/a wall/off the floor, {figures[2]} touching or crossing one along a step"
             )
+        print(
+            "  turn rates, walking points from a third of the way along the held-out walks (% above 0.2 / 0.4 rad/s):"
+        )
+        print(f"  {'start':>14} {'walks':>5} {'walk>0.2':>9} {'walk>0.4':>9} {'pred>0.2':>9} {'pred>0.4':>9}")
+        for start, count, w2, w4, p2, p4 in turn_shares(field, room, goal_xy, test, free_space):
+            print(f"  {start:>14} {count:>5} {w2:>9.1f} {w4:>9.1f} {p2:>9.1f} {p4:>9.1f}")
+        print("  held-out split of the training style:")
+        rows = evaluate(
+            field,
+            test,
+            room.goal_sets,
+            goal_xy,
+            cv[0],
+            free_space=free_space,
+            cv_variance_lead=cv[1],
+            activities=timeline,
+        )
+        print_table(rows)
+        if args.other:
+            other = load_dataset(args.other)
+            walks = other.trajectories(aided=False)
+            print(f"  {args.other} (all {len(walks)} unaided walks; a style the model was not trained on):")
+            rows = evaluate(
+                field,
+                walks,
+                room.goal_sets,
+                goal_xy,
+                cv[0],
+                free_space=free_space,
+                cv_variance_lead=cv[1],
+                activities=timeline,
+            )
+            print_table(rows)
 
 
 if __name__ == "__main__":

@@ -182,7 +182,13 @@ def _cmd_train(args) -> int:
         raise ConfigError(f"{room.source}: not the room the dataset {args.dataset} was generated in (SHA-256 differs)")
     goal_positions = {p.name: p.goal.pose.xy for p in room.places if p.goal is not None}
     description = train_models(
-        dataset, goal_positions, args.out, max_points=args.max_points, prior_mean=args.prior_mean, seed=args.seed
+        dataset,
+        goal_positions,
+        args.out,
+        max_points=args.max_points,
+        prior_mean=args.prior_mean,
+        seed=args.seed,
+        validation_fraction=args.validation_fraction,
     )
     for mode, goals in description["modes"].items():
         print(f"{mode}: one GP pair per goal for {', '.join(goals)}")
@@ -196,10 +202,12 @@ def _cmd_evaluate_prediction(args) -> int:
     from fallplan.patient.dataset import load_dataset
     from fallplan.prediction.evaluation import (
         COLUMNS,
+        LEAD_STEPS,
         constant_velocity_noise,
         evaluate,
     )
     from fallplan.prediction.field import CachedField
+    from fallplan.prediction.sampler import ActivityTimeline
     from fallplan.prediction.training import load_models
     from fallplan.room import load_room
 
@@ -213,14 +221,28 @@ def _cmd_evaluate_prediction(args) -> int:
     lower, upper = room.bounds
     field = CachedField(models["unaided"], lower, upper, resolution=args.field_resolution)
     goal_positions = {p.name: p.goal.pose.xy for p in room.places if p.goal is not None}
-    cv_variance = constant_velocity_noise(dataset.trajectories(split="train", aided=False))
+    # The baseline's noise comes from the models' own training walks (the evaluated dataset may be
+    # of another walking style); from this dataset's training split when those are not at hand.
+    training = dataset
+    if (
+        Path(str(description.get("dataset", ""))).is_dir()
+        and Path(description["dataset"]).resolve() != dataset.path.resolve()
+    ):
+        training = load_dataset(description["dataset"])
+    training_walks = training.trajectories(split="train", aided=False)
+    cv_variance = constant_velocity_noise(training_walks)
+    cv_variance_lead = constant_velocity_noise(training_walks, LEAD_STEPS)
+    split = None if args.split == "all" else args.split
     rows = evaluate(
         field,
-        dataset.trajectories(split=args.split, aided=False),
+        dataset.trajectories(split=split, aided=False),
         room.goal_sets,
         goal_positions,
         cv_variance,
         free_space=room,
+        cv_variance_lead=cv_variance_lead,
+        activities=ActivityTimeline.from_generator(dataset.manifest["generator"], room),
+        goal_jitter=float(dataset.manifest["generator"].get("jitter", 0.0)),
     )
     header = " ".join(f"{c:>14}" for c in COLUMNS)
     print(header)
@@ -356,6 +378,12 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--room", help="room YAML file (default: the one named in the dataset's manifest)")
     train.add_argument("--max-points", type=_positive_int, default=600, help="training points per GP (default 600)")
     train.add_argument("--prior-mean", choices=("zero", "goal_directed"), default="zero")
+    train.add_argument(
+        "--validation-fraction",
+        type=float,
+        default=0.0,
+        help="share of each goal's walks held out to calibrate the variance and the step correlation (e.g. 0.2)",
+    )
     train.add_argument("--seed", type=int, default=0)
     train.add_argument("--out", required=True, help="model folder")
     train.set_defaults(handler=_cmd_train)
@@ -363,7 +391,9 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate = commands.add_parser("evaluate-prediction", help="intent accuracy, ADE/FDE and NLL on a dataset split")
     evaluate.add_argument("models", help="model folder (from fallplan train)")
     evaluate.add_argument("dataset", help="dataset folder")
-    evaluate.add_argument("--split", choices=("train", "test"), default="test")
+    evaluate.add_argument(
+        "--split", choices=("train", "test", "all"), default="test", help="walks to evaluate ('all' for another style)"
+    )
     evaluate.add_argument("--room", help="room YAML file (default: the one named in the dataset's manifest)")
     evaluate.add_argument("--field-resolution", type=_positive_float, default=0.05, help="cached field grid (m)")
     evaluate.add_argument("--out", required=True, help="CSV file")

@@ -17,6 +17,21 @@ def wrap_angle(angle):
     return -((-np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi)
 
 
+def rising_samples(sit_to_stand_duration: float, dt: float) -> int:
+    """Samples of a sit-to-stand at a sitting start (its first sample is the timeline's first)."""
+    return 1 + int(round(sit_to_stand_duration / dt))
+
+
+def sitting_samples(stand_to_sit_duration: float, dt: float) -> int:
+    """Samples of a stand-to-sit at a sitting goal."""
+    return int(round(stand_to_sit_duration / dt))
+
+
+def turn_samples(delta, rate: float, dt: float):
+    """Samples of a turn on the spot through angle(s) ``delta`` at ``rate`` rad/s (the start excluded)."""
+    return np.ceil(np.abs(wrap_angle(delta)) / (rate * dt) - 1e-9).astype(int)
+
+
 def densify(xy: np.ndarray, per_segment: int = 10) -> np.ndarray:
     """Points (P, 2) along a polyline: each segment split into ``per_segment`` pieces, ends kept."""
     xy = np.asarray(xy, dtype=float)

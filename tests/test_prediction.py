@@ -249,3 +249,85 @@ def test_stuck_samples_are_flagged(room2):
     held = np.all(np.linalg.norm(np.diff(prediction.positions, axis=1), axis=2)[:, -4:] < 1e-12, axis=1)
     np.testing.assert_array_equal(prediction.stuck, held | prediction.stuck)
     assert prediction.stuck.any()
+
+
+def test_predicted_activities_match_the_executed_timeline(bed_r_fields, room2):
+    from fallplan.fallrisk import SIT_TO_STAND, STAND_TO_SIT, STANDING, WALKING
+    from fallplan.patient import GeneratorConfig, PatientMotionGenerator
+    from fallplan.prediction.sampler import ActivityTimeline, AtStart
+
+    _, fields, goal_xy = bed_r_fields
+    config = GeneratorConfig()
+    timeline = ActivityTimeline.from_generator(config, room2)
+    walk = PatientMotionGenerator(room2, config, check_with_scenegraph=False).generate("Bed_R", "Toilet", seed=7)
+    start = room2.place("Bed_R").start
+    sampler = TrajectorySampler(
+        fields["unaided"], goal_xy, samples_per_goal=30, horizon=40, free_space=room2, activities=timeline
+    )
+    prediction = sampler.sample(walk.xy[0], {"Toilet": 1.0}, seed=0, at_start=AtStart(start.pose.heading, True))
+    rising = np.sum(walk.activity == SIT_TO_STAND)
+    assert rising == 5  # 2 s at 0.5 s, with its first sample
+    assert np.all(prediction.activities[:, :rising] == SIT_TO_STAND)
+    assert np.all(prediction.positions[:, :rising] == walk.xy[0])
+    first_walking = np.argmax(walk.activity == WALKING)
+    predicted_first = np.argmax(prediction.activities == WALKING, axis=1)
+    # the turn on the spot towards the first step: as long as the generator's, give or take a step
+    assert np.all(prediction.activities[:, rising : predicted_first.min()] == STANDING)
+    assert np.median(np.abs(predicted_first - first_walking)) <= 1
+    turning = prediction.turn_rates[:, rising : predicted_first.min()]
+    assert np.all(np.abs(turning) <= config.turn_in_place_rate + 1e-9)
+    # at the sitting goal: the turn to the goal's heading, then 2 s of stand-to-sit, as executed
+    sitting = np.sum(walk.activity == STAND_TO_SIT)
+    assert sitting == 4
+    seated = prediction.activities[:, -1] != WALKING
+    assert seated.mean() > 0.5
+    for row in np.flatnonzero(seated):
+        codes = prediction.activities[row]
+        down = np.flatnonzero(codes == STAND_TO_SIT)
+        if len(down) == 0:
+            continue
+        assert len(down) <= sitting and np.all(np.diff(down) == 1)
+        assert prediction.headings[row, down[-1]] == pytest.approx(room2.place("Toilet").goal.pose.heading)
+    complete = [r for r in np.flatnonzero(seated) if np.sum(prediction.activities[r] == STAND_TO_SIT) == sitting]
+    assert complete  # some samples reach the toilet and sit down within the horizon
+    # without the start state the same sampler walks at once
+    plain = sampler.sample(walk.xy[0], {"Toilet": 1.0}, seed=0)
+    assert not np.any(plain.activities == SIT_TO_STAND)
+
+
+def test_evaluate_prediction_across_datasets(dataset, bed_r_fields, tmp_path, capsys):
+    """Models trained on one dataset, evaluated on every walk of another one of the same room."""
+    from fallplan.cli import main
+    from fallplan.prediction.evaluation import COLUMNS
+
+    models, _, _ = bed_r_fields
+    out = tmp_path / "other.csv"
+    assert main(["evaluate-prediction", str(models), str(dataset.path), "--split", "all", "--out", str(out)]) == 0
+    capsys.readouterr()
+    lines = out.read_text().splitlines()
+    rows = [dict(zip(COLUMNS, line.split(","))) for line in lines[1:]]
+    assert int(rows[0]["trajectories"]) == len(dataset.select(aided=False))
+    for row in rows:
+        for column in ("coverage50_next", "coverage90_next", "coverage50_2s", "coverage90_2s"):
+            assert 0.0 <= float(row[column]) <= 1.0 and 0.0 <= float(row[column + "_cv"]) <= 1.0
+            if column.startswith("coverage50"):
+                assert float(row[column]) <= float(row[column.replace("50", "90")]) + 1e-9
+        assert np.isfinite(float(row["nll_2s"])) and np.isfinite(float(row["nll_2s_cv"]))
+
+
+def test_calibration_on_held_out_walks(dataset, goal_xy, tmp_path):
+    from fallplan.prediction.motion_model import _ar1_correlation_for_sum_variance
+
+    by_goal = {g: dataset.trajectories(split="train", goal=g) for g in GOALS}
+    model = MotionModel(seed=0, validation_fraction=0.2).fit(by_goal, goal_xy)
+    assert model.variance_scale_ > 0 and 0 <= model.step_correlation_ < 1
+    assert (model.variance_scale_, model.step_correlation_) != (1.0, 0.0)
+    model.save(tmp_path, "m")
+    loaded = MotionModel.load(tmp_path, "m")
+    assert (loaded.variance_scale_, loaded.step_correlation_) == (model.variance_scale_, model.step_correlation_)
+    field = CachedField(loaded, [4.0, 3.0], [5.0, 4.0], 0.1)
+    assert field.step_correlation == model.step_correlation_
+    # the AR(1) rho whose 4-step sums have a given variance: 4 + 2 (3 rho + 2 rho^2 + rho^3)
+    rho = 0.6
+    assert _ar1_correlation_for_sum_variance(4 + 2 * (3 * rho + 2 * rho**2 + rho**3), 4) == pytest.approx(rho)
+    assert _ar1_correlation_for_sum_variance(3.0, 4) == 0.0

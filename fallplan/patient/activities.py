@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from fallplan.fallrisk import SIT_TO_STAND, STAND_TO_SIT, STANDING, WALKING
-from fallplan.trajectory import Trajectory, wrap_angle
+from fallplan.trajectory import Trajectory, rising_samples, sitting_samples, turn_samples, wrap_angle
 
 MIN_STEP_M = 1e-4
 
@@ -25,7 +25,7 @@ def motion_headings(waypoints: np.ndarray, initial_heading: float) -> np.ndarray
 def _turn(from_heading: float, to_heading: float, rate: float, dt: float) -> np.ndarray:
     """Headings of a turn on the spot at ``rate`` rad/s, excluding the starting heading."""
     delta = float(wrap_angle(to_heading - from_heading))
-    n = int(np.ceil(abs(delta) / (rate * dt) - 1e-9))
+    n = int(turn_samples(delta, rate, dt))
     return from_heading + delta * np.arange(1, n + 1) / max(n, 1)
 
 
@@ -58,7 +58,7 @@ def assemble_trajectory(
     start, goal = waypoints[0], waypoints[-1]
     walk_headings = motion_headings(waypoints, start_heading)
     if sit_at_start:
-        hold(start, [start_heading] * (1 + int(round(sit_to_stand_duration / dt))), SIT_TO_STAND)
+        hold(start, [start_heading] * rising_samples(sit_to_stand_duration, dt), SIT_TO_STAND)
     if turn_at_start:
         if not sit_at_start:
             hold(start, [start_heading], STANDING)
@@ -69,7 +69,7 @@ def assemble_trajectory(
     final_heading = heading[-1]
     if sit_at_goal and goal_heading is not None:
         hold(goal, _turn(final_heading, goal_heading, turn_rate, dt), STANDING)
-        hold(goal, [heading[-1]] * int(round(stand_to_sit_duration / dt)), STAND_TO_SIT)
+        hold(goal, [heading[-1]] * sitting_samples(stand_to_sit_duration, dt), STAND_TO_SIT)
     else:
         hold(goal, [final_heading], STANDING)
 

@@ -5,6 +5,15 @@ ADE/FDE of the most likely goal's mean rollout and of the best of the sampled fu
 negative log-likelihood of the true next step under the goal mixture. The constant-velocity
 baseline extrapolates the last observed step (its intent guess is the goal best aligned with it;
 its step noise is fitted on the training split).
+
+Calibration: the sampled futures at a lead time, summarised as a Gaussian per goal (the goal's
+samples' mean and covariance, weighted by the goal's probability), give a predictive density p.
+Its q-region is the highest-density region of mass q; the true position lies in it when
+p(true) exceeds the (1 - q) quantile of p over draws from the mixture. The columns give, for the
+next step and for the position ``LEAD_STEPS`` ahead (2 s at dt = 0.5 s), the share of true
+positions inside the 50 % and 90 % regions (a calibrated model has 0.5 and 0.9) and the NLL of
+the true position, each beside the constant-velocity baseline (an isotropic Gaussian around the
+extrapolated position whose variance at each lead is fitted on the training walks).
 """
 
 from __future__ import annotations
@@ -31,18 +40,84 @@ COLUMNS = (
     "fde_cv",
     "nll_next_step",
     "nll_next_step_cv",
+    "coverage50_next",
+    "coverage50_next_cv",
+    "coverage90_next",
+    "coverage90_next_cv",
+    "coverage50_2s",
+    "coverage50_2s_cv",
+    "coverage90_2s",
+    "coverage90_2s_cv",
+    "nll_2s",
+    "nll_2s_cv",
 )
+#: The lead of the "2 s" columns, in steps of dt = 0.5 s.
+LEAD_STEPS = 4
+#: Variance (m^2) added to every per-goal sample covariance: 1 cm, so that samples that stand
+#: still at a goal do not make a degenerate density.
+COVARIANCE_FLOOR_M2 = 1e-4
+_MIXTURE_DRAWS = 2000
 
 
-def constant_velocity_noise(trajectories) -> float:
-    """Per-axis variance (m^2) of the constant-velocity step prediction on training walks."""
+def constant_velocity_noise(trajectories, lead: int = 1) -> float:
+    """Per-axis variance (m^2) of the constant-velocity prediction ``lead`` steps ahead on training walks.
+
+    The prediction from walking point t is x_t + lead (x_t - x_{t-1}); the truth is the
+    trajectory's position ``lead`` steps later (standing at the goal once the walk has ended).
+    """
     errors = []
     for trajectory in trajectories:
-        walk = trajectory.xy[trajectory.activity == WALKING]
-        steps = np.diff(walk, axis=0)
-        if len(steps) > 1:
-            errors.append(steps[1:] - steps[:-1])
-    return float(np.mean(np.concatenate(errors) ** 2)) if errors else 0.01
+        walking = np.flatnonzero(trajectory.activity == WALKING)
+        if len(walking) < 3:
+            continue
+        t = walking[1:-1]
+        velocity = trajectory.xy[t] - trajectory.xy[t - 1]
+        future = trajectory.xy[np.minimum(t + lead, len(trajectory) - 1)]
+        errors.append(future - trajectory.xy[t] - lead * velocity)
+    return float(np.mean(np.concatenate(errors) ** 2)) if errors else 0.01 * lead**2
+
+
+def goal_mixture(positions: np.ndarray, goal_index: np.ndarray, weights: np.ndarray):
+    """A Gaussian per goal from samples (S, 2): (weights (G,), means (G, 2), covariances (G, 2, 2))."""
+    goals = np.unique(goal_index)
+    mixture_weights, means, covariances = [], [], []
+    for g in goals:
+        rows = goal_index == g
+        w = weights[rows] / weights[rows].sum()
+        mean = w @ positions[rows]
+        centred = positions[rows] - mean
+        covariance = (w[:, None] * centred).T @ centred * (len(w) / max(len(w) - 1, 1))
+        mixture_weights.append(weights[rows].sum())
+        means.append(mean)
+        covariances.append(covariance + COVARIANCE_FLOOR_M2 * np.eye(2))
+    mixture_weights = np.array(mixture_weights)
+    return mixture_weights / mixture_weights.sum(), np.array(means), np.array(covariances)
+
+
+def mixture_log_pdf(points: np.ndarray, mixture) -> np.ndarray:
+    """log p at points (P, 2) of a Gaussian mixture (weights, means, covariances)."""
+    weights, means, covariances = mixture
+    inverse = np.linalg.inv(covariances)
+    _, log_det = np.linalg.slogdet(covariances)
+    centred = points[:, None, :] - means[None]
+    mahalanobis = np.einsum("pgi,gij,pgj->pg", centred, inverse, centred)
+    return logsumexp(np.log(weights) - 0.5 * (mahalanobis + log_det + 2 * np.log(2 * np.pi)), axis=1)
+
+
+def mixture_region_levels(mixture, rng: np.random.Generator, masses=(0.5, 0.9)) -> np.ndarray:
+    """log p thresholds of the highest-density regions of the given masses (Monte Carlo)."""
+    weights, means, covariances = mixture
+    component = rng.choice(len(weights), size=_MIXTURE_DRAWS, p=weights)
+    factors = np.linalg.cholesky(covariances)
+    draws = means[component] + np.einsum("pij,pj->pi", factors[component], rng.standard_normal((_MIXTURE_DRAWS, 2)))
+    return np.quantile(mixture_log_pdf(draws, mixture), 1 - np.asarray(masses))
+
+
+def _isotropic_scores(residual: np.ndarray, variance: float) -> tuple[float, float, float]:
+    """(in the 50 % region, in the 90 % region, NLL) of an isotropic 2-D Gaussian residual."""
+    r2 = float(residual @ residual) / variance
+    nll = 0.5 * r2 + np.log(2 * np.pi * variance)
+    return float(r2 <= -2 * np.log(0.5)), float(r2 <= -2 * np.log(0.1)), float(nll)
 
 
 def _gaussian_log_pdf(residual, variance):
@@ -73,18 +148,37 @@ def evaluate(
     goal_radius: float = 0.2,
     seed: int = 0,
     free_space=None,
+    cv_variance_lead: float | None = None,
+    activities=None,
+    goal_jitter: float = 0.0,
 ) -> list[dict]:
     """One row per observed fraction (see ``COLUMNS``), averaged over the trajectories.
 
-    ``free_space`` (a :class:`FreeSpace` or Room) is the room rule of the sampled futures.
+    ``cv_variance`` and ``cv_variance_lead`` are the constant-velocity baseline's per-axis
+    variances one and ``LEAD_STEPS`` steps ahead (:func:`constant_velocity_noise` on the models'
+    training walks; the second defaults to ``LEAD_STEPS**3`` times the first, the growth of an
+    integrated random walk in acceleration). ``free_space`` (a :class:`FreeSpace` or Room) is the
+    room rule of the sampled futures, ``activities`` (an :class:`ActivityTimeline`) their
+    turning and sitting down at sitting goals, ``goal_jitter`` where around a goal they finish.
     """
+    if cv_variance_lead is None:
+        cv_variance_lead = LEAD_STEPS**3 * cv_variance
     sampler = TrajectorySampler(
-        field, goal_positions, samples_per_goal, horizon, goal_radius=goal_radius, free_space=free_space
+        field,
+        goal_positions,
+        samples_per_goal,
+        horizon,
+        goal_radius=goal_radius,
+        free_space=free_space,
+        activities=activities,
+        goal_jitter=goal_jitter,
+        step_correlation=getattr(field, "step_correlation", 0.0),
     )
     rng = np.random.default_rng(seed)
     per_fraction = {f: [] for f in FRACTIONS}
     for trajectory in trajectories:
-        walk = trajectory.xy[trajectory.activity == WALKING]
+        walking = np.flatnonzero(trajectory.activity == WALKING)
+        walk = trajectory.xy[walking]
         if len(walk) < 4 or trajectory.goal not in field.goals:
             continue
         priors = {g: p for g, p in goal_sets[trajectory.start].items() if g in field.goals}
@@ -95,22 +189,24 @@ def evaluate(
             while observed_until < n_obs:
                 estimator.update_from_field(field, walk[observed_until], walk[observed_until + 1])
                 observed_until += 1
-            per_fraction[fraction].append(
-                _score_one(
-                    field,
-                    sampler,
-                    estimator,
-                    walk,
-                    n_obs,
-                    trajectory.goal,
-                    goal_positions,
-                    cv_variance,
-                    horizon,
-                    obs_cov,
-                    goal_radius,
-                    rng,
-                )
+            scores, prediction = _score_one(
+                field,
+                sampler,
+                estimator,
+                walk,
+                n_obs,
+                trajectory.goal,
+                goal_positions,
+                cv_variance,
+                horizon,
+                obs_cov,
+                goal_radius,
+                rng,
             )
+            velocity_step = walk[n_obs] - walk[n_obs - 1]
+            cv_variances = (cv_variance, cv_variance_lead)
+            scores |= _calibration_one(prediction, trajectory.xy, walking[n_obs], velocity_step, cv_variances, rng)
+            per_fraction[fraction].append(scores)
     rows = []
     for fraction in FRACTIONS:
         scores = per_fraction[fraction]
@@ -143,7 +239,9 @@ def _score_one(
     mean_path = _mean_rollout(
         field, field.goals.index(best_goal), current, steps, goal_positions[best_goal], goal_radius
     )
-    prediction = sampler.sample(current, probabilities, seed=rng)
+    prediction = sampler.sample(
+        current, probabilities, seed=rng, heading=_heading_of(velocity_step), previous_xy=previous
+    )
     samples = prediction.positions[:, 1 : steps + 1]
     sample_errors = np.linalg.norm(samples - future[None], axis=2)
     cv_path = current + velocity_step * np.arange(1, steps + 1)[:, None]
@@ -153,7 +251,7 @@ def _score_one(
     mean, variance = field.lookup(index, np.repeat(current[None], len(goals), axis=0))
     log_mixture = logsumexp(np.log(estimator.probabilities) + _gaussian_log_pdf(next_step[None] - mean, variance))
     cv_log = _gaussian_log_pdf(next_step - velocity_step, np.full(2, cv_variance))
-    return {
+    scores = {
         "intent_top1": float(best_goal == true_goal),
         "intent_top1_cv": float(cv_goal == true_goal),
         "ade_mean": float(np.mean(np.linalg.norm(mean_path - future, axis=1))),
@@ -165,3 +263,26 @@ def _score_one(
         "nll_next_step": float(-log_mixture),
         "nll_next_step_cv": float(-cv_log),
     }
+    return scores, prediction
+
+
+def _heading_of(step) -> float | None:
+    return float(np.arctan2(step[1], step[0])) if np.linalg.norm(step) > 1e-3 else None
+
+
+def _calibration_one(prediction, xy, index, velocity_step, cv_variances, rng) -> dict:
+    """Coverage of the 50 % and 90 % regions and NLL, next step and LEAD_STEPS ahead, model and baseline."""
+    scores = {}
+    for lead, name, cv_variance in ((1, "next", cv_variances[0]), (LEAD_STEPS, "2s", cv_variances[1])):
+        truth = xy[min(index + lead, len(xy) - 1)]
+        lead_in_prediction = min(lead, prediction.horizon)
+        mixture = goal_mixture(prediction.positions[:, lead_in_prediction], prediction.goal_index, prediction.weights)
+        log_p = mixture_log_pdf(truth[None], mixture)[0]
+        level50, level90 = mixture_region_levels(mixture, rng)
+        cv50, cv90, cv_nll = _isotropic_scores(truth - xy[index] - lead * velocity_step, cv_variance)
+        scores[f"coverage50_{name}"] = float(log_p >= level50)
+        scores[f"coverage90_{name}"] = float(log_p >= level90)
+        scores[f"coverage50_{name}_cv"], scores[f"coverage90_{name}_cv"] = cv50, cv90
+        if name == "2s":
+            scores["nll_2s"], scores["nll_2s_cv"] = float(-log_p), cv_nll
+    return scores

@@ -20,6 +20,7 @@ class CachedField:
 
     def __init__(self, model, lower, upper, resolution: float = 0.05):
         self.goals = list(model.goals_)
+        self.step_correlation = float(getattr(model, "step_correlation_", 0.0))  # for the sampler's AR(1) steps
         self.lower = np.asarray(lower, dtype=float)
         self.resolution = float(resolution)
         self.shape = tuple(int(n) for n in np.ceil((np.asarray(upper) - self.lower) / resolution).astype(int) + 1)

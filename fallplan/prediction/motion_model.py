@@ -3,6 +3,13 @@
 The paper's model is a zero-mean GP on zeta_t -> zeta_{t+1} - zeta_t. Away from the training
 data a zero-mean GP predicts steps shrinking to zero; ``prior_mean="goal_directed"`` instead fits
 the GP to the residual of a step of the training data's mean length towards the goal.
+
+Calibration on held-out walks: ``fit`` keeps ``validation_fraction`` of each goal's walks out of
+the GPs and, on them, measures the standardised step residuals z = (step - mu) / sigma. Their
+mean square is ``variance_scale_`` (the GPs' predictive variances are multiplied by it, so that
+a step's predictive spread matches unseen walks), and ``step_correlation_`` is the persistence
+of a patient's deviation from the mean step that the sampler's AR(1) step noise uses, chosen so
+that the spread of the position 2 s ahead matches them too (see :meth:`MotionModel.calibrate`).
 """
 
 from __future__ import annotations
@@ -47,17 +54,38 @@ class MotionModel:
     n_restarts : int
         Hyperparameter restarts per GP.
     seed : int
+    validation_fraction : float in [0, 1)
+        Share of each goal's walks held out of the GPs to calibrate the variance and the step
+        correlation (default 0: no calibration, ``variance_scale_`` 1 and ``step_correlation_``
+        0, the models as before; ``fallplan train --validation-fraction 0.2`` calibrates).
+
+    Attributes
+    ----------
+    goals_ : list of goal names
+    gps_ : dict goal -> (ExactGP for dx, ExactGP for dy)
+    variance_scale_ : float
+    step_correlation_ : float in [0, 1)
     """
 
-    def __init__(self, max_points: int = 600, prior_mean: str = "zero", n_restarts: int = 1, seed: int = 0):
+    def __init__(
+        self,
+        max_points: int = 600,
+        prior_mean: str = "zero",
+        n_restarts: int = 1,
+        seed: int = 0,
+        validation_fraction: float = 0.0,
+    ):
         if prior_mean not in PRIOR_MEANS:
             raise ConfigError(f"prior_mean must be one of {PRIOR_MEANS}, got {prior_mean!r}")
         if max_points < 10:
             raise ConfigError(f"max_points must be >= 10, got {max_points}")
         self.max_points = max_points
         self.prior_mean = prior_mean
+        if not 0 <= validation_fraction < 1:
+            raise ConfigError(f"validation_fraction must be in [0, 1), got {validation_fraction}")
         self.n_restarts = n_restarts
         self.seed = seed
+        self.validation_fraction = validation_fraction
 
     def fit(self, trajectories_by_goal: dict, goal_positions: dict) -> MotionModel:
         """Fit one pair of GPs per goal.
@@ -71,8 +99,14 @@ class MotionModel:
         self.goal_xy_ = {g: np.asarray(goal_positions[g], dtype=float) for g in self.goals_}
         self.gps_, self.mean_step_ = {}, {}
         rng = np.random.default_rng(self.seed)
+        split_rng = np.random.default_rng(np.random.SeedSequence(self.seed).spawn(1)[0])
+        validation = {}
         for goal in self.goals_:
-            X, Y = walking_transitions(trajectories_by_goal[goal])
+            walks = list(trajectories_by_goal[goal])
+            held = int(np.floor(self.validation_fraction * len(walks))) if len(walks) >= 5 else 0
+            out = set(split_rng.choice(len(walks), held, replace=False).tolist()) if held else set()
+            validation[goal] = [w for k, w in enumerate(walks) if k in out]
+            X, Y = walking_transitions([w for k, w in enumerate(walks) if k not in out])
             if len(X) < 5:
                 raise FallplanError(f"goal {goal!r}: only {len(X)} walking steps to learn from")
             if len(X) > self.max_points:
@@ -91,6 +125,43 @@ class MotionModel:
                 ).fit(X, residual[:, k])
                 for k in range(2)
             )
+        self.variance_scale_, self.step_correlation_ = 1.0, 0.0
+        self.calibrate(validation)
+        return self
+
+    #: Lead (steps) over which the step correlation is matched: the spread of the sum of this
+    #: many consecutive steps, i.e. of the position this far ahead (2 s at dt = 0.5 s).
+    CALIBRATION_LEAD = 4
+
+    def calibrate(self, trajectories_by_goal: dict) -> MotionModel:
+        """Set ``variance_scale_`` and ``step_correlation_`` from walks the GPs have not seen.
+
+        ``variance_scale_`` is the mean square of the standardised residuals z. ``step_correlation_``
+        is the rho of an AR(1) process whose sum over ``CALIBRATION_LEAD`` consecutive steps has
+        the variance that the sums of the held-out z have (so the predicted spread of the position
+        that far ahead matches unseen walks; a lag-1 estimate misses that a patient's deviation,
+        such as walking faster than most, lasts longer than one AR(1) decay). Leaves both as they
+        are when the walks have fewer than 20 such windows.
+        """
+        lead = self.CALIBRATION_LEAD
+        squares, sums = [], []
+        for goal, walks in trajectories_by_goal.items():
+            for walk in walks:
+                walking = np.flatnonzero(walk.activity[:-1] == WALKING)
+                if len(walking) < lead:
+                    continue
+                steps = walk.xy[walking + 1] - walk.xy[walking]
+                mean, std = self._predict_uncalibrated(goal, walk.xy[walking])
+                z = (steps - mean) / std
+                squares.append(z**2)
+                window = np.ones(lead)
+                for k in range(2):
+                    sums.append(np.convolve(z[:, k], window, mode="valid"))
+        if sum(len(w) for w in sums) < 20:
+            return self
+        self.variance_scale_ = float(np.mean(np.concatenate(squares)))
+        target = float(np.mean(np.concatenate(sums) ** 2)) / self.variance_scale_
+        self.step_correlation_ = _ar1_correlation_for_sum_variance(target, lead)
         return self
 
     def _prior(self, goal: str, xy: np.ndarray) -> np.ndarray:
@@ -102,7 +173,14 @@ class MotionModel:
         return offset / np.maximum(distance, 1e-9) * step
 
     def predict_step(self, goal: str, xy: np.ndarray, include_noise: bool = True) -> tuple[np.ndarray, np.ndarray]:
-        """Mean (N, 2) and standard deviation (N, 2) of the next step from positions xy (N, 2)."""
+        """Mean (N, 2) and standard deviation (N, 2) of the next step from positions xy (N, 2).
+
+        The standard deviation is the GPs' times sqrt(``variance_scale_``).
+        """
+        mean, std = self._predict_uncalibrated(goal, xy, include_noise)
+        return mean, std * np.sqrt(getattr(self, "variance_scale_", 1.0))
+
+    def _predict_uncalibrated(self, goal: str, xy, include_noise: bool = True):
         self._check_goal(goal)
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
         mean, std = np.empty_like(xy), np.empty_like(xy)
@@ -135,6 +213,9 @@ class MotionModel:
             "prior_mean": self.prior_mean,
             "n_restarts": self.n_restarts,
             "seed": self.seed,
+            "validation_fraction": self.validation_fraction,
+            "variance_scale": self.variance_scale_,
+            "step_correlation": self.step_correlation_,
             **(extra or {}),
         }
         with atomic_path(directory / f"{name}.npz") as temporary, open(temporary, "wb") as handle:
@@ -151,8 +232,15 @@ class MotionModel:
         except (OSError, yaml.YAMLError, ValueError) as error:
             raise FallplanError(f"{directory}: cannot read motion model {name!r} ({error})") from None
         model = MotionModel(
-            description["max_points"], description["prior_mean"], description["n_restarts"], description["seed"]
+            description["max_points"],
+            description["prior_mean"],
+            description["n_restarts"],
+            description["seed"],
+            # model folders from before the calibration: no held-out walks, no calibration
+            description.get("validation_fraction", 0.0),
         )
+        model.variance_scale_ = float(description.get("variance_scale", 1.0))
+        model.step_correlation_ = float(description.get("step_correlation", 0.0))
         model.goals_ = list(description["goals"])
         model.goal_xy_ = {g: np.array(v) for g, v in description["goal_xy"].items()}
         model.mean_step_ = {g: float(v) for g, v in description["mean_step"].items()}
@@ -167,3 +255,20 @@ class MotionModel:
                     gps.append(gp.fit(data[f"g{i}_{k}_X"], data[f"g{i}_{k}_y"]))
                 model.gps_[goal] = tuple(gps)
         return model
+
+
+def _ar1_correlation_for_sum_variance(variance: float, lead: int, largest: float = 0.95) -> float:
+    """rho in [0, largest] with Var(z_1 + ... + z_lead) = variance for a unit AR(1) process."""
+
+    def sum_variance(rho):
+        return lead + 2 * sum((lead - lag) * rho**lag for lag in range(1, lead))
+
+    if variance <= sum_variance(0.0):
+        return 0.0
+    if variance >= sum_variance(largest):
+        return largest
+    low, high = 0.0, largest
+    for _ in range(60):
+        middle = 0.5 * (low + high)
+        low, high = (middle, high) if sum_variance(middle) < variance else (low, middle)
+    return 0.5 * (low + high)

@@ -1,9 +1,32 @@
 """Sampled trajectory prediction: K rollouts per goal through a cached step field.
 
-Every step obeys the room rule of :class:`fallplan.prediction.free_space.FreeSpace`: no
+Steps.  Step k of a sample toward goal g is mu_g(x_k) + sigma_g(x_k) * e_k per axis, where the
+standardised deviation follows an AR(1) process e_k = rho e_{k-1} + sqrt(1 - rho^2) eps_k. Each
+step's marginal is the GP's (rho = 0 gives independent steps); with rho > 0 a patient who walks
+faster or more to the left than the mean keeps doing so for a while, as real walks do, so that
+headings and turn rates come from motion that is smooth at the scale of a step rather than
+from independent per-step noise. rho is the motion model's ``step_correlation_`` (learned on
+held-out walks, see :class:`fallplan.prediction.MotionModel`), carried by the field and given
+to the sampler as ``step_correlation`` (default 0). Given the
+previous observed position, e_0 is the observed step's standardised deviation (clipped to
++-3); otherwise it is drawn from the stationary N(0, 1).
+
+Room.  Every step obeys the room rule of :class:`fallplan.prediction.free_space.FreeSpace`: no
 predicted position inside furniture, a wall or off the floor, and no step across one (a refused
-step's random part is redrawn a bounded number of times, then the step slides along the boundary,
-then the sample waits; samples that wait for several steps are flagged in ``Prediction.stuck``).
+step is redrawn a bounded number of times, its deviation from the stationary N(0, 1), then it
+slides along the boundary, then the sample waits; samples that wait for several steps are
+flagged in ``Prediction.stuck``).
+
+Goals.  With an activity timeline, a sample that comes within ``goal_radius`` of its goal
+finishes at the goal, within the generator's goal jitter (``goal_jitter``; the generated walks
+end there), if the room allows that last stretch, and stands.
+
+Activities.  With an :class:`ActivityTimeline`, a sample that starts at its start place
+(``AtStart``) first rises (sitting starts: sit-to-stand for the generator's duration) and turns on
+the spot towards its first step, and a sample that reaches a sitting goal turns on the spot to the
+goal's heading and sits down, with the generator's durations and turning rate
+(:mod:`fallplan.patient.activities` uses the same counts, :func:`fallplan.trajectory.rising_samples`
+and its siblings). Headings follow the generator's convention: a walking point faces its next step.
 """
 
 from __future__ import annotations
@@ -13,11 +36,17 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fallplan.errors import ConfigError
-from fallplan.fallrisk import STANDING, WALKING
+from fallplan.fallrisk import SIT_TO_STAND, STAND_TO_SIT, STANDING, WALKING
 from fallplan.prediction.field import CachedField
-from fallplan.prediction.free_space import FreeSpace, gaussian_steps
+from fallplan.prediction.free_space import FreeSpace
 from fallplan.room.spec import Room
-from fallplan.trajectory import wrap_angle
+from fallplan.trajectory import rising_samples, sitting_samples, turn_samples, wrap_angle
+
+#: Steps shorter than this (m) keep the previous heading.
+_MIN_STEP_M = 1e-4
+#: An observed step's standardised deviation is clipped to this (a goal the step contradicts
+#: would otherwise start its samples walking away from it).
+_MAX_DEVIATION = 3.0
 
 
 @dataclass(frozen=True)
@@ -54,8 +83,53 @@ class Prediction:
         return self.positions.shape[1] - 1
 
 
+@dataclass(frozen=True)
+class ActivityTimeline:
+    """The activities around a walk, as the patient generator makes them.
+
+    Build it with :meth:`from_generator` from the generator's configuration (the
+    ``GeneratorConfig`` of the data, or its dict from a dataset's manifest) so that both
+    timelines have one source.
+    """
+
+    sit_to_stand_duration: float
+    stand_to_sit_duration: float
+    turn_in_place_rate: float
+    goal_headings: dict  # goal -> heading at the goal (rad)
+    sitting_goals: frozenset
+
+    @staticmethod
+    def from_generator(config, room: Room) -> ActivityTimeline:
+        """From a ``GeneratorConfig`` (or its ``to_dict()``) and the room's places."""
+        values = config if isinstance(config, dict) else config.to_dict()
+        try:
+            durations = [float(values[k]) for k in ("sit_to_stand_duration", "stand_to_sit_duration")]
+            rate = float(values["turn_in_place_rate"])
+        except (KeyError, TypeError, ValueError) as error:
+            raise ConfigError(f"activity timeline: the generator configuration lacks {error}") from None
+        goals = [p for p in room.places if p.goal is not None]
+        return ActivityTimeline(
+            *durations,
+            rate,
+            {p.name: float(p.goal.pose.heading) for p in goals},
+            frozenset(p.name for p in goals if p.is_sitting_goal),
+        )
+
+
+@dataclass(frozen=True)
+class AtStart:
+    """The patient is still at the start place, ``elapsed`` seconds into the trajectory's timeline.
+
+    ``heading`` is the start pose's; ``sitting`` whether the start is a sitting one.
+    """
+
+    heading: float
+    sitting: bool
+    elapsed: float = 0.0
+
+
 class TrajectorySampler:
-    """Roll out steps Delta ~ N(mu, sigma^2) per goal from a :class:`CachedField`.
+    """Roll out steps per goal from a :class:`CachedField` (see the module docstring).
 
     Parameters
     ----------
@@ -68,6 +142,17 @@ class TrajectorySampler:
     free_space : FreeSpace or Room, optional
         The room the samples obey (a Room gets a default :class:`FreeSpace`). Without it the
         samples ignore the room, which only suits tests of the motion model itself.
+    activities : ActivityTimeline, optional
+        Rising, turning and sitting around the walk, samples that finish at their goal, headings
+        facing the next step (the generator's timeline). Without it a sample stops within
+        ``goal_radius`` of its goal, every point walks or stands, and headings, speeds and turn
+        rates come from the step that led to a point.
+    step_correlation : float
+        rho of the step deviations (default 0: independent steps); ``field.step_correlation`` is
+        the motion model's learned one.
+    goal_jitter : float
+        Radius (m) of the disc around the goal in which a sample finishes (uniformly), the
+        generator's ``jitter`` of its goal positions; 0 finishes at the goal itself.
     """
 
     def __init__(
@@ -79,9 +164,15 @@ class TrajectorySampler:
         dt: float = 0.5,
         goal_radius: float = 0.2,
         free_space: FreeSpace | Room | None = None,
+        activities: ActivityTimeline | None = None,
+        step_correlation: float = 0.0,
+        goal_jitter: float = 0.0,
     ):
         if samples_per_goal < 1 or horizon < 1 or not dt > 0 or not goal_radius > 0:
             raise ConfigError("sampler: samples_per_goal and horizon must be >= 1, dt and goal_radius > 0")
+        rho = float(step_correlation)
+        if not 0 <= rho < 1:
+            raise ConfigError(f"sampler: step_correlation must be in [0, 1), got {rho!r}")
         self.field = field
         self.goal_xy = np.array([goal_positions[g] for g in field.goals], dtype=float)
         self.samples_per_goal = samples_per_goal
@@ -89,9 +180,28 @@ class TrajectorySampler:
         self.dt = dt
         self.goal_radius = goal_radius
         self.free_space = FreeSpace(free_space) if isinstance(free_space, Room) else free_space
+        self.activities = activities
+        self.step_correlation = rho
+        if not goal_jitter >= 0:
+            raise ConfigError(f"sampler: goal_jitter must be >= 0, got {goal_jitter!r}")
+        self.goal_jitter = float(goal_jitter)
 
-    def sample(self, xy, probabilities: dict, seed=None, t0: float = 0.0, heading: float | None = None) -> Prediction:
-        """Sampled futures from position ``xy`` given goal probabilities (goals of the field)."""
+    def sample(
+        self,
+        xy,
+        probabilities: dict,
+        seed=None,
+        t0: float = 0.0,
+        heading: float | None = None,
+        previous_xy=None,
+        at_start: AtStart | None = None,
+    ) -> Prediction:
+        """Sampled futures from position ``xy`` given goal probabilities (goals of the field).
+
+        ``heading`` is the patient's current heading (kept while a sample stands still);
+        ``previous_xy`` the previous observed position (conditions the first step deviation);
+        ``at_start`` says the patient has not left the start place yet (see :class:`AtStart`).
+        """
         xy = np.asarray(xy, dtype=float)
         if xy.shape != (2,) or not np.all(np.isfinite(xy)):
             raise ConfigError(f"sampler: the current position must be 2 finite numbers, got {xy.tolist()}")
@@ -107,12 +217,50 @@ class TrajectorySampler:
         goal_of_sample = np.repeat(field_index, K)
         total = sum(probabilities[g] for g in goals)
         weights = np.repeat([probabilities[g] / total / K for g in goals], K)
-        S = len(goal_of_sample)
+        # At the start the patient has not stepped yet: the first deviation is not conditioned.
+        walk, arrived, stuck = self._walk(xy, goal_of_sample, None if at_start else previous_xy, rng)
+        if heading is None and previous_xy is not None:
+            step = xy - np.asarray(previous_xy, float)
+            heading = float(np.arctan2(step[1], step[0])) if np.linalg.norm(step) > 1e-3 else None
+        goal_names = tuple(self.field.goals)
+        if self.activities is None:
+            positions, activities = walk, np.where(arrived, STANDING, WALKING)
+            headings, speeds, turn_rates = step_kinematics(walk, self.dt, heading)
+        else:
+            positions, headings, activities = self._timeline(
+                walk, arrived, goal_of_sample, goal_names, heading, at_start
+            )
+            steps = np.linalg.norm(np.diff(positions, axis=1), axis=2)
+            speeds = np.concatenate([steps, np.zeros((len(weights), 1))], axis=1) / self.dt
+            turn_rates = np.concatenate(
+                [np.zeros((len(weights), 1)), wrap_angle(np.diff(headings, axis=1)) / self.dt], axis=1
+            )
+        return Prediction(
+            positions,
+            t0 + self.dt * np.arange(H + 1),
+            weights,
+            goal_of_sample,
+            goal_names,
+            wrap_angle(headings),
+            speeds,
+            turn_rates,
+            activities.astype(np.int8),
+            stuck,
+        )
+
+    # -- the walk -------------------------------------------------------------------------------
+
+    def _walk(self, xy, goal_of_sample, previous_xy, rng):
+        """Walking rollouts (S, H+1, 2), whether each point has arrived, and the stuck flags."""
+        S, H = len(goal_of_sample), self.horizon
+        rho = self.step_correlation
+        innovation = np.sqrt(1.0 - rho**2)
         positions = np.empty((S, H + 1, 2))
         positions[:, 0] = xy
         arrived = np.zeros((S, H + 1), dtype=bool)
         target = self.goal_xy[goal_of_sample]
         arrived[:, 0] = np.linalg.norm(xy - target, axis=1) < self.goal_radius
+        deviation = self._initial_deviation(xy, previous_xy, goal_of_sample, rng)
         waiting = np.zeros(S, dtype=int)
         stuck = np.zeros(S, dtype=bool)
         free = self.free_space
@@ -123,33 +271,148 @@ class TrajectorySampler:
             mean, variance = self.field.lookup(goal_of_sample, positions[:, h])
             std = np.sqrt(variance)
             moving = ~arrived[:, h]
+            persistent = rho * deviation
             if free is None:
-                step = mean + std * rng.standard_normal((S, 2))
-                step[~moving] = 0.0
+                deviation = persistent + innovation * rng.standard_normal((S, 2))
+                step = np.where(moving[:, None], mean + std * deviation, 0.0)
             else:
-                propose = gaussian_steps(mean, std, rng)
+                propose = _correlated_steps(mean, std, persistent, innovation, rng)
+                previous_bound = bound
                 step, refused, bound = free.advance(positions[:, h], bound, required, propose, moving)
                 waiting = np.where(refused, waiting + 1, 0)
                 stuck |= waiting >= free.stuck_steps
+                deviation = np.where((refused | ~moving)[:, None], 0.0, (step - mean) / std)
             positions[:, h + 1] = positions[:, h] + step
-            arrived[:, h + 1] = arrived[:, h] | (
-                np.linalg.norm(positions[:, h + 1] - target, axis=1) < self.goal_radius
+            arriving = ~arrived[:, h] & (np.linalg.norm(positions[:, h + 1] - target, axis=1) < self.goal_radius)
+            if arriving.any() and self.activities is not None:
+                bounds = (previous_bound, bound) if free is not None else None
+                self._finish_at_goal(positions[:, h], positions[:, h + 1], target, arriving, bounds, rng)
+            arrived[:, h + 1] = arrived[:, h] | arriving
+        return positions, arrived, stuck
+
+    def _finish_at_goal(self, start, position, target, arriving, bounds, rng) -> None:
+        """A sample that comes within ``goal_radius`` ends this step at the goal (within
+        ``goal_jitter``), as a generated walk does, when the room allows the step from ``start``
+        straight there (it keeps the step's own end otherwise). ``bounds`` holds the clearance
+        bounds at ``start`` and at ``position`` (the latter updated)."""
+        rows = np.flatnonzero(arriving)
+        end = target[rows]
+        if self.goal_jitter > 0:
+            radius = self.goal_jitter * np.sqrt(rng.uniform(size=len(rows)))
+            angle = rng.uniform(0, 2 * np.pi, size=len(rows))
+            end = end + radius[:, None] * np.column_stack([np.cos(angle), np.sin(angle)])
+        if self.free_space is not None:
+            start_bound, bound = bounds
+            ok, end_bound = self.free_space.step_allowed(start[rows], end, start_bound[rows], np.zeros(len(rows)))
+            bound[rows[ok]] = end_bound[ok]
+            rows, end = rows[ok], end[ok]
+        position[rows] = end
+
+    def _initial_deviation(self, xy, previous_xy, goal_of_sample, rng) -> np.ndarray:
+        """e_0 per sample: the observed step's standardised deviation per goal, or N(0, 1) draws."""
+        S = len(goal_of_sample)
+        if self.step_correlation == 0:
+            return np.zeros((S, 2))  # unused, and no draw
+        if previous_xy is None:
+            return rng.standard_normal((S, 2))
+        previous = np.repeat(np.asarray(previous_xy, float).reshape(1, 2), S, axis=0)
+        mean, variance = self.field.lookup(goal_of_sample, previous)
+        return np.clip((xy - previous - mean) / np.sqrt(variance), -_MAX_DEVIATION, _MAX_DEVIATION)
+
+    # -- the activities around it -------------------------------------------------------------------
+
+    def _timeline(self, walk, arrived, goal_of_sample, goal_names, heading, at_start):
+        """Positions, headings and activities (S, H+1) of the walks with their activities."""
+        S, H1 = arrived.shape
+        walk_headings = _next_step_headings(walk, heading)
+        arrival = np.where(arrived.any(axis=1), np.argmax(arrived, axis=1), H1)  # walk index of arrival
+        plan = self.activities
+        j = np.arange(H1)[None, :]
+        if plan is None or at_start is None:
+            lead, offset = np.zeros(S, dtype=int), np.zeros(S, dtype=int)
+            start_heading = walk_headings[:, 0]
+        else:
+            rising = rising_samples(plan.sit_to_stand_duration, self.dt) if at_start.sitting else 1
+            lead = np.full(S, max(rising - int(round(at_start.elapsed / self.dt)), 0))
+            start_heading = np.full(S, at_start.heading)
+            turn = turn_samples(walk_headings[:, 0] - start_heading, plan.turn_in_place_rate, self.dt)
+            offset = lead + turn - 1  # the walk's index 1 comes right after the turn
+            offset = np.where(lead + turn == 0, 0, offset)
+        w = np.clip(j - offset[:, None], 0, H1 - 1)
+        rows = np.arange(S)[:, None]
+        positions = walk[rows, w]
+        headings = walk_headings[rows, w]
+        activities = np.where(w < arrival[:, None], WALKING, STANDING)
+        activities = np.where((w == arrival[:, None]) & (j > 0), WALKING, activities)  # the arrival point
+        if plan is not None and at_start is not None:
+            in_lead = j < lead[:, None]
+            in_turn = ~in_lead & (j <= offset[:, None]) & (offset[:, None] > 0)
+            activities = np.where(in_lead, SIT_TO_STAND if at_start.sitting else STANDING, activities)
+            activities = np.where(in_turn, STANDING, activities)
+            headings = np.where(in_lead, start_heading[:, None], headings)
+            turn_total = np.maximum(offset - lead + 1, 1)
+            fraction = np.clip((j - lead[:, None] + 1) / turn_total[:, None], 0, 1)
+            delta = wrap_angle(walk_headings[:, :1] - start_heading[:, None])
+            headings = np.where(in_turn, start_heading[:, None] + delta * fraction, headings)
+        if plan is not None:
+            headings, activities = self._sit_down(
+                headings, activities, w, arrival, goal_of_sample, goal_names, j, offset
             )
-        headings, speeds, turn_rates = step_kinematics(positions, self.dt, heading)
-        activities = np.where(arrived, STANDING, WALKING).astype(np.int8)
-        goal_names = tuple(self.field.goals)
-        return Prediction(
-            positions,
-            t0 + self.dt * np.arange(H + 1),
-            weights,
-            goal_of_sample,
-            goal_names,
-            headings,
-            speeds,
-            turn_rates,
-            activities,
-            stuck,
-        )
+        return positions, headings, activities
+
+    def _sit_down(self, headings, activities, w, arrival, goal_of_sample, goal_names, j, offset):
+        """After arriving at a sitting goal: turn to the goal's heading, then stand-to-sit."""
+        plan = self.activities
+        names = np.array(goal_names)[goal_of_sample]
+        sitting = np.isin(names, list(plan.sitting_goals))
+        goal_heading = np.array([plan.goal_headings.get(n, 0.0) for n in names])
+        rows = np.arange(len(names))
+        arrival_heading = headings[rows, np.clip(arrival + offset, 0, headings.shape[1] - 1)]
+        delta = wrap_angle(goal_heading - arrival_heading)
+        turn = turn_samples(delta, plan.turn_in_place_rate, self.dt)
+        sit = sitting_samples(plan.stand_to_sit_duration, self.dt)
+        after = np.where(w >= arrival[:, None], j - offset[:, None] - arrival[:, None], -1)
+        turning = sitting[:, None] & (after >= 1) & (after <= turn[:, None])
+        sitting_down = sitting[:, None] & (after > turn[:, None]) & (after <= turn[:, None] + sit)
+        seated = sitting[:, None] & (after > turn[:, None])
+        fraction = np.clip(after / np.maximum(turn, 1)[:, None], 0, 1)
+        headings = np.where(turning, arrival_heading[:, None] + delta[:, None] * fraction, headings)
+        headings = np.where(seated, goal_heading[:, None], headings)
+        activities = np.where(turning, STANDING, activities)
+        activities = np.where(sitting_down, STAND_TO_SIT, activities)
+        return headings, activities
+
+
+def _correlated_steps(mean, std, persistent, innovation, rng):
+    """A ``propose`` for :meth:`FreeSpace.advance`: the AR(1) step first; redraws from the stationary N(0, 1).
+
+    A patient whose persistent deviation runs into an obstacle changes course: the redraws of a
+    refused step do not keep the persistent part.
+    """
+
+    def propose(rows):
+        if rows is None:
+            return mean + std * (persistent + innovation * rng.standard_normal(mean.shape))
+        return mean[rows] + std[rows] * rng.standard_normal((len(rows), 2))
+
+    return propose
+
+
+def _next_step_headings(positions: np.ndarray, heading: float | None) -> np.ndarray:
+    """Heading of each point: the direction of its next step; a point without one keeps the last."""
+    steps = np.diff(positions, axis=1)
+    direction = np.arctan2(steps[..., 1], steps[..., 0])
+    moving = np.linalg.norm(steps, axis=2) > _MIN_STEP_M
+    S, H = moving.shape
+    headings = np.empty((S, H + 1))
+    first = np.where(moving.any(axis=1), direction[np.arange(S), np.argmax(moving, axis=1)], 0.0)
+    previous = first if heading is None else np.full(S, heading)
+    previous = np.where(moving[:, 0], direction[:, 0], previous)
+    for h in range(H):
+        previous = np.where(moving[:, h], direction[:, h], previous)
+        headings[:, h] = previous
+    headings[:, H] = previous
+    return headings
 
 
 def step_kinematics(positions: np.ndarray, dt: float, heading: float | None):

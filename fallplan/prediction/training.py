@@ -23,8 +23,12 @@ def train_models(
     max_points: int = 600,
     prior_mean: str = "zero",
     seed: int = 0,
+    validation_fraction: float = 0.0,
 ) -> dict:
-    """Fit and save one MotionModel per mode present in the dataset's training split."""
+    """Fit and save one MotionModel per mode present in the dataset's training split.
+
+    ``validation_fraction`` of each goal's walks calibrate the models (see :class:`MotionModel`).
+    """
     out = Path(out)
     trained = {}
     for aided, name in ((False, "unaided"), (True, "aided")):
@@ -33,7 +37,9 @@ def train_models(
             continue
         goals = sorted({dataset.trajectory(k).goal for k in indices})
         by_goal = {g: dataset.trajectories(split="train", aided=aided, goal=g) for g in goals}
-        model = MotionModel(max_points=max_points, prior_mean=prior_mean, seed=seed).fit(by_goal, goal_positions)
+        model = MotionModel(
+            max_points=max_points, prior_mean=prior_mean, seed=seed, validation_fraction=validation_fraction
+        ).fit(by_goal, goal_positions)
         model.save(out, name)
         trained[name] = goals
     if not trained:
