@@ -26,6 +26,7 @@ class CachedField:
 
     def __init__(self, model, lower, upper, resolution: float = 0.05):
         self.goals = list(model.goals_)
+        self.step_correlation = float(getattr(model, "step_correlation_", 0.0))  # for the sampler's AR(1) steps
         self.lower = np.asarray(lower, dtype=float)
         self.resolution = float(resolution)
         self.shape = tuple(int(n) for n in np.ceil((np.asarray(upper) - self.lower) / resolution).astype(int) + 1)
@@ -53,6 +54,7 @@ class CachedField:
             "goals": np.array(self.goals, dtype="U64"),
             "lower": self.lower,
             "resolution": np.array(self.resolution),
+            "step_correlation": np.array(self.step_correlation),
             "mean": self.mean,
             "variance": self.variance,
             "source_sha256": np.array(source_sha256, dtype="U64"),
@@ -71,6 +73,7 @@ class CachedField:
             field.goals = [str(g) for g in arrays["goals"]]
             field.lower = arrays["lower"].astype(float)
             field.resolution = float(arrays["resolution"])
+            field.step_correlation = float(arrays["step_correlation"]) if "step_correlation" in arrays else 0.0
             field.mean, field.variance = arrays["mean"].astype(float), arrays["variance"].astype(float)
             source = str(arrays["source_sha256"])
         except (OSError, ValueError, KeyError) as error:

@@ -31,10 +31,12 @@ def train_models(
     max_points: int = 600,
     prior_mean: str = "zero",
     seed: int = 0,
+    validation_fraction: float = 0.0,
     bounds=None,
 ) -> dict:
     """Fit and save one MotionModel per mode present in the dataset's training split.
 
+    ``validation_fraction`` of each goal's walks calibrate the models (see :class:`MotionModel`).
     With ``bounds`` (the room's lower and upper corners), each model's :class:`CachedField` at
     ``FIELD_RESOLUTION_M`` is saved beside it.
     """
@@ -46,7 +48,9 @@ def train_models(
             continue
         goals = sorted({dataset.trajectory(k).goal for k in indices})
         by_goal = {g: dataset.trajectories(split="train", aided=aided, goal=g) for g in goals}
-        model = MotionModel(max_points=max_points, prior_mean=prior_mean, seed=seed).fit(by_goal, goal_positions)
+        model = MotionModel(
+            max_points=max_points, prior_mean=prior_mean, seed=seed, validation_fraction=validation_fraction
+        ).fit(by_goal, goal_positions)
         model.save(out, name)
         if bounds is not None:
             CachedField(model, *bounds, FIELD_RESOLUTION_M).save(_field_path(out, name), _model_sha256(out, name))
