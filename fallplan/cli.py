@@ -249,7 +249,14 @@ def _cmd_train(args) -> int:
         raise ConfigError(f"{room.source}: not the room the dataset {args.dataset} was generated in (SHA-256 differs)")
     goal_positions = {p.name: p.goal.pose.xy for p in room.places if p.goal is not None}
     description = train_models(
-        dataset, goal_positions, args.out, max_points=args.max_points, prior_mean=args.prior_mean, seed=args.seed
+        dataset,
+        goal_positions,
+        args.out,
+        max_points=args.max_points,
+        prior_mean=args.prior_mean,
+        seed=args.seed,
+        validation_fraction=args.validation_fraction,
+        bounds=room.bounds,
     )
     for mode, goals in description["modes"].items():
         print(f"{mode}: one GP pair per goal for {', '.join(goals)}")
@@ -263,10 +270,12 @@ def _cmd_evaluate_prediction(args) -> int:
     from fallplan.patient.dataset import load_dataset
     from fallplan.prediction.evaluation import (
         COLUMNS,
+        LEAD_STEPS,
         constant_velocity_noise,
         evaluate,
     )
     from fallplan.prediction.field import CachedField
+    from fallplan.prediction.sampler import ActivityTimeline
     from fallplan.prediction.training import load_models
     from fallplan.room import load_room
 
@@ -280,14 +289,28 @@ def _cmd_evaluate_prediction(args) -> int:
     lower, upper = room.bounds
     field = CachedField(models["unaided"], lower, upper, resolution=args.field_resolution)
     goal_positions = {p.name: p.goal.pose.xy for p in room.places if p.goal is not None}
-    cv_variance = constant_velocity_noise(dataset.trajectories(split="train", aided=False))
+    # The baseline's noise comes from the models' own training walks (the evaluated dataset may be
+    # of another walking style); from this dataset's training split when those are not at hand.
+    training = dataset
+    if (
+        Path(str(description.get("dataset", ""))).is_dir()
+        and Path(description["dataset"]).resolve() != dataset.path.resolve()
+    ):
+        training = load_dataset(description["dataset"])
+    training_walks = training.trajectories(split="train", aided=False)
+    cv_variance = constant_velocity_noise(training_walks)
+    cv_variance_lead = constant_velocity_noise(training_walks, LEAD_STEPS)
+    split = None if args.split == "all" else args.split
     rows = evaluate(
         field,
-        dataset.trajectories(split=args.split, aided=False),
+        dataset.trajectories(split=split, aided=False),
         room.goal_sets,
         goal_positions,
         cv_variance,
         free_space=room,
+        cv_variance_lead=cv_variance_lead,
+        activities=ActivityTimeline.from_generator(dataset.manifest["generator"], room),
+        goal_jitter=float(dataset.manifest["generator"].get("jitter", 0.0)),
     )
     header = " ".join(f"{c:>14}" for c in COLUMNS)
     print(header)
@@ -321,7 +344,13 @@ def _cmd_simulate(args) -> int:
     config = ScenarioConfig(args.start, args.method, seed=args.seed, robot_start=args.robot_start, cem=args.cem)
     if load_dataset(dataset_dir).manifest.get("room_sha256") != room.sha256:
         raise ConfigError(f"{dataset_dir}: the dataset was generated for another room than {args.room}")
-    result = make_runner(str(args.room), str(dataset_dir), str(args.models)).run(config)
+    runner = make_runner(str(args.room), str(dataset_dir), str(args.models))
+    if args.engine == "drake":
+        result = _simulate_in_diagram(runner, config, args)
+    else:
+        if args.live or args.html:
+            raise ConfigError("simulate: --live and --html need --engine drake (use fallplan replay for a loop run)")
+        result = runner.run(config)
     result.save(args.out)
     s = result.summary
     handoff = "no hand-off" if s["handoff"] is None else f"hand-off at {s['handoff']['time_s']:.1f} s"
@@ -330,6 +359,40 @@ def _cmd_simulate(args) -> int:
         f"CVaR 30 % {s['scores']['cvar_30']:.2f}; wrote {args.out}/scenario.npz and scenario.yaml"
     )
     return 0
+
+
+def _simulate_in_diagram(runner, config, args):
+    """The scenario through a Diagram and Simulator; with --live or --html, in Meshcat as it runs."""
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+
+    from fallplan.sim.systems import build_closed_loop, simulate
+
+    builder = DiagramBuilder()
+    loop = build_closed_loop(builder, runner, config)
+    visualizer = meshcat = None
+    if args.live or args.html:
+        from fallplan.viz.live import add_live_view
+        from fallplan.viz.meshcat import start_meshcat
+
+        meshcat = start_meshcat()
+        visualizer, _ = add_live_view(builder, loop, meshcat, top_view=args.top)
+        print(f"Meshcat: {meshcat.web_url()}", flush=True)
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    simulator.set_target_realtime_rate(args.realtime_rate if args.live else 0.0)
+    if visualizer is not None:
+        visualizer.StartRecording()
+    result = simulate(loop, simulator)
+    if visualizer is not None:
+        diagram.ForcedPublish(simulator.get_context())
+        visualizer.PublishRecording()
+    if args.html:
+        from fallplan.viz.meshcat import write_replay_html
+
+        write_replay_html(meshcat, args.html)
+        print(f"wrote {args.html}")
+    return result
 
 
 def _cmd_experiment(args) -> int:
@@ -408,6 +471,12 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--room", help="room YAML file (default: the one named in the dataset's manifest)")
     train.add_argument("--max-points", type=_positive_int, default=600, help="training points per GP (default 600)")
     train.add_argument("--prior-mean", choices=("zero", "goal_directed"), default="zero")
+    train.add_argument(
+        "--validation-fraction",
+        type=_fraction,
+        default=0.0,
+        help="share of each goal's walks held out to calibrate the variance and the step correlation (e.g. 0.2)",
+    )
     train.add_argument("--seed", type=_seed, default=0)
     train.add_argument("--out", required=True, help="model folder")
     train.set_defaults(handler=_cmd_train)
@@ -415,7 +484,9 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate = commands.add_parser("evaluate-prediction", help="intent accuracy, ADE/FDE and NLL on a dataset split")
     evaluate.add_argument("models", help="model folder (from fallplan train)")
     evaluate.add_argument("dataset", help="dataset folder")
-    evaluate.add_argument("--split", choices=("train", "test"), default="test")
+    evaluate.add_argument(
+        "--split", choices=("train", "test", "all"), default="test", help="walks to evaluate ('all' for another style)"
+    )
     evaluate.add_argument("--room", help="room YAML file (default: the one named in the dataset's manifest)")
     evaluate.add_argument("--field-resolution", type=_positive_float, default=0.05, help="cached field grid (m)")
     evaluate.add_argument("--out", required=True, help="CSV file")
@@ -433,6 +504,18 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--robot-start", help="one of the room's robot_starts (default the first)")
     simulate.add_argument("--cem", choices=("robust", "paper"), default="robust")
     simulate.add_argument("--out", required=True, help="output folder")
+    simulate.add_argument(
+        "--engine",
+        choices=("loop", "drake"),
+        default="loop",
+        help="the plain loop, or a Drake Diagram run by Simulator (the same result)",
+    )
+    simulate.add_argument("--live", action="store_true", help="with --engine drake: watch it in Meshcat as it runs")
+    simulate.add_argument(
+        "--realtime-rate", type=_positive_float, default=1.0, help="with --live: simulated seconds per second (1)"
+    )
+    simulate.add_argument("--html", help="with --engine drake: write the run's Meshcat recording to this HTML file")
+    simulate.add_argument("--top", action="store_true", help="with --live or --html: a top view")
     simulate.set_defaults(handler=_cmd_simulate)
 
     experiment = commands.add_parser("experiment", help="run the paper's experiment (or any sweep config)")

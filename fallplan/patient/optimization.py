@@ -19,14 +19,13 @@ sparsity.
 
 from __future__ import annotations
 
-import logging
 from dataclasses import dataclass
 
 import numpy as np
 from pydrake.autodiffutils import ExtractGradient, ExtractValue, InitializeAutoDiff
-from pydrake.solvers import IpoptSolver, MathematicalProgram, SnoptSolver, SolverOptions
+from pydrake.solvers import MathematicalProgram
 
-from fallplan.errors import InfeasibleError
+from fallplan import solving
 from fallplan.room.geometry import Rectangles
 
 #: The optimisation enforces this fraction of the turn-rate limit, so that solver tolerances
@@ -105,7 +104,11 @@ def _autodiff_or_value(z, value_and_jacobian):
     x = ExtractValue(z).ravel()
     dx = ExtractGradient(z)
     value, jacobian = value_and_jacobian(x)
-    return InitializeAutoDiff(value, jacobian @ dx).ravel()
+    # The solvers differentiate with respect to the decision variables themselves (dx = I); the
+    # product is skipped then, since OpenBLAS threads make even this small one slow on a busy machine.
+    if dx.shape != (len(x), len(x)) or not np.array_equal(dx, np.eye(len(x))):
+        jacobian = jacobian @ dx
+    return InitializeAutoDiff(value, jacobian).ravel()
 
 
 class _SupportCost:
@@ -296,36 +299,13 @@ def build_program(problem: WalkProblem, start_clearance: float, goal_clearance: 
 def solve_walk(problem: WalkProblem, start_clearance: float, goal_clearance: float) -> np.ndarray:
     """Solve the problem; the waypoints (h + 1, 2), or :class:`InfeasibleError` with the details."""
     program, z = build_program(problem, start_clearance, goal_clearance)
-    options = SolverOptions()
     if problem.solver == "snopt":
-        solver = SnoptSolver()
-        options.SetOption(solver.id(), "Major iterations limit", SNOPT_MAJOR_ITERATIONS)
+        options = {"Major iterations limit": SNOPT_MAJOR_ITERATIONS}
     else:
-        solver = IpoptSolver()
-        options.SetOption(solver.id(), "print_level", 0)
-        options.SetOption(solver.id(), "max_iter", 1000)
-        options.SetOption(solver.id(), "tol", 1e-7)
-    if not solver.available():
-        raise InfeasibleError(f"solver {problem.solver} is not available in this Drake build")
-    # A failed solve is reported through InfeasibleError; Drake's own warning about it (IPOPT's
-    # iteration limit) would only repeat that on stderr.
-    drake_logger = logging.getLogger("drake")
-    level = drake_logger.level
-    drake_logger.setLevel(logging.ERROR)
-    try:
-        result = solver.Solve(program, solver_options=options)
-    finally:
-        drake_logger.setLevel(level)
+        options = {"print_level": 0, "max_iter": 1000, "tol": 1e-7}
+    result = solving.solve(program, problem.solver, options)
     if not result.is_success():
-        names = result.GetInfeasibleConstraintNames(program, tol=1e-4)
-        shown = ", ".join(sorted(set(names))[:8]) or "none reported"
-        status = result.get_solution_result().name
-        error = InfeasibleError(
-            f"{problem.solver} failed ({status}); infeasible constraints: {shown}",
-            solver=problem.solver,
-            status=status,
-            infeasible_constraints=sorted(set(names)),
-        )
+        error = solving.failure(program, result, "", problem.solver)
         error.last_iterate = result.GetSolution(z).reshape(-1, 2)
         raise error
     return result.GetSolution(z).reshape(-1, 2)

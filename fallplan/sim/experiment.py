@@ -299,7 +299,13 @@ def ensure_models(
         goal_xy = {p.name: p.goal.pose.xy for p in room.places if p.goal is not None}
         models = config.models
         train_models(
-            dataset, goal_xy, models.out, max_points=models.max_points, prior_mean=models.prior_mean, seed=models.seed
+            dataset,
+            goal_xy,
+            models.out,
+            max_points=models.max_points,
+            prior_mean=models.prior_mean,
+            seed=models.seed,
+            bounds=room.bounds,
         )
         timings["models_s"] = time.perf_counter() - began
     check_models_room(config.models_dir, room)
@@ -345,15 +351,14 @@ def make_runner(room_file: str, dataset_dir: str, models_dir: str, patients_dir:
     if key not in _RUNNERS:
         from fallplan.patient import PatientMotionGenerator
         from fallplan.patient.dataset import load_dataset
-        from fallplan.prediction import CachedField
-        from fallplan.prediction.training import load_models
+        from fallplan.prediction.training import load_fields, load_models
         from fallplan.robot import RobotMotionPlanner
         from fallplan.sim.scenario import ScenarioRunner
 
         room = load_room(room_file)
         _, models = load_models(models_dir)
         lower, upper = room.bounds
-        fields = {mode: CachedField(model, lower, upper, 0.05) for mode, model in models.items()}
+        fields = load_fields(models_dir, models, lower, upper)
         dataset = load_dataset(dataset_dir)
         generator = PatientMotionGenerator(room, GeneratorConfig.from_dict(dataset.manifest.get("generator")))
         patients = None
