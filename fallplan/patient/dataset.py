@@ -9,13 +9,14 @@ activity``. Per trajectory: ``task`` (index in the run's task list), ``start`` a
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
 
 from fallplan.errors import FallplanError
 from fallplan.io import atomic_path, read_npz, read_yaml
+from fallplan.patient.config import GeneratorConfig
 from fallplan.trajectory import Trajectory
 
 SAMPLE_FIELDS = ("t", "x", "y", "heading", "speed", "turn_rate", "activity")
@@ -136,8 +137,28 @@ def load_dataset(directory: str | Path) -> Dataset:
         if not path.is_file():
             raise FallplanError(f"{directory}: not a dataset folder ({path.name} is missing)")
     manifest = read_yaml(manifest_path, "the dataset manifest")
+    _check_manifest(manifest, manifest_path)
     arrays = read_arrays(npz)
     missing = [k for k in ("offsets",) + SAMPLE_FIELDS + TRAJECTORY_FIELDS if k not in arrays]
     if missing:
         raise FallplanError(f"{npz}: missing arrays {missing}")
     return Dataset(arrays, manifest, directory)
+
+
+MANIFEST_KEYS = ("room_file", "room_sha256", "seed", "generator", "counts", "split")
+
+
+def _check_manifest(manifest: dict, path: Path) -> None:
+    """A manifest as ``fallplan generate`` writes it: its keys, and a generator section that is whole."""
+    missing = [key for key in MANIFEST_KEYS if key not in manifest]
+    if missing:
+        raise FallplanError(f"{path}: missing {missing} (truncated, or not written by fallplan generate)")
+    generator = manifest["generator"]
+    required = {f.name for f in fields(GeneratorConfig)} - {"style"}  # the default style is not written
+    absent = sorted(required - set(generator)) if isinstance(generator, dict) else sorted(required)
+    if absent:
+        raise FallplanError(f"{path}: generator: missing {absent} (truncated, or not written by fallplan generate)")
+    try:
+        GeneratorConfig.from_dict(generator)
+    except FallplanError as error:
+        raise FallplanError(f"{path}: {error}") from None
