@@ -193,3 +193,21 @@ def test_simulate_one_scenario(tmp_path, capsys, bed_r_fields):
         )
         == 2
     )
+
+
+def test_claims_from_one_patient_per_start_are_undecided():
+    from types import SimpleNamespace
+
+    from fallplan.sim.experiment import claims
+
+    methods = ("none", "deterministic", "expected", "cvar", "mean_cvar")
+    per_run = {
+        ("Bed_R", 0, m): SimpleNamespace(arrays={"score": np.linspace(1.0, 2.0, 9) + (0.0 if m == "none" else -0.5)})
+        for m in methods
+    }
+    one = SimpleNamespace(seed=0, methods=methods, starts=("Bed_R",), scenarios=1)
+    rows = claims(one, per_run)
+    assert rows and {row["verdict"] for row in rows} == {"undecided"}
+    per_run.update({("Bed_R", 1, m): per_run["Bed_R", 0, m] for m in methods})
+    two = SimpleNamespace(seed=0, methods=methods, starts=("Bed_R",), scenarios=2)
+    assert "holds" in {row["verdict"] for row in claims(two, per_run)}

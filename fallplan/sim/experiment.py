@@ -613,6 +613,9 @@ def claims(config: ExperimentConfig, per_run: dict) -> list[dict]:
                             result,
                         )
                     )
+    if config.scenarios < 2:  # one patient per start: the bootstrap interval has no width, nothing is decided
+        for row in rows:
+            row["verdict"] = "undecided"
     return rows
 
 
