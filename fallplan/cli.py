@@ -169,8 +169,8 @@ def _cmd_view(args) -> int:
     import time
 
     meshcat = _recorded_scenario(args, args.port)
-    print(f"Meshcat: {meshcat.web_url()} (the scenario plays as an animation; Ctrl-C to stop)", flush=True)
-    try:
+    try:  # the URL is printed inside, so that a Ctrl-C right after it still ends cleanly
+        print(f"Meshcat: {meshcat.web_url()} (the scenario plays as an animation; Ctrl-C to stop)", flush=True)
         while True:
             time.sleep(0.5)
     except KeyboardInterrupt:
