@@ -166,15 +166,16 @@ def _cmd_replay(args) -> int:
 
 
 def _cmd_view(args) -> int:
-    import time
+    import signal
+    import threading
 
     meshcat = _recorded_scenario(args, args.port)
-    try:  # the URL is printed inside, so that a Ctrl-C right after it still ends cleanly
-        print(f"Meshcat: {meshcat.web_url()} (the scenario plays as an animation; Ctrl-C to stop)", flush=True)
-        while True:
-            time.sleep(0.5)
-    except KeyboardInterrupt:
-        print("stopped")
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    print(f"Meshcat: {meshcat.web_url()} (the scenario plays as an animation; Ctrl-C to stop)", flush=True)
+    while not stop.wait(0.5):
+        pass
+    print("stopped", flush=True)
     return 0
 
 
