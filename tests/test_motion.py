@@ -143,8 +143,9 @@ def test_a_facing_the_lattice_cannot_reach_is_reported_without_solving(planner, 
     gap = np.array([np.min(np.abs((c - reachable + np.pi) % (2 * np.pi) - np.pi)) for c in candidates])
     bearing = candidates[np.argmax(gap)]
     cfg = planner.config
-    if gap.max() <= cfg.facing_tolerance + cfg.trust_angle:
-        pytest.skip(f"every facing is reachable at {target.tolist()} (lattice heading {heading:.2f})")
+    assert gap.max() > cfg.facing_tolerance + cfg.trust_angle, (
+        f"the test's premise failed: every facing is reachable at {target.tolist()} (lattice heading {heading:.2f})"
+    )
     patient = target + 0.5 * np.array([np.cos(bearing), np.sin(bearing)])
     with pytest.raises(InfeasibleError) as caught:
         planner.plan(start, target, 20.0, facing_xy=patient, reach=reach)
