@@ -34,12 +34,14 @@ from fallplan.prediction.sampler import step_kinematics
 from fallplan.prediction.training import load_fields, load_models
 from fallplan.robot import RobotMotionPlanner
 from fallplan.room import load_room
-from fallplan.sim.replan import STAGES, Replanner
+from fallplan.sim.replan import STAGES, ReplanConfig, Replanner
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from figures import Figures, json_argument
 
 START = "Toilet"
+#: No commitment: every replan turns to the planner's choice and plans the robot's motion to it.
+EVERY_REPLAN_PLANS = ReplanConfig(commit_margin=None, keep_tolerance_m=0.0)
 
 
 def replay(replanner: Replanner, walks, robot_pose, replans: int):
@@ -115,11 +117,18 @@ def main():
     header = " ".join(f"{s:>14}" for s in (*STAGES, "total"))
     for name, cem in (("paper CEM (N = 100)", PAPER), ("robust CEM (2,000 evaluations)", ROBUST)):
         replanner = Replanner(
-            room, fields, CEMPlanner("mean_cvar", cem=cem), START, robot=robot, fall_model=fall_model, space=robot.space
+            room,
+            fields,
+            CEMPlanner("mean_cvar", cem=cem),
+            START,
+            robot=robot,
+            fall_model=fall_model,
+            space=robot.space,
+            config=EVERY_REPLAN_PLANS,
         )
         rows, records = replay(replanner, walks, robot_pose, args.replans)
         rows = np.column_stack([rows, rows.sum(axis=1)])
-        failures = sum(r.intervention is not None and r.robot_plan is None for r in records)
+        failures = sum(r.robot_plan_error is not None for r in records)
         evaluations = np.median([r.intervention.evaluations for r in records if r.intervention is not None])
         print(
             f"\n{name}: median {evaluations:.0f} evaluations; robot plan failed on {failures} of {len(records)} replans"

@@ -51,9 +51,7 @@ def test_plan_reaches_the_target_in_time_within_the_limits(planner, start, reach
     speed = np.linalg.norm(np.diff(plan.walker, axis=0), axis=1) / dt
     assert speed.max() <= cfg.max_speed * (1 + 1e-4)
     assert np.all(np.abs(np.diff(plan.base[:, 2])) / dt <= cfg.max_yaw_rate * (1 + 1e-4))
-    velocity = np.vstack(
-        [np.zeros(2), np.diff(plan.base[:, :2], axis=0) / dt[:, None], np.zeros(2)]
-    )  # from and to rest
+    velocity = np.vstack([np.zeros(2), np.diff(plan.walker, axis=0) / dt[:, None], np.zeros(2)])  # from and to rest
     assert np.linalg.norm(np.diff(velocity, axis=0), axis=1).max() / dt[0] <= cfg.max_acceleration * (1 + 1e-3)
     # Dense check along the executed motion, with SceneGraph: no penetration anywhere.
     for t in np.linspace(0, plan.arrival_time, 60):
@@ -90,6 +88,26 @@ def test_too_early_is_infeasible_with_constraint_names(planner, start, reach):
 def test_bad_requests(planner, start, target, deadline, error, match):
     with pytest.raises(error, match=match):
         planner.plan(start, target, deadline)
+
+
+@pytest.mark.parametrize("target", [(5.09, 4.45), (4.79, 4.18), (5.06, 4.32)])
+def test_motions_past_the_chair_corner_clear_the_room_between_knots(planner, start, reach, target):
+    """Targets whose shortest motion passes the patient chair's corner (where knots and midpoints alone cut it)."""
+    target = np.array(target)
+    plan = planner.plan(start, target, reach.lookup(target[None])[0][0] + 0.5, reach=reach)
+    walker = np.concatenate([np.linspace(a, b, 20, endpoint=False) for a, b in zip(plan.walker[:-1], plan.walker[1:])])
+    assert np.linalg.norm(np.diff(walker, axis=0), axis=1).max() < 0.02
+    for t in np.linspace(0.0, plan.arrival_time, 20 * (len(plan.times) - 1) + 1):
+        assert planner.min_distance(plan.base_at(t)) >= 0
+
+
+def test_the_dense_check_finds_a_collision_between_clear_samples(planner):
+    """Two poses 5 cm clear of the room whose straight motion between them passes through the bathroom's wall."""
+    free = [pose for pose in ((4.8, 3.4, 0.0), (4.8, 4.2, 0.0)) if planner.min_distance(pose) > 0.05]
+    q = np.zeros((2, planner.nq))
+    q[:, planner.base_index] = free
+    assert len(free) == 2, "the test's premise failed: a pose is not clear of the room"
+    assert planner._touching_segments(q) == {0}
 
 
 def test_start_in_collision(planner):

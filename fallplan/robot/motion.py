@@ -3,26 +3,30 @@
 The plant holds the room, the mobile manipulator (planar base x, y, theta; arm joints held at
 zero) and the walker welded to its gripper, ``WALKER_OFFSET_M`` ahead of the base. Decision
 variables are the plant's positions q_0..q_N at N + 1 knots a fixed step h = T / N apart, and
-the turn bounds u_k:
+the walker's positions w_0..w_N:
 
     min   N sum_k (||p_{k+1} - p_k||^2 + (theta_{k+1} - theta_k)^2)      (effort)
     s.t.  q_0 = the current pose                                     (start)
           walker(q_N) = (x_I, y_I)                                   (PositionConstraint)
           theta_N within ``facing_tolerance`` of the patient's bearing  (facing, optional)
-          |theta_{k+1} - theta_k| <= u_k <= omega_max h               (yaw rate)
-          ||p_{k+1} - p_k|| + d u_k <= v_max h                        (walker speed, Lorentz cones)
-          ||p_{k+1} - 2 p_k + p_{k-1}|| <= a_max h^2, from the current velocity, to rest
+          w_k = p_k + d (cos theta_k, sin theta_k)                    (walker kinematics)
+          |theta_{k+1} - theta_k| <= omega_max h                      (yaw rate)
+          ||w_{k+1} - w_k|| <= v_max h                                (walker speed, Lorentz cones)
+          ||w_{k+1} - 2 w_k + w_{k-1}|| <= a_max h^2, from the current velocity, to rest
                                                                       (acceleration, Lorentz cones)
-          signed distance(robot + walker, room) >= clearance at every knot and segment midpoint
-                                                  (MinimumDistanceLowerBoundConstraint)
+          signed distance(robot + walker, room) >= clearance at every knot and segment midpoint,
+              and at the eighths of intervals that cut a corner (MinimumDistanceLowerBoundConstraint)
           |q_k - warm start_k| within a trust region                  (near the reach lattice's path)
 
-p is the base position and d the walker's offset, so the walker moves at most v_max. The motion
-takes T = 1.1 x the reach field's arrival time when that is well before t_I, else T = t_I; a plan that
-cannot arrive by t_I is infeasible. The plan's robot cost c_M is the walker's path length (m)
-plus the arrival time (s), the same definition as :class:`RobotReach` uses for every candidate.
-The solver is warm-started from the reach lattice's shortest path; a plan is accepted only after
-a dense SceneGraph check of the motion between knots (knots are doubled when it fails).
+p is the base position and d the walker's offset. The warm start is the reach lattice's path
+to the target (facing the patient when asked), timed by the trapezoid the reach field uses for
+its length (walker displacement plus d |turn|, which the speed and yaw-rate limits always
+allow); the motion takes 1.1 x that time when it is well before t_I, else T = t_I. A path that
+needs more than t_I is reported infeasible without solving. The plan's robot cost c_M is the
+walker's path length (m) plus the arrival time (s), the same definition as :class:`RobotReach`
+uses for every candidate. A plan is accepted only after a dense SceneGraph check of the motion
+between the samples (every ``DENSE_CHECK_SPACING`` of motion of any point of the robot); an
+interval that fails it is solved again with its eighths constrained, from the solution.
 """
 
 from __future__ import annotations
@@ -36,11 +40,13 @@ from pydrake.multibody.inverse_kinematics import (
     MinimumDistanceLowerBoundConstraint,
     PositionConstraint,
 )
-from pydrake.solvers import MathematicalProgram
+from pydrake.solvers import ExpressionConstraint, MathematicalProgram
+from pydrake.symbolic import cos, sin
 
 from fallplan import solving
 from fallplan.errors import ConfigError, InfeasibleError
 from fallplan.robot.reach import (
+    FOOTPRINT_BOXES,
     WALKER_OFFSET_M,
     ConfigurationSpace,
     RobotReach,
@@ -53,8 +59,20 @@ from fallplan.room.scene import build_scene
 from fallplan.room.spec import Room
 from fallplan.trajectory import wrap_angle
 
-#: The motion takes this multiple of the reach field's arrival time when the deadline allows.
+#: The motion takes this multiple of its warm start's rest-to-rest time when the deadline allows.
 ARRIVAL_SLACK = 1.1
+#: ... and at least this much longer (s): a short move may have to leave a wall first.
+MIN_SLACK_S = 0.5
+#: A path whose rest-to-rest time exceeds the deadline by this factor is reported infeasible unsolved.
+TOO_SLOW = 1.05
+#: Where an interval that cuts a corner gets more clearance samples (fractions of it; the middle has one).
+PROBES = (0.125, 0.25, 0.375, 0.625, 0.75, 0.875)
+#: The dense check looks at the motion between knots wherever a point of the robot or the walker has
+#: moved this far (m), and at least this often per knot interval.
+DENSE_CHECK_SPACING = 0.02
+MIN_DENSE_CHECKS = 8
+#: The farthest point of the footprints from the base's origin (m): how far a turn moves any point.
+FOOTPRINT_RADIUS = float(max(np.hypot(abs(cx) + hx, abs(cy) + hy) for cx, cy, hx, hy in FOOTPRINT_BOXES))
 
 
 @dataclass(frozen=True)
@@ -72,7 +90,10 @@ class RobotMotionConfig:
     facing_tolerance: float = 0.5  # rad
     trust_radius: float = 0.15  # m, how far a knot may leave the warm-start path
     trust_angle: float = 0.5  # rad
+    probe_distance: float = 0.12  # m: warm-start intervals this near the room are sampled at their eighths
     major_iterations: int = 100
+    # SNOPT's, relative: the effort only smooths the motion, so its optimum is not needed to 1e-6.
+    optimality_tolerance: float = 1e-4
 
     def __post_init__(self):
         positive = (
@@ -85,6 +106,8 @@ class RobotMotionConfig:
             "facing_tolerance",
             "trust_radius",
             "trust_angle",
+            "optimality_tolerance",
+            "probe_distance",
         )
         for name in positive:
             if not getattr(self, name) > 0:
@@ -159,6 +182,7 @@ class RobotMotionPlanner:
         self.walker_frame = plant.GetBodyByName("walker", self.scene.walker).body_frame()
         self.walker_offset = self._walker_offset()
         self._programs: dict[int, _MotionProgram] = {}
+        self._heading_step = 2 * np.pi / len(self.space.headings)
         if abs(self.walker_offset - WALKER_OFFSET_M) > 1e-9:
             raise ConfigError(
                 f"robot motion: the models put the walker {self.walker_offset} m ahead, "
@@ -218,9 +242,14 @@ class RobotMotionPlanner:
         lattice[-1] = self.base_pose_for(target_xy, lattice[-1, 2])
         length = _equivalent_length(lattice)
         knots = int(np.clip(np.ceil(length / cfg.knot_spacing), cfg.min_knots, cfg.max_knots))
-        arrival_guess = float(reach.lookup(target_xy[None])[0][0])
+        # The time this path takes at the limits (the reach field's is the quickest heading's path,
+        # which is shorter than the one that faces the patient).
+        arrival_guess = float(reach.time_for_length(length))
         final_heading = None if facing is None else lattice[-1, 2] + float(wrap_angle(facing - lattice[-1, 2]))
-        if final_heading is not None and abs(final_heading - lattice[-1, 2]) > cfg.facing_tolerance + cfg.trust_angle:
+        if (
+            final_heading is not None
+            and abs(final_heading - lattice[-1, 2]) > cfg.facing_tolerance + self._heading_step / 2
+        ):
             # The lattice reaches the target only turned away from the patient: no plan near it faces them.
             raise InfeasibleError(
                 f"robot motion to {np.round(target_xy, 3).tolist()}: the walker reaches it only turned "
@@ -233,9 +262,19 @@ class RobotMotionPlanner:
         )
         # Arrive soon after the reach field says the robot can (10 % slack keeps the speed limit from
         # binding at every knot); failing that, use all the time there is.
+        if arrival_guess > TOO_SLOW * deadline_s:
+            # The path near the lattice's takes longer than the deadline even at the limits.
+            raise InfeasibleError(
+                f"robot motion to {np.round(target_xy, 3).tolist()}: its path needs {arrival_guess:.2f} s at the "
+                f"speed and acceleration limits, the deadline is {deadline_s:.2f} s; infeasible constraints: "
+                "walker_speed",
+                status="too_slow",
+                infeasible_constraints=["walker_speed"],
+            )
         durations = [deadline_s]
-        if np.isfinite(arrival_guess) and ARRIVAL_SLACK * arrival_guess < 0.9 * deadline_s:
-            durations.insert(0, max(ARRIVAL_SLACK * arrival_guess, 0.5))
+        quick = max(ARRIVAL_SLACK * arrival_guess, arrival_guess + MIN_SLACK_S)
+        if quick < 0.9 * deadline_s:
+            durations.insert(0, quick)
         for duration in durations:
             try:
                 plan = self._plan_with_duration(
@@ -248,21 +287,29 @@ class RobotMotionPlanner:
         raise error
 
     def _plan_with_duration(self, request: _Request, duration: float, knots: int, guess: np.ndarray) -> RobotPlan:
-        for _refinement in range(3):
+        for _refinement in range(2):
             program = self._program_for(knots)
-            result = program.solve(request, duration, guess)
-            if not (result.is_success() or solving.feasible_iterate(program.program, result)):
-                raise solving.failure(
-                    program.program,
-                    result,
-                    f"robot motion to {np.round(request.target_xy, 3).tolist()} by {duration:.2f} s",
-                    "snopt",
-                )
-            solution = result.GetSolution(program.q)
-            if self._touching_segment(solution) is None:
-                base = solution[:, self.base_index]
-                return RobotPlan(np.linspace(0.0, duration, knots + 1), base, walker_position(base), 0.0)
-            # Knots clear the room but the motion between two of them does not: halve the spacing.
+            centers, probed = guess, self._near_intervals(guess)
+            while True:
+                result = program.solve(request, duration, guess, centers, probed)
+                if not (result.is_success() or solving.feasible_iterate(program.program, result)):
+                    raise solving.failure(
+                        program.program,
+                        result,
+                        f"robot motion to {np.round(request.target_xy, 3).tolist()} by {duration:.2f} s",
+                        "snopt",
+                    )
+                solution = result.GetSolution(program.q)
+                touching = self._touching_segments(solution)
+                if not touching:
+                    base = solution[:, self.base_index]
+                    return RobotPlan(np.linspace(0.0, duration, knots + 1), base, walker_position(base), 0.0)
+                if touching <= probed:
+                    break
+                # The samples clear the room but the motion between two of them cuts a corner: sample
+                # those intervals at their eighths too, and solve again from this solution.
+                probed, guess = probed | touching, solution
+            # Even the eighths do not keep the motion clear: halve the knot spacing.
             guess = np.empty((2 * knots + 1, self.nq))
             guess[0::2], guess[1::2] = solution, 0.5 * (solution[:-1] + solution[1:])
             knots *= 2
@@ -327,13 +374,34 @@ class RobotMotionPlanner:
         pairs = query.ComputeSignedDistancePairwiseClosestPoints(max_distance=1.0)
         return min((p.distance for p in pairs), default=np.inf)
 
-    def _touching_segment(self, q, per_segment: int = 4) -> int | None:
-        """The first knot interval whose linear interpolation penetrates the room (SceneGraph), or None."""
-        for k in range(len(q) - 1):
-            for f in np.arange(1, per_segment) / per_segment:
-                if self._min_distance_at((1 - f) * q[k] + f * q[k + 1]) < 0:
-                    return k
-        return None
+    def _near_intervals(self, q) -> set[int]:
+        """Intervals whose knots or middle come within ``probe_distance`` of the room (where solutions cut corners)."""
+        distance = [self._min_distance_at(x) for x in q]
+        middle = [self._min_distance_at(x) for x in 0.5 * (q[:-1] + q[1:])]
+        near = np.minimum(np.minimum(distance[:-1], distance[1:]), middle) < self.config.probe_distance
+        return set(np.flatnonzero(near).tolist())
+
+    def _closer_than(self, q, distance: float) -> bool:
+        self.scene.plant.SetPositions(self.plant_context, q)
+        query = self.scene.scene_graph.get_query_output_port().Eval(self._scene_graph_context)
+        return any(p.distance < distance for p in query.ComputeSignedDistancePairwiseClosestPoints(distance))
+
+    def _touching_segments(self, q) -> set[int]:
+        """Knot intervals whose linear interpolation comes closer to the room than half the check spacing (SceneGraph).
+
+        Each interval is checked at points between which no point of the robot and the walker
+        moves more than ``DENSE_CHECK_SPACING``; a motion whose check points all keep half that
+        spacing from a convex piece of the room does not touch it in between.
+        """
+        step = np.diff(q[:, self.base_index], axis=0)
+        travel = np.linalg.norm(step[:, :2], axis=1) + FOOTPRINT_RADIUS * np.abs(step[:, 2])
+        touching = set()
+        for k, distance in enumerate(travel):
+            checks = max(int(np.ceil(distance / DENSE_CHECK_SPACING)), MIN_DENSE_CHECKS)
+            fractions = np.arange(1, checks) / checks
+            if any(self._closer_than((1 - f) * q[k] + f * q[k + 1], DENSE_CHECK_SPACING / 2) for f in fractions):
+                touching.add(k)
+        return touching
 
 
 @dataclass
@@ -363,7 +431,6 @@ class _MotionProgram:
         n = knots + 1
         self.program = program = MathematicalProgram()
         self.q = program.NewContinuousVariables(n * nq, "q").reshape(n, nq)
-        self.turn = program.NewContinuousVariables(n - 1, "turn")
         self.middle = program.NewContinuousVariables((n - 1) * nq, "q_mid").reshape(n - 1, nq)
         base = planner.base_index
         self.position, self.heading = self.q[:, base[:2]], self.q[:, base[2]]
@@ -395,43 +462,41 @@ class _MotionProgram:
         self.facing = program.AddBoundingBoxConstraint(-np.inf, np.inf, self.heading[-1])
         self.facing.evaluator().set_description("facing_patient")
 
-        # Yaw rate: |theta_{k+1} - theta_k| <= turn_k <= omega h.
-        self.yaw_rate = program.AddBoundingBoxConstraint(0.0, np.inf, self.turn)
+        # Yaw rate: |theta_{k+1} - theta_k| <= omega h.
+        self.yaw_rate = program.AddLinearConstraint(difference, np.zeros(n - 1), np.zeros(n - 1), self.heading)
         self.yaw_rate.evaluator().set_description("yaw_rate")
-        identity = np.eye(n - 1)
-        for sign, name in ((1.0, "turn_up"), (-1.0, "turn_down")):
-            program.AddLinearConstraint(
-                np.hstack([identity, -sign * difference]),
-                np.zeros(n - 1),
-                np.full(n - 1, np.inf),
-                np.concatenate([self.turn, self.heading]),
-            ).evaluator().set_description(name)
 
-        # Walker speed: ||p_{k+1} - p_k|| + d turn_k <= v h (the walker moves with the base and swings with its turn).
+        # The walker, d ahead of the base: w_k = p_k + d (cos theta_k, sin theta_k).
+        self.walker = program.NewContinuousVariables(n * 2, "walker").reshape(n, 2)
+        d = planner.walker_offset
+        ahead = np.array([[d * cos(theta), d * sin(theta)] for theta in self.heading])
+        with np.errstate(invalid="ignore"):  # symbolic arithmetic on object arrays trips numpy's float flags
+            kinematics = (self.walker - self.position - ahead).ravel()
+        kinematics = ExpressionConstraint(kinematics, np.zeros(2 * n), np.zeros(2 * n))
+        kinematics.set_description("walker_kinematics")
+        program.AddConstraint(kinematics, kinematics.vars())
+        # Walker speed: ||w_{k+1} - w_k|| <= v h.
         eye2, zero2 = np.eye(2), np.zeros((1, 2))
-        self.speed_matrix = np.block(
-            [[np.array([[-planner.walker_offset]]), zero2, zero2], [np.zeros((2, 1)), -eye2, eye2]]
-        )
+        self.first_difference = np.block([[zero2, zero2], [-eye2, eye2]])
+        self.second_difference = np.block([[zero2, zero2, zero2], [eye2, -2 * eye2, eye2]])
         self.speed = [
             program.AddLorentzConeConstraint(
-                self.speed_matrix, np.zeros(3), np.concatenate([[self.turn[k]], self.position[k], self.position[k + 1]])
+                self.first_difference, np.zeros(3), np.concatenate([self.walker[k], self.walker[k + 1]])
             )
             for k in range(n - 1)
         ]
-        # Acceleration of the base's translation, from the current velocity, to rest at the end.
-        self.first_difference = np.block([[zero2, zero2], [-eye2, eye2]])
-        self.second_difference = np.block([[zero2, zero2, zero2], [eye2, -2 * eye2, eye2]])
+        # The walker's acceleration, from its current velocity, to rest at the end.
         self.acceleration = [
             program.AddLorentzConeConstraint(
-                self.first_difference, np.zeros(3), np.concatenate([self.position[0], self.position[1]])
+                self.first_difference, np.zeros(3), np.concatenate([self.walker[0], self.walker[1]])
             )
         ]
         for k in range(1, n - 1):
-            block = np.concatenate([self.position[k - 1], self.position[k], self.position[k + 1]])
+            block = np.concatenate([self.walker[k - 1], self.walker[k], self.walker[k + 1]])
             self.acceleration.append(program.AddLorentzConeConstraint(self.second_difference, np.zeros(3), block))
         self.acceleration.append(
             program.AddLorentzConeConstraint(
-                self.first_difference, np.zeros(3), np.concatenate([self.position[-2], self.position[-1]])
+                self.first_difference, np.zeros(3), np.concatenate([self.walker[-2], self.walker[-1]])
             )
         )
         for k, binding in enumerate(self.speed):
@@ -451,6 +516,16 @@ class _MotionProgram:
             ).evaluator().set_description(f"midpoint[{k}]")
         for k in range(1, n - 1):
             program.AddConstraint(self.clearance, self.middle[k]).evaluator().set_description(f"clearance_mid[{k}]")
+        # Points at every eighth of each interval (but the middle); their clearance is added to the
+        # intervals a dense check found cutting a corner (see solve).
+        self.probe = program.NewContinuousVariables((n - 1) * len(PROBES) * nq, "q_probe").reshape(n - 1, -1, nq)
+        for k in range(n - 1):
+            for j, f in enumerate(PROBES):
+                weights = np.hstack([np.eye(nq), -(1 - f) * np.eye(nq), -f * np.eye(nq)])
+                program.AddLinearEqualityConstraint(
+                    weights, np.zeros(nq), np.concatenate([self.probe[k, j], self.q[k], self.q[k + 1]])
+                ).evaluator().set_description(f"probe[{k},{j}]")
+        self._probes: list = []
         self._near_start_bound, self._near_start = None, []
         self.trust = program.AddBoundingBoxConstraint(
             np.zeros(3 * knots), np.zeros(3 * knots), self.q[1:, base].ravel()
@@ -476,10 +551,26 @@ class _MotionProgram:
         ]
         self._near_start[0].evaluator().set_description("clearance[1]")
         self._near_start[1].evaluator().set_description("clearance_mid[0]")
-        self._near_start_bound = bound
+        self._near_start_bound, self._near_start_constraint = bound, constraint
 
-    def solve(self, request: _Request, duration: float, guess: np.ndarray):
-        """Update the parameters for ``request`` in ``duration`` s from ``guess`` (N + 1, nq), and solve."""
+    def _set_probes(self, intervals) -> None:
+        """Clearance at the probe points of ``intervals`` (and nowhere else)."""
+        for binding in self._probes:
+            self.program.RemoveConstraint(binding)
+        self._probes = []
+        for k in sorted(intervals):
+            constraint = self._near_start_constraint if k == 0 else self.clearance
+            for j in range(len(PROBES)):
+                binding = self.program.AddConstraint(constraint, self.probe[k, j])
+                binding.evaluator().set_description(f"clearance_probe[{k},{j}]")
+                self._probes.append(binding)
+
+    def solve(self, request: _Request, duration: float, guess: np.ndarray, centers=None, probed=()):
+        """Update the parameters for ``request`` in ``duration`` s from ``guess`` (N + 1, nq), and solve.
+
+        ``centers`` (N + 1, nq), default ``guess``: the trust region's; ``probed``: the intervals
+        whose eighths must clear the room too.
+        """
         cfg, planner = self.config, self.planner
         h = duration / self.knots
         q_start = np.zeros(planner.nq)
@@ -493,9 +584,11 @@ class _MotionProgram:
         else:
             band = request.final_heading + np.array([-1.0, 1.0]) * cfg.facing_tolerance
             self.facing.evaluator().set_bounds(band[:1], band[1:])
-        self.yaw_rate.evaluator().set_bounds(np.zeros(self.knots), np.full(self.knots, cfg.max_yaw_rate * h))
+        self.yaw_rate.evaluator().set_bounds(
+            np.full(self.knots, -cfg.max_yaw_rate * h), np.full(self.knots, cfg.max_yaw_rate * h)
+        )
         for binding in self.speed:
-            binding.evaluator().UpdateCoefficients(self.speed_matrix, [cfg.max_speed * h, 0.0, 0.0])
+            binding.evaluator().UpdateCoefficients(self.first_difference, [cfg.max_speed * h, 0.0, 0.0])
         bound = cfg.max_acceleration * h * h
         initial = request.start_velocity * h
         self.acceleration[0].evaluator().UpdateCoefficients(self.first_difference, [bound, -initial[0], -initial[1]])
@@ -503,19 +596,27 @@ class _MotionProgram:
             binding.evaluator().UpdateCoefficients(self.second_difference, [bound, 0.0, 0.0])
         self.acceleration[-1].evaluator().UpdateCoefficients(self.first_difference, [bound, 0.0, 0.0])
         self._set_near_start(request.start_clearance)
+        self._set_probes(probed)
         # Keep the knots near the collision-free warm start: the solver smooths and times that path.
         radius = np.array([cfg.trust_radius, cfg.trust_radius, cfg.trust_angle])
-        centers = guess[1:, planner.base_index]
+        centers = (guess if centers is None else centers)[1:, planner.base_index]
         self.trust.evaluator().set_bounds((centers - radius).ravel(), (centers + radius).ravel())
         self.program.SetInitialGuess(self.q, guess)
         self.program.SetInitialGuess(self.middle, 0.5 * (guess[:-1] + guess[1:]))
-        self.program.SetInitialGuess(self.turn, np.abs(np.diff(guess[:, planner.base_index[2]])))
-        return solving.solve(self.program, "snopt", {"Major iterations limit": cfg.major_iterations})
+        for j, f in enumerate(PROBES):
+            self.program.SetInitialGuess(self.probe[:, j], (1 - f) * guess[:-1] + f * guess[1:])
+        self.program.SetInitialGuess(self.walker, walker_position(guess[:, planner.base_index]))
+        options = {
+            "Major iterations limit": cfg.major_iterations,
+            "Major optimality tolerance": cfg.optimality_tolerance,
+        }
+        return solving.solve(self.program, "snopt", options)
 
 
 def _step_lengths(poses: np.ndarray) -> np.ndarray:
-    """Walker-equivalent length of each step of a base-pose path: translation plus d * |turn|."""
-    return np.linalg.norm(np.diff(poses[:, :2], axis=0), axis=1) + WALKER_OFFSET_M * np.abs(np.diff(poses[:, 2]))
+    """Length of each step of a base-pose path as the reach field counts it: the walker's displacement plus d |turn|."""
+    walker = walker_position(poses)
+    return np.linalg.norm(np.diff(walker, axis=0), axis=1) + WALKER_OFFSET_M * np.abs(np.diff(poses[:, 2]))
 
 
 def _trapezoid_fraction(tau: np.ndarray, duration: float, length: float, acceleration: float) -> np.ndarray:

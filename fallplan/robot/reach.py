@@ -213,9 +213,10 @@ class RobotReach:
         self.node_length = (distances + offset).reshape(self.space.free.shape)
         self.node_length[self.start_node // len(self.space.headings), self.start_node % len(self.space.headings)] = 0.0
         self.path_length = self.node_length.min(axis=1).reshape(self.space.shape)
-        self.arrival_time = self._time_for(self.path_length)
+        self.arrival_time = self.time_for_length(self.path_length)
 
-    def _time_for(self, length):
+    def time_for_length(self, length):
+        """Rest-to-rest time (s) of a path of ``length`` (m) at the speed and acceleration limits."""
         v, a = self.max_speed, self.max_acceleration
         cruise = length / v + v / a  # accelerate to v, cruise, brake
         short = 2.0 * np.sqrt(np.maximum(length, 0.0) / a)  # never reaches v
