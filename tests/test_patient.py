@@ -4,11 +4,12 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from pydrake.solvers import SnoptSolver
 
 from fallplan.errors import ConfigError, InfeasibleError, RoomSpecError
 from fallplan.fallrisk import SIT_TO_STAND, STAND_TO_SIT, WALKING, FallRiskModel
-from fallplan.patient import GeneratorConfig, PatientMotionGenerator
-from fallplan.patient.generator import SceneGraphClearance
+from fallplan.patient import GeneratorConfig, PatientMotionGenerator, optimization
+from fallplan.patient.generator import SceneGraphClearance, timed_path
 from fallplan.room.spec import room_from_dict
 from fallplan.trajectory import densify as dense
 
@@ -111,6 +112,113 @@ def test_failed_solve_reports_solver_status_and_constraints(room2):
     assert error.solver in ("snopt", "ipopt") and error.status
     assert error.infeasible_constraints
     assert "infeasible constraints" in str(error)
+
+
+def captured_problem(generator, start, goal, seed):
+    """The WalkProblem the generator builds for one draw, and the clearances of its ends."""
+    captured = {}
+
+    def capture(problem, start_clearance, goal_clearance):
+        captured["problem"] = (problem, start_clearance, goal_clearance)
+        raise InfeasibleError("captured")
+
+    original = optimization.solve_walk
+    import fallplan.patient.generator as generator_module
+
+    generator_module.solve_walk = capture
+    try:
+        sample = generator.draw_sample(start, goal, False, np.random.default_rng(seed))
+        with pytest.raises(InfeasibleError):
+            generator.walk(sample.start_xy, sample.goal_xy, sample.max_speed, sample.support_weight, False)
+    finally:
+        generator_module.solve_walk = original
+    return captured["problem"]
+
+
+def test_turn_rate_constraint_holds_rest_strictly_inside_and_the_limit_for_walking_steps():
+    limit = 0.6
+    turn = optimization._TurnRateConstraint(3, limit)
+    rest = np.zeros(6)
+    assert turn.value_and_jacobian(rest)[0][0] < turn.slack  # not on a zero-gradient boundary
+    rng = np.random.default_rng(0)
+    for _ in range(2000):
+        lengths = rng.uniform(optimization.TURN_MIN_STEP_M, 0.6, size=2)
+        first, angle = rng.uniform(-np.pi, np.pi), rng.uniform(-np.pi, np.pi)
+        a = lengths[0] * np.array([np.cos(first), np.sin(first)])
+        b = lengths[1] * np.array([np.cos(first + angle), np.sin(first + angle)])
+        z = np.concatenate([np.zeros(2), a, a + b])
+        if turn.value_and_jacobian(z)[0][0] <= turn.slack:
+            assert abs(angle) <= limit
+
+
+def test_required_clearance_is_smooth_and_exact_away_from_its_corners():
+    rng = np.random.default_rng(1)
+    points = rng.uniform(-1.5, 2.5, size=(3000, 2))
+    start, goal = np.zeros(2), np.array([1.0, 1.0])
+    args = (0.1, start, goal, 0.02, 0.05, 0.25, 0.5)
+    bound, gradient = optimization.required_clearance(points, *args)
+    step = 1e-6
+    numeric = np.column_stack(
+        [
+            (
+                optimization.required_clearance(points + step * e, *args)[0]
+                - optimization.required_clearance(points - step * e, *args)[0]
+            )
+            / (2 * step)
+            for e in np.eye(2)
+        ]
+    )
+    np.testing.assert_allclose(gradient, numeric, atol=1e-6)
+    sharp = np.full(len(points), 0.1)
+    for end, clearance in ((start, 0.02), (goal, 0.05)):
+        distance = np.linalg.norm(points - end, axis=1)
+        sharp = np.minimum(sharp, clearance + 0.25 * np.maximum(distance - 0.5, 0.0))
+    assert np.all(bound <= sharp + 0.25 * optimization.CLEARANCE_BLEND_M / 8 + 1e-12)
+    assert np.all(bound >= sharp - 2 * optimization.CLEARANCE_BLEND_M / 8 - 1e-12)  # two rounded minima
+
+
+def test_clearance_jacobian_matches_finite_differences(room2):
+    generator = PatientMotionGenerator(room2, GeneratorConfig(jitter=0.0), check_with_scenegraph=False)
+    problem, start_clearance, goal_clearance = captured_problem(generator, "Toilet", "Bed_L", seed=0)
+    constraint = optimization._ClearanceConstraint(problem, start_clearance, goal_clearance)
+    z = problem.warm_start.ravel() + 0.02 * np.random.default_rng(2).normal(size=problem.warm_start.size)
+    _, jacobian = constraint.value_and_jacobian(z)
+    step = 1e-6
+    numeric = np.column_stack(
+        [
+            (constraint.value_and_jacobian(z + step * e)[0] - constraint.value_and_jacobian(z - step * e)[0])
+            / (2 * step)
+            for e in np.eye(len(z))
+        ]
+    )
+    np.testing.assert_allclose(jacobian, numeric, atol=1e-6)
+    pattern = set(constraint.sparsity())
+    assert set(zip(*np.nonzero(np.abs(numeric) > 1e-9), strict=True)) <= pattern
+
+
+def test_clearance_pairs_left_out_are_added_when_the_solution_needs_them(room2):
+    generator = PatientMotionGenerator(room2, GeneratorConfig(jitter=0.0), check_with_scenegraph=False)
+    problem, start_clearance, goal_clearance = captured_problem(generator, "Bed_R", "Toilet", seed=1)
+    none = replace(problem, pair_radius=0.0)
+    assert len(optimization.clearance_pairs(none, start_clearance, goal_clearance)) == 0
+    program, z = optimization.build_program(none, start_clearance, goal_clearance)
+    unconstrained = SnoptSolver().Solve(program).GetSolution(z).reshape(-1, 2)
+    no_pairs = np.empty((0, 2), dtype=int)
+    assert len(optimization._violated_pairs(none, start_clearance, goal_clearance, unconstrained, no_pairs))
+    waypoints = optimization.solve_walk(none, start_clearance, goal_clearance)
+    generator.check_walk(waypoints, problem, start_clearance, goal_clearance)
+
+
+def test_warm_start_walks_within_the_limits():
+    path = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 1.5]])
+    for initial in (0.0, 0.3):
+        xy = timed_path(path, 20, 0.5, 0.6, 0.5, initial_speed=initial)
+        velocity = np.vstack([[initial, 0.0], np.diff(xy, axis=0) / 0.5])
+        assert np.linalg.norm(velocity, axis=1).max() <= 0.6 + 1e-9
+        along = np.linalg.norm(velocity, axis=1)
+        assert np.abs(np.diff(along)).max() / 0.5 <= 0.5 + 1e-9
+        np.testing.assert_allclose(xy[-3:], path[-1:].repeat(3, axis=0))
+    assert np.linalg.norm(timed_path(path, 5, 0.5, 0.6, 0.5)[-3] - path[-1]) < 1e-9  # stretched to arrive
 
 
 def test_too_slow_for_the_horizon_is_reported(room2):

@@ -54,9 +54,11 @@ def field(model, room2):
 def test_motion_model_predicts_steps_toward_the_goal(model, goal_xy, dataset):
     trajectory = dataset.trajectories(split="train", goal="Main Door")[0]
     walking = trajectory.xy[trajectory.activity == 0]
-    middle = slice(len(walking) // 2 - 2, len(walking) // 2 + 2)
-    mean, std = model.predict_step("Main Door", walking[middle])
-    true_steps = np.diff(walking, axis=0)[middle]
+    steps = np.diff(walking, axis=0)
+    moving = np.linalg.norm(steps, axis=1) > 0.05  # a pause (near a support) has no direction
+    middle = slice(moving.sum() // 2 - 2, moving.sum() // 2 + 2)
+    mean, std = model.predict_step("Main Door", walking[:-1][moving][middle])
+    true_steps = steps[moving][middle]
     cosine = np.sum(mean * true_steps, axis=1) / (np.linalg.norm(mean, axis=1) * np.linalg.norm(true_steps, axis=1))
     assert cosine.mean() > 0.8, cosine  # a training trajectory: the model follows it
     assert np.all(std > 0)

@@ -11,10 +11,10 @@ from fallplan.errors import ConfigError, InfeasibleError
 from fallplan.fallrisk import FallRiskModel
 from fallplan.patient import activities, style
 from fallplan.patient.config import GeneratorConfig, PatientSample
-from fallplan.patient.optimization import WalkProblem, required_clearance, solve_walk
+from fallplan.patient.optimization import TURN_MIN_STEP_M, WalkProblem, required_clearance, solve_walk
 from fallplan.room import polygons
 from fallplan.room.geometry import RoomGeometry
-from fallplan.room.occupancy import OccupancyGrid, path_length, resample_path
+from fallplan.room.occupancy import OccupancyGrid, path_length
 from fallplan.room.spec import Room
 from fallplan.trajectory import Trajectory, densify
 
@@ -23,6 +23,15 @@ WARM_START_CLEARANCE_M = 0.1
 #: A dense check may find a sample this much (m) inside the required clearance.
 CLEARANCE_TOLERANCE_M = 2e-3
 DENSE_SAMPLES_PER_SEGMENT = 10
+#: The warm start walks the grid path at these fractions of the speed and acceleration limits.
+WARM_START_SPEED_FRACTION = 0.95
+WARM_START_ACCELERATION_FRACTION = 0.9
+#: The horizon allows for a walk at this fraction of the speed limit (detours to supports included).
+HORIZON_SPEED_FRACTION = 0.85
+#: Where the optimum stands still (near a support, before the last steps), SNOPT leaves steps of a
+#: millimetre or so in arbitrary directions; steps shorter than this (m) are held still, so that
+#: they do not show as turns, unless that moves a step onto a limit. The dense post-check checks the result.
+STANDING_STEP_M = 5e-3
 
 
 class PatientMotionGenerator:
@@ -120,8 +129,15 @@ class PatientMotionGenerator:
                 raise InfeasibleError(f"the {name} {np.round(xy, 3).tolist()} is inside an obstacle ({value:.3f} m)")
         path = self._warm_start_path(start_xy, goal_xy, mode.clearance)
         horizon = config.horizon or self._horizon_for(path_length(path), max_speed)
-        arrival = max(2, horizon - 3)
-        warm_start = resample_path(path, horizon + 1, path_length(path) / arrival)
+        initial_speed = 0.0 if start_velocity is None else float(np.linalg.norm(start_velocity))
+        warm_start = timed_path(
+            path,
+            horizon + 1,
+            config.dt,
+            WARM_START_SPEED_FRACTION * max_speed,
+            WARM_START_ACCELERATION_FRACTION * config.max_acceleration,
+            initial_speed,
+        )
         problem = self._problem(
             start_xy, goal_xy, max_speed, support_weight, mode.clearance, horizon, warm_start, start_velocity
         )
@@ -130,7 +146,12 @@ class PatientMotionGenerator:
         last_away = np.flatnonzero(~arrived).max()
         waypoints = waypoints[: last_away + 2].copy()
         waypoints[-1] = goal_xy
-        self.check_walk(waypoints, problem, start_clearance, goal_clearance)
+        held = hold_standing(waypoints, STANDING_STEP_M)
+        try:
+            self.check_walk(held, problem, start_clearance, goal_clearance)
+            waypoints = held
+        except InfeasibleError:  # holding moved a step onto a limit: the solver's own waypoints, checked
+            self.check_walk(waypoints, problem, start_clearance, goal_clearance)
         if style_rng is not None and config.style.active:
             waypoints = self._restyled(waypoints, problem, start_clearance, goal_clearance, style_rng)
         return waypoints
@@ -165,9 +186,8 @@ class PatientMotionGenerator:
         self, start_xy, goal_xy, max_speed, support_weight, clearance, horizon, warm_start, start_velocity
     ) -> WalkProblem:
         config = self.config
-        near_path = (
-            self.geometry.signed_distances(warm_start)[0].min(axis=0) <= config.obstacle_margin + max_speed * config.dt
-        )
+        radius = config.obstacle_margin + max_speed * config.dt
+        near_path = self.geometry.signed_distances(warm_start)[0].min(axis=0) <= radius
         lower, upper = self.room.bounds
         return WalkProblem(
             start=start_xy,
@@ -191,6 +211,7 @@ class PatientMotionGenerator:
             warm_start=warm_start,
             start_velocity=None if start_velocity is None else np.asarray(start_velocity, float),
             solver=config.solver,
+            pair_radius=radius,
         )
 
     def _solve_with_retries(self, problem: WalkProblem, start_clearance: float, goal_clearance: float) -> np.ndarray:
@@ -217,8 +238,14 @@ class PatientMotionGenerator:
         )
 
     def _horizon_for(self, length: float, max_speed: float) -> int:
+        """Steps for the walk: its cruise at ``HORIZON_SPEED_FRACTION`` of the limit, two ramps, three to spare.
+
+        The solution arrives about as fast as the limits allow (see :func:`timed_path`); the
+        steps after its arrival are spent standing near the goal or a support, and a long tail of
+        them is a flat, nearly degenerate part of the problem.
+        """
         config = self.config
-        cruise_steps = length / (0.7 * max_speed * config.dt)
+        cruise_steps = length / (HORIZON_SPEED_FRACTION * max_speed * config.dt)
         ramp_steps = max_speed / (config.max_acceleration * config.dt)
         horizon = int(np.ceil(cruise_steps + 2 * ramp_steps)) + 3
         if horizon > config.max_horizon:
@@ -243,7 +270,7 @@ class PatientMotionGenerator:
         acceleration = np.linalg.norm(np.diff(velocity, axis=0), axis=1) / dt
         if acceleration.max() > problem.max_acceleration * (1 + 1e-4) + 1e-6:
             raise InfeasibleError(f"post-check: acceleration {acceleration.max():.4f} m/s^2 over the limit")
-        long_enough = np.linalg.norm(steps, axis=1) > 0.01
+        long_enough = np.linalg.norm(steps, axis=1) > TURN_MIN_STEP_M
         a, b = steps[:-1], steps[1:]
         both = long_enough[:-1] & long_enough[1:]
         if both.any():
@@ -346,6 +373,52 @@ class PatientMotionGenerator:
             t0=t0,
         )
         return activities.make_trajectory(arrays, "", goal, True, {"max_speed": max_speed, "support_weight": 0.0})
+
+
+def hold_standing(waypoints: np.ndarray, tolerance: float) -> np.ndarray:
+    """A copy of ``waypoints`` where each step shorter than ``tolerance`` (m) from the position held stays there."""
+    held = np.array(waypoints, dtype=float)
+    for k in range(1, len(held)):
+        if np.linalg.norm(held[k] - held[k - 1]) < tolerance:
+            held[k] = held[k - 1]
+    return held
+
+
+def timed_path(path, n_points: int, dt: float, speed: float, acceleration: float, initial_speed: float = 0.0):
+    """``n_points`` positions dt apart along ``path``, walked as fast as ``speed`` and ``acceleration`` allow.
+
+    The walk speeds up from ``initial_speed`` to at most ``speed``, cruises and brakes to rest at
+    the path's end, then holds there. The optimum of the patient's problem arrives about this
+    fast, so this timing is the warm start that leaves the solver least to do. When the path is
+    too long for the points, the profile is stretched to arrive two points before the last.
+    """
+    path = np.asarray(path, float)
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+    length = arc[-1]
+    if length <= 0:
+        return np.repeat(path[-1:], n_points, axis=0)
+    initial = min(max(initial_speed, 0.0), speed)
+    peak = min(speed, np.sqrt(acceleration * length + 0.5 * initial**2))
+    braking = acceleration
+    if peak < initial:  # too short to brake at the limit: brake harder, from the initial speed
+        peak, braking = initial, initial**2 / (2 * length)
+    rise, fall = (peak - initial) / acceleration, peak / braking
+    rise_length, fall_length = 0.5 * (initial + peak) * rise, 0.5 * peak * fall
+    cruise = max(length - rise_length - fall_length, 0.0) / peak
+    arrival = rise + cruise + fall
+    t = dt * np.arange(n_points) * max(1.0, arrival / (dt * max(n_points - 3, 1)))
+    after_rise, before_end = t - rise, np.maximum(arrival - t, 0.0)
+    s = np.where(
+        t < rise,
+        initial * t + 0.5 * acceleration * t**2,
+        np.where(
+            t < rise + cruise,
+            rise_length + peak * after_rise,
+            length - 0.5 * braking * before_end**2,
+        ),
+    )
+    s = np.clip(s, 0.0, length)
+    return np.column_stack([np.interp(s, arc, path[:, k]) for k in range(2)])
 
 
 class SceneGraphClearance:
