@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import time
 from pathlib import Path
 
 from fallplan.errors import ConfigError, FallplanError, one_line
@@ -398,20 +399,33 @@ def _simulate_in_diagram(runner, config, args):
 
 def _cmd_experiment(args) -> int:
     from fallplan.sim.experiment import load_experiment, run_experiment
+    from fallplan.sim.study import is_study, load_study, run_study
+
+    options = {"workers": args.workers, "scheduler": args.scheduler, "progress": not args.no_progress}
+    if is_study(args.config):
+        study = load_study(args.config)
+        began = time.perf_counter()
+        timings = run_study(study, args.out, scenarios=args.scenarios, **options)
+        for entry in study.rooms:
+            print(f"{entry.name}:")
+            _report_experiment(timings[entry.name], Path(args.out, entry.name))
+        print(f"the study took {time.perf_counter() - began:.0f} s; wrote {args.out}/rooms.csv and summary.md")
+    else:
+        config = load_experiment(args.config, scenarios=args.scenarios)
+        _report_experiment(run_experiment(config, args.out, **options), Path(args.out))
+    print(Path(args.out, "summary.md").read_text())
+    return 0
+
+
+def _report_experiment(timings: dict, out: Path) -> None:
     from fallplan.viz.figures import experiment_figures
 
-    config = load_experiment(args.config, scenarios=args.scenarios)
-    timings = run_experiment(
-        config, args.out, workers=args.workers, scheduler=args.scheduler, progress=not args.no_progress
-    )
-    for name in ("dataset_s", "models_s"):
+    for name in ("dataset_s", "models_s", "patients_s"):
         if name in timings:
             print(f"built the {name.removesuffix('_s')} in {timings[name]:.0f} s")
     print(f"ran {timings['scenarios_run']} scenarios in {timings['scenarios_s']:.0f} s")
-    figures = experiment_figures(args.out)
-    print(f"wrote {args.out}/points.csv, summary.csv, summary.md and {len(figures)} figures in {args.out}/figures")
-    print(Path(args.out, "summary.md").read_text())
-    return 0
+    figures = experiment_figures(out)
+    print(f"wrote {out}/points.csv, summary.csv, summary.md and {len(figures)} figures in {out}/figures")
 
 
 def build_parser() -> argparse.ArgumentParser:

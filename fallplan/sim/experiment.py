@@ -64,6 +64,7 @@ SUMMARY_COLUMNS = (
 )
 #: Wall-clock columns: they differ between runs, everything else repeats exactly.
 TIMING_COLUMNS = ("latency_p50_ms", "latency_p95_ms")
+PAIRED_COLUMNS = ("start", "method", "baseline", "statistic", "difference", "low", "high")
 POINT_COLUMNS = ("start", "scenario", "method", "t", "x", "y", "score", "aided")
 BOOTSTRAP_RESAMPLES = 1000
 #: Named values a config may give instead of a number.
@@ -72,7 +73,11 @@ NAMED_VALUES = {"reach_m": {"authors": AUTHORS_REACH_M, "default": DEFAULT_REACH
 
 @dataclass(frozen=True)
 class DatasetConfig:
-    """The training dataset (``fallplan generate``'s settings); generated when ``out`` has none."""
+    """The training dataset (``fallplan generate``'s settings); generated when ``out`` has none.
+
+    ``pairs`` is ``"all"`` (every start-goal pair of the room), ``"starts"`` (the experiment's starts
+    to each of their goals) or ``"START:GOAL,START:GOAL"``.
+    """
 
     out: Path
     pairs: str = "all"
@@ -151,26 +156,38 @@ def load_experiment(path: str | Path, scenarios: int | None = None) -> Experimen
     ``scenarios`` overrides the config's number of scenarios per start.
     """
     path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"{path}: no such experiment config")
-    data = dict(read_yaml(path, "the experiment config"))
+    data = read_experiment_file(path)
+    if "rooms" in data:
+        raise ConfigError(f"{path}: rooms: a config over several rooms is read by fallplan.sim.study.load_study")
     room_value = data.pop("room", "room2")
     if not isinstance(room_value, str):
         raise ConfigError(f"{path}: room: expected a room name or a path, got {room_value!r}")
     room_file = room_path(room_value) if "/" not in room_value else (path.parent / room_value).resolve()
+    return experiment_from_data(path, data, room_file, scenarios)
+
+
+def read_experiment_file(path: Path) -> dict:
+    """The experiment config's top-level mapping."""
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such experiment config")
+    return dict(read_yaml(path, "the experiment config"))
+
+
+def experiment_from_data(path: Path, data: dict, room_file: Path, scenarios: int | None = None) -> ExperimentConfig:
+    """Build and check the config of one room from the YAML mapping ``data`` (without its ``room``)."""
     if "room_file" in data:
         raise ConfigError(f"{path}: unknown field 'room_file' (the room is 'room')")
     if scenarios is not None:
-        data["scenarios"] = scenarios
+        data = {**data, "scenarios": scenarios}
     for name in ("dataset", "models"):
         if not isinstance(data.get(name), dict) or "out" not in data[name]:
             raise ConfigError(f"{path}: {name}.out: missing (the folder that holds or will hold the {name})")
-    config = _Reader(path).build(ExperimentConfig, {**data, "room_file": str(room_file)}, "")
+    config = ConfigReader(path).build(ExperimentConfig, {**data, "room_file": str(room_file)}, "")
     _check_against_room(config, path)
     return config
 
 
-class _Reader:
+class ConfigReader:
     """Builds nested frozen dataclasses from YAML mappings, checking names and types."""
 
     def __init__(self, path: Path):
@@ -273,6 +290,9 @@ def ensure_models(
     if not (config.dataset_dir / "manifest.yaml").is_file():
         began = time.perf_counter()
         resume = (config.dataset_dir / "run.yaml").is_file()
+        pairs = config.dataset.pairs
+        if pairs == "starts":
+            pairs = ",".join(f"{start}:{goal}" for start in config.starts for goal in room.goal_sets[start])
         generate_dataset(
             config.room_file,
             config.dataset_dir,
@@ -280,7 +300,7 @@ def ensure_models(
             scheduler=scheduler,
             resume=resume,
             progress=progress,
-            pairs=config.dataset.pairs,
+            pairs=pairs,
             per_pair=config.dataset.per_pair,
             mode=config.dataset.mode,
             seed=config.dataset.seed,
@@ -633,19 +653,21 @@ def _claim_row(claim, starts, statistic, comparison, result, outcome=None) -> di
     }
 
 
-def write_tables(config: ExperimentConfig, out: Path) -> list[dict]:
-    """``points.csv``, ``summary.csv``, ``claims.csv`` and ``summary.md`` from the saved scenarios."""
+def write_tables(config: ExperimentConfig, out: Path) -> tuple[list[dict], list[dict]]:
+    """``points.csv``, ``summary.csv``, ``paired.csv``, ``claims.csv`` and ``summary.md`` from the saved
+    scenarios; returns the summary and paired rows."""
     rows, per_run = _collect(config, out)
-    _write_csv(out / "points.csv", POINT_COLUMNS, rows)
+    write_csv(out / "points.csv", POINT_COLUMNS, rows)
     summary, paired = summarize(config, per_run)
     claim_rows = claims(config, per_run)
-    _write_csv(out / "summary.csv", SUMMARY_COLUMNS, [[_fmt(r[c]) for c in SUMMARY_COLUMNS] for r in summary])
+    write_csv(out / "summary.csv", SUMMARY_COLUMNS, [[format_value(r[c]) for c in SUMMARY_COLUMNS] for r in summary])
+    write_csv(out / "paired.csv", PAIRED_COLUMNS, [[format_value(r[c]) for c in PAIRED_COLUMNS] for r in paired])
     if claim_rows:
         columns = list(claim_rows[0])
-        _write_csv(out / "claims.csv", columns, [[_fmt(r[c]) for c in columns] for r in claim_rows])
+        write_csv(out / "claims.csv", columns, [[format_value(r[c]) for c in columns] for r in claim_rows])
     with atomic_path(out / "summary.md") as temporary:
         temporary.write_text(summary_markdown(config, summary, paired, claim_rows))
-    return summary
+    return summary, paired
 
 
 def summary_markdown(config: ExperimentConfig, summary: list[dict], paired: list[dict], claim_rows=()) -> str:
@@ -717,11 +739,11 @@ def summary_markdown(config: ExperimentConfig, summary: list[dict], paired: list
     return "\n".join(lines) + "\n"
 
 
-def _fmt(value):
+def format_value(value):
     return f"{value:.6g}" if isinstance(value, float) else value
 
 
-def _write_csv(path: Path, columns, rows) -> None:
+def write_csv(path: Path, columns, rows) -> None:
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
     writer.writerow(columns)
