@@ -126,7 +126,8 @@ def test_fast_objective_equals_the_direct_computation_on_random_predictions(metr
     weights = rng.dirichlet(np.full(S, 0.7))
     scores = HandoffScores(positions, 0.5 * np.arange(H1), weights, unaided, aided)
     config = ObjectiveConfig(metric=metric, per_step=per_step, handoff=OPEN)
-    candidates = np.column_stack([rng.normal(0, 1.0, (80, 2)), rng.uniform(0.5, 4.0, 80)])
+    candidates = np.column_stack([rng.normal(0, 1.0, (60, 2)), rng.uniform(0.5, 4.0, 60)])
+    candidates = rng.permutation(np.vstack([candidates, candidates[rng.integers(0, 60, 20)]]))  # repeats
     handoff = handoff_steps(scores, candidates, config.handoff)
     rows = aided[np.arange(S)[None], np.minimum(handoff, H1 - 1)]
     costs = np.where(np.arange(H1)[None, None] >= handoff[:, :, None], rows, unaided[None])

@@ -88,6 +88,7 @@ class LineOfSight:
         on_floor = geometry.on_floor(centres)
         distance = geometry.min_signed_distance(centres) if len(geometry.obstacles) else np.full(len(centres), np.inf)
         self.blocked = (~on_floor | (distance < 0)).reshape(shape)
+        self._blocked_padded = np.pad(self.blocked, 1, constant_values=True)  # off the grid is blocked
         # A lower bound on every point's distance to the nearest obstacle (the field is 1-Lipschitz).
         self.clearance = np.where(on_floor, distance, -np.inf).reshape(shape) - resolution / np.sqrt(2)
 
@@ -98,10 +99,11 @@ class LineOfSight:
 
     def is_blocked(self, points: np.ndarray) -> np.ndarray:
         """Whether each point (..., 2) lies in a blocked cell (outside the grid counts as blocked)."""
-        index, inside = self._cells(points)
-        result = np.ones(index.shape[:-1], dtype=bool)
-        result[inside] = self.blocked[index[inside, 0], index[inside, 1]]
-        return result
+        index = np.rint((np.asarray(points, dtype=float) - self.lower) / self.resolution)
+        nx, ny = self.blocked.shape
+        ix = np.clip(index[..., 0], -1, nx).astype(np.intp) + 1
+        iy = np.clip(index[..., 1], -1, ny).astype(np.intp) + 1
+        return self._blocked_padded.ravel()[ix * (ny + 2) + iy]
 
     def clearance_at(self, points: np.ndarray) -> np.ndarray:
         """A lower bound on each point's distance (P, 2) to the nearest obstacle; -inf off the grid or floor."""

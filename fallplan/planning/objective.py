@@ -177,20 +177,20 @@ def handoff_steps(
     if rule.line_of_sight:
         # Check walls only at each pair's earliest step within reach; where a wall is in the way,
         # drop that step and look at the next one.
-        verified = np.zeros_like(found)
         at_patient = scores.clearances(sight) if sight is not None else None
         at_handle = sight.clearance_at(xy) if sight is not None else None
-        while True:
-            n, k = np.nonzero(found & ~verified)
-            if not len(n):
-                break
+        n, k = np.nonzero(found)
+        while len(n):
             i = first[n, k]
             ends = None if sight is None else (at_patient[k, i], at_handle[n])
             ok = unobstructed(rule, sight, scores.positions[k, i], xy[n], ends)
-            verified[n[ok], k[ok]] = True
-            possible[n[~ok], k[~ok], i[~ok]] = False
-            first = np.argmax(possible, axis=2)
-            found = np.take_along_axis(possible, first[..., None], 2)[..., 0]
+            n, k, i = n[~ok], k[~ok], i[~ok]
+            possible[n, k, i] = False
+            # Only the pairs whose step was blocked look further.
+            rows = possible[n, k]
+            first[n, k] = np.argmax(rows, axis=1)
+            found[n, k] = rows[np.arange(len(n)), first[n, k]]
+            n, k = n[found[n, k]], k[found[n, k]]
     return np.where(found, first, H1)
 
 
@@ -243,15 +243,31 @@ def _fall_term(
         return totals @ weights
     # Steps before every sample's hand-off are the unaided scores for all candidates alike.
     first = int(handoff.min())
-    after = np.arange(first, H1)[None, None, :] >= handoff[:, :, None]  # (N, S, J)
     if config.metric == "worst_case":
+        after = np.arange(first, H1)[None, None, :] >= handoff[:, :, None]  # (N, S, J)
         shared = float(risk.worst_case(scores.unaided[:, :first].T, weights).sum()) if first > 0 else 0.0
         rows = scores.aided[:, :, first:][np.arange(S)[None, :], np.minimum(handoff, H1 - 1)]
         costs = np.where(after, rows, scores.unaided[None, :, first:])
         return shared + _metric(np.swapaxes(costs, 1, 2), weights, config).sum(axis=1)
     shared = float(risk.cvar(scores.unaided[:, :first].T, config.alpha, weights).sum()) if first > 0 else 0.0
-    tail = shared + _tail_means(scores, handoff, after, first, weights, config.alpha).sum(axis=1)
+    # A candidate's tail depends on its hand-off steps alone, and candidates that share them are
+    # common (CEM's samples crowd into one basin): the tail is computed once per distinct row.
+    distinct, inverse = _distinct_rows(handoff)
+    after = np.arange(first, H1)[None, None, :] >= distinct[:, :, None]  # (M, S, J)
+    tail = shared + _tail_means(scores, distinct, after, first, weights, config.alpha).sum(axis=1)[inverse]
     return tail if config.metric == "cvar" else totals @ weights + config.beta * tail
+
+
+def _distinct_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct rows (M, ...) in order of first appearance, and each row's index among them."""
+    first_of, inverse, firsts = {}, np.empty(len(rows), dtype=np.intp), []
+    for n, row in enumerate(rows):
+        key = row.tobytes()
+        if key not in first_of:
+            first_of[key] = len(firsts)
+            firsts.append(n)
+        inverse[n] = first_of[key]
+    return rows[firsts], inverse
 
 
 def _tail_means(scores: HandoffScores, handoff, after, first: int, weights, alpha: float) -> np.ndarray:
