@@ -30,6 +30,7 @@ from pathlib import Path
 from fallplan.errors import ConfigError
 from fallplan.io import atomic_path
 from fallplan.paths import room_path
+from fallplan.room.spec import load_room
 from fallplan.sim.experiment import (
     ConfigReader,
     ExperimentConfig,
@@ -184,7 +185,7 @@ def room_rows(entry: RoomEntry, config: ExperimentConfig, folder: Path) -> list[
     """Per start of one room: no-intervention CVaR and the largest paired CVaR reduction against it."""
     summary = _read_csv(folder / "summary.csv")
     paired = _read_csv(folder / "paired.csv")
-    robot_start = config.scenario.robot_start or "the room's first"
+    robot_start = config.scenario.robot_start or load_room(config.room_file).robot_starts[0].name
     rows = []
     for start in config.starts:
         none = next((r for r in summary if r["start"] == start and r["method"] == "none"), None)
