@@ -97,3 +97,13 @@ def test_free_nodes_equal_the_test_of_every_footprint_point(room_name):
         expected = geometry.in_free_space(points, space.margin).reshape(len(space.cells), -1).all(axis=1)
         np.testing.assert_array_equal(space.free[:, k], expected)
     assert space.free.any()
+
+
+def test_reach_from_a_pose_is_computed_once_and_equals_a_fresh_field(room2, space):
+    pose, other = (6.1, 2.9, np.pi / 2), (5.0, 3.4, 0.0)
+    first = space.reach_from(pose)
+    assert space.reach_from(np.array(pose)) is first
+    assert space.reach_from(other) is not first
+    fresh = RobotReach(room2, pose, space=space)
+    np.testing.assert_array_equal(first.arrival_time, fresh.arrival_time)
+    np.testing.assert_array_equal(first.path_length, fresh.path_length)

@@ -33,6 +33,8 @@ WALKER_OFFSET_M = 0.49
 #: Footprints in the base frame: (centre x, centre y, half length, half width), m: the base and the walker.
 FOOTPRINT_BOXES = ((0.0, 0.0, 0.29, 0.19), (WALKER_OFFSET_M, 0.0, 0.18, 0.28))
 DEFAULT_MARGIN_M = 0.03
+#: Reach fields a configuration space keeps for the poses last asked for.
+REACH_CACHE_SIZE = 4
 
 #: Lattice moves (16-connected: the knight's moves keep grid paths within 3 % of straight lines).
 _TRANSLATIONS = np.array([[1, 0], [0, 1], [1, 1], [1, -1], [1, 2], [2, 1], [1, -2], [2, -1]])
@@ -152,6 +154,20 @@ class ConfigurationSpace:
         rows, cols, weights = (np.concatenate(v) for v in (rows, cols, weights))
         size = self.free.size
         return coo_matrix((weights, (rows, cols)), shape=(size, size)).tocsr()
+
+    def reach_from(self, start_pose, max_speed: float = 0.4, max_acceleration: float = 0.5) -> RobotReach:
+        """The :class:`RobotReach` from ``start_pose``, shared while the robot stays there (read it, do not change it).
+
+        A robot that waits, or has not set off yet, replans from the same pose: its field is
+        computed once and kept with the last few others.
+        """
+        key = (pose_array(start_pose).tobytes(), float(max_speed), float(max_acceleration))
+        cache = self.__dict__.setdefault("_reach_cache", {})
+        if key not in cache:
+            if len(cache) >= REACH_CACHE_SIZE:
+                cache.pop(next(iter(cache)))
+            cache[key] = RobotReach(self.geometry.room, start_pose, max_speed, max_acceleration, space=self)
+        return cache[key]
 
     def cell_of(self, points) -> np.ndarray:
         """Flat cell index nearest to each point (P, 2), and whether the point lies on the lattice's extent."""

@@ -254,7 +254,7 @@ class Replanner:
         latency["continuations"] = time.perf_counter() - started
 
         started = time.perf_counter()
-        reach = RobotReach(self.room, robot_pose, space=self.space)
+        reach = self.space.reach_from(robot_pose)
         latency["reach"] = time.perf_counter() - started
 
         started = time.perf_counter()
