@@ -24,6 +24,10 @@ from fallplan.errors import ConfigError
 from fallplan.planning.handoff_rule import HandoffRule, LineOfSight, unobstructed
 
 METRICS = ("expected", "cvar", "mean_cvar", "worst_case")
+#: A point this much (m) plus the candidates' spread inside or outside the reach is decided for all of them.
+SURE_MARGIN_M = 1e-6
+#: Above this share of undecided points the distances are computed for every point.
+UNDECIDED_SHARE = 0.5
 
 
 @dataclass(frozen=True)
@@ -167,9 +171,7 @@ def handoff_steps(
     candidates = np.asarray(candidates, dtype=float).reshape(-1, 3)
     points, norms = scores.flat_positions
     xy = candidates[:, :2]
-    # Squared distances by one matrix product: |p|^2 - 2 p.c + |c|^2 <= r^2.
-    limit = rule.reach_m**2 - np.sum(xy**2, axis=1)[:, None]
-    possible = (norms[None] - 2.0 * xy @ points.T <= limit).reshape(-1, S, H1)
+    possible = _within_reach(xy, points, norms, rule.reach_m).reshape(-1, S, H1)
     start = candidates[:, 2] if rule.wait_for_t_i or placed_from is None else np.asarray(placed_from, dtype=float)
     possible &= scores.times[None, None, :] >= start[:, None, None] - 1e-9
     first = np.argmax(possible, axis=2)
@@ -192,6 +194,25 @@ def handoff_steps(
             found[n, k] = rows[np.arange(len(n)), first[n, k]]
             n, k = n[found[n, k]], k[found[n, k]]
     return np.where(found, first, H1)
+
+
+def _within_reach(xy: np.ndarray, points: np.ndarray, norms: np.ndarray, reach: float) -> np.ndarray:
+    """(N, P) whether each point is within ``reach`` of each candidate.
+
+    Squared distances by one matrix product, |p|^2 - 2 p.c + |c|^2 <= r^2, for the points that
+    are not decided for all candidates at once: once CEM's samples gather in a small disc, most
+    points are farther than the reach from all of them, or nearer than it to all.
+    """
+    centre = xy.mean(axis=0)
+    spread = float(np.max(np.linalg.norm(xy - centre, axis=1))) + SURE_MARGIN_M
+    distance = np.linalg.norm(points - centre, axis=1)
+    undecided = np.flatnonzero(np.abs(distance - reach) <= spread)
+    limit = reach**2 - np.sum(xy**2, axis=1)[:, None]
+    if len(undecided) > UNDECIDED_SHARE * len(points):
+        return norms[None] - 2.0 * xy @ points.T <= limit
+    possible = np.broadcast_to(distance < reach, (len(xy), len(points))).copy()
+    possible[:, undecided] = norms[undecided][None] - 2.0 * xy @ points[undecided].T <= limit
+    return possible
 
 
 def evaluate_candidates(
