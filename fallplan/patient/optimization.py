@@ -5,8 +5,8 @@ fixed step dt. The problem is
 
     min   sum_t ||zeta_t - zeta_g||^2 + lambda * d_t            (d_t: soft-min squared distance
     s.t.  zeta_0 = start, zeta_{h-1} = zeta_h = goal                   to the support points)
-          ||zeta_{t+1} - zeta_t|| <= v_max dt                    (speed, Lorentz cones)
-          ||zeta_{t+1} - 2 zeta_t + zeta_{t-1}|| <= a_max dt^2   (acceleration, Lorentz cones)
+          ||zeta_{t+1} - zeta_t|| <= v_max dt                    (speed, Lorentz cones, quadratic form)
+          ||zeta_{t+1} - 2 zeta_t + zeta_{t-1}|| <= a_max dt^2   (acceleration, the same)
           angle(zeta_t - zeta_{t-1}, zeta_{t+1} - zeta_t) <= w_max dt   (turn rate, walking steps)
           sd(s_j) >= sqrt(r(s_j)^2 + (spacing_j/2)^2) at samples s_j of every segment
                                                                 (clearance, one vectorised constraint)
@@ -14,13 +14,20 @@ fixed step dt. The problem is
 
 Quadratic and linear parts are added in matrix form; the support cost, the turn-rate and the
 clearance constraints are vectorised Python evaluators with analytic gradients and declared
-sparsity. Three details keep SNOPT's first attempt successful (see ``benchmarks/bench_patient.py``):
+sparsity. Four details keep SNOPT's first attempt successful (see ``benchmarks/bench_patient.py``):
 the turn-rate constraint has a small slack, so a patient at rest is strictly inside it instead of
 on a degenerate, zero-gradient boundary; the clearance bound's corners near the ends are rounded
 (:func:`smooth_ramp`) and its inflation uses the actual sub-segment lengths, not the longest
 possible one (which made the first steps of a fast patient leaving a tight start infeasible); and
 only (sample, obstacle) pairs near the warm start are constrained, with pairs added when a
 solution needs them (:func:`solve_walk`).
+The speed and acceleration cones are evaluated in their quadratic form, (v_max dt)^2 -
+||step||^2 >= 0 (Drake's ``kNonconvex`` evaluation; the cone's radius is a constant here, so the
+set is the same convex disc). Drake's default (``kConvexSmooth``) evaluates r - ||step||, which is
+not differentiable at the cone's tip, with a gradient smoothed over sqrt(eps); every standing step
+and the acceleration of every cruising step lie there, and SNOPT's subproblems then cycle until
+its iteration limit. Long walks with many such steps failed so: Chair-Visitor -> Main Door at the
+first attempt in more than half of the unaided draws.
 """
 
 from __future__ import annotations
@@ -29,7 +36,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from pydrake.autodiffutils import ExtractGradient, ExtractValue, InitializeAutoDiff
-from pydrake.solvers import MathematicalProgram
+from pydrake.solvers import LorentzConeConstraint, MathematicalProgram
 
 from fallplan import solving
 from fallplan.errors import InfeasibleError
@@ -46,6 +53,8 @@ TURN_MIN_STEP_M = 0.05
 SNOPT_MAJOR_ITERATIONS = 150
 #: Solves with more clearance pairs when a solution violates one left out (see solve_walk).
 CLEARANCE_ROUNDS = 3
+#: Speed and acceleration cones as r^2 - ||x||^2 >= 0 (r constant): smooth at the tip (see the module docstring).
+_CONE_FORM = LorentzConeConstraint.EvalType.kNonconvex
 CLEARANCE_PAIR_TOLERANCE_M = 1e-6
 
 
@@ -356,19 +365,25 @@ def build_program(problem: WalkProblem, start_clearance: float, goal_clearance: 
     speed_rows = np.vstack([np.zeros((1, 4)), difference])
     for t in range(h):
         constraint = program.AddLorentzConeConstraint(
-            speed_rows, [problem.max_speed * dt, 0, 0], np.concatenate([waypoint[t], waypoint[t + 1]])
+            speed_rows, [problem.max_speed * dt, 0, 0], np.concatenate([waypoint[t], waypoint[t + 1]]), _CONE_FORM
         )
         constraint.evaluator().set_description(f"speed[{t}]")
     accel_bound = problem.max_acceleration * dt**2
     initial_velocity = np.zeros(2) if problem.start_velocity is None else np.asarray(problem.start_velocity)
     constraint = program.AddLorentzConeConstraint(
-        speed_rows, np.concatenate([[accel_bound], -initial_velocity * dt]), np.concatenate([waypoint[0], waypoint[1]])
+        speed_rows,
+        np.concatenate([[accel_bound], -initial_velocity * dt]),
+        np.concatenate([waypoint[0], waypoint[1]]),
+        _CONE_FORM,
     )
     constraint.evaluator().set_description("acceleration[0]")
     second_difference = np.vstack([np.zeros((1, 6)), np.hstack([np.eye(2), -2 * np.eye(2), np.eye(2)])])
     for t in range(1, h):
         constraint = program.AddLorentzConeConstraint(
-            second_difference, [accel_bound, 0, 0], np.concatenate([waypoint[t - 1], waypoint[t], waypoint[t + 1]])
+            second_difference,
+            [accel_bound, 0, 0],
+            np.concatenate([waypoint[t - 1], waypoint[t], waypoint[t + 1]]),
+            _CONE_FORM,
         )
         constraint.evaluator().set_description(f"acceleration[{t}]")
 
