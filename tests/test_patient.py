@@ -115,11 +115,11 @@ def test_failed_solve_reports_solver_status_and_constraints(room2):
 
 
 def captured_problem(generator, start, goal, seed):
-    """The WalkProblem the generator builds for one draw, and the clearances of its ends."""
+    """The WalkProblem the generator builds for one draw (its first attempt), and the clearances of its ends."""
     captured = {}
 
     def capture(problem, start_clearance, goal_clearance):
-        captured["problem"] = (problem, start_clearance, goal_clearance)
+        captured.setdefault("problem", (problem, start_clearance, goal_clearance))  # not the retries'
         raise InfeasibleError("captured")
 
     original = optimization.solve_walk
@@ -207,6 +207,18 @@ def test_clearance_pairs_left_out_are_added_when_the_solution_needs_them(room2):
     assert len(optimization._violated_pairs(none, start_clearance, goal_clearance, unconstrained, no_pairs))
     waypoints = optimization.solve_walk(none, start_clearance, goal_clearance)
     generator.check_walk(waypoints, problem, start_clearance, goal_clearance)
+
+
+def test_long_walks_with_standing_steps_solve_at_the_first_attempt(room2):
+    # Chair-Visitor -> Main Door goes round the bed (about 5 m) and stands near supports: with the
+    # cones' default smoothed-norm evaluation SNOPT cycled at their tips and stopped at its
+    # iteration limit on these draws; in the quadratic form they solve at the first attempt.
+    generator = PatientMotionGenerator(room2, check_with_scenegraph=False)
+    for seed in (16, 22):
+        problem, start_clearance, goal_clearance = captured_problem(generator, "Chair-Visitor", "Main Door", seed)
+        waypoints = optimization.solve_walk(problem, start_clearance, goal_clearance)
+        generator.check_walk(waypoints, problem, start_clearance, goal_clearance)
+        assert np.linalg.norm(waypoints[-1] - problem.goal) < 1e-6
 
 
 def test_warm_start_walks_within_the_limits():
