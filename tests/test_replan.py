@@ -4,15 +4,18 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from scipy.special import logsumexp
 
 from fallplan import risk
 from fallplan.errors import ConfigError
+from fallplan.fallrisk import SIT_TO_STAND, WALKING
 from fallplan.planning.handoff_rule import AUTHORS_REACH_M, HandoffRule, line_of_sight_for
 from fallplan.planning.objective import ObjectiveConfig, evaluate_candidates
 from fallplan.planning.planners import make_planner
 from fallplan.robot import ConfigurationSpace, RobotMotionPlanner
 from fallplan.room import RoomGeometry
 from fallplan.sim.replan import STAGES, ReplanConfig, Replanner
+from fallplan.trajectory import rising_samples
 
 #: The case below was built with the authors' planning reach, under which the tails separate clearly.
 AUTHORS = ObjectiveConfig(handoff=HandoffRule(reach_m=AUTHORS_REACH_M))
@@ -23,14 +26,22 @@ def space(room2):
     return ConfigurationSpace(RoomGeometry(room2))
 
 
-def half_and_half(room2, bed_r_fields, space, method, robot=None, objective=None):
-    """Bed_R, the patient just up, a prediction that is half Toilet and half Main Door."""
+#: The patient's first observed positions: up from Bed_R and walking past the bed's foot, where the
+#: paths to the toilet and to the main door part.
+WALKED = ((5.5, 4.5), (5.5, 4.05), (5.47, 3.65))
+
+
+def past_the_bed(room2, bed_r_fields, space, method, robot=None, objective=None):
+    """Bed_R, the patient past the bed's foot, the intent at the room's prior (Toilet 0.3, Main Door 0.7)."""
     _, fields, _ = bed_r_fields
     replanner = Replanner(room2, fields, make_planner(method, objective), "Bed_R", robot=robot, space=space)
-    state = replanner.initial_state(
-        np.log(np.array([0.5 if g in ("Toilet", "Main Door") else 1e-12 for g in replanner.goals]))
-    )
-    return replanner, replanner.observe(state, room2.place("Bed_R").start.pose.xy)
+    state = replanner.initial_state()
+    for xy in WALKED:
+        state = replanner.observe(state, xy)
+    assert replanner.at_start(state.observed) is None  # the patient has left the start: the samples walk
+    prior = room2.goals_of("Bed_R")
+    log_prior = np.log(np.array([prior.get(g, 1e-12) for g in replanner.goals]))
+    return replanner, replace(state, log_posterior=log_prior - logsumexp(log_prior))
 
 
 def replan(setup, robot_pose, **kwargs):
@@ -41,10 +52,11 @@ def replan(setup, robot_pose, **kwargs):
 def test_cvar_planners_choose_differently_when_one_goal_carries_the_tail(room2, bed_r_fields, space):
     robot_start = room2.robot_starts[0].robot
     plans = {
-        m: replan(half_and_half(room2, bed_r_fields, space, m, objective=AUTHORS), robot_start, seed=3)
+        m: replan(past_the_bed(room2, bed_r_fields, space, m, objective=AUTHORS), robot_start, seed=3)
         for m in ("expected", "cvar", "mean_cvar")
     }
     scores = plans["expected"].scores  # the same seed: every planner sees the same prediction
+    assert np.all(plans["expected"].prediction.activities[:, 1] == WALKING)
     for plan in plans.values():
         np.testing.assert_array_equal(plan.scores.unaided, scores.unaided)
     # The case: over the first seconds, when the walker can arrive, the worst 30 % of the fall
@@ -79,7 +91,7 @@ def test_cvar_planners_choose_differently_when_one_goal_carries_the_tail(room2, 
 def test_replan_with_the_robot_plan(room2, bed_r_fields, space):
     robot = RobotMotionPlanner(room2, space=space)
     plan = replan(
-        half_and_half(room2, bed_r_fields, space, "mean_cvar", robot=robot), room2.robot_starts[0].robot, seed=1
+        past_the_bed(room2, bed_r_fields, space, "mean_cvar", robot=robot), room2.robot_starts[0].robot, seed=1
     )
     assert set(plan.latency_s) == set(STAGES)
     assert plan.intervention is not None
@@ -89,14 +101,14 @@ def test_replan_with_the_robot_plan(room2, bed_r_fields, space):
 
 
 def test_same_seed_same_decision(room2, bed_r_fields, space):
-    a = replan(half_and_half(room2, bed_r_fields, space, "mean_cvar"), room2.robot_starts[0].robot, seed=5)
-    b = replan(half_and_half(room2, bed_r_fields, space, "mean_cvar"), room2.robot_starts[0].robot, seed=5)
+    a = replan(past_the_bed(room2, bed_r_fields, space, "mean_cvar"), room2.robot_starts[0].robot, seed=5)
+    b = replan(past_the_bed(room2, bed_r_fields, space, "mean_cvar"), room2.robot_starts[0].robot, seed=5)
     np.testing.assert_array_equal(a.intervention.xyt, b.intervention.xyt)
 
 
 @pytest.mark.parametrize(("xy", "match"), [((np.nan, 3.0), "finite"), ((20.0, 20.0), "outside"), ((4.0,), "2 finite")])
 def test_bad_observations(room2, bed_r_fields, space, xy, match):
-    replanner, state = half_and_half(room2, bed_r_fields, space, "expected")
+    replanner, state = past_the_bed(room2, bed_r_fields, space, "expected")
     with pytest.raises(ConfigError, match=match):
         replanner.observe(state, xy)
 
@@ -126,7 +138,7 @@ def test_bad_setups(room2, bed_r_fields, space):
 def test_negative_weights_and_empty_predictions_are_refused(bed_r_fields, room2, space):
     from fallplan.planning.objective import HandoffScores
 
-    plan = replan(half_and_half(room2, bed_r_fields, space, "expected"), room2.robot_starts[0].robot, seed=0)
+    plan = replan(past_the_bed(room2, bed_r_fields, space, "expected"), room2.robot_starts[0].robot, seed=0)
     s = plan.scores
     with pytest.raises(ConfigError, match="weights"):
         HandoffScores(s.positions, s.times, -s.weights, s.unaided, s.aided)
@@ -134,3 +146,22 @@ def test_negative_weights_and_empty_predictions_are_refused(bed_r_fields, room2,
         HandoffScores(s.positions[:0], s.times, s.weights[:0], s.unaided[:0], s.aided[:0])
     with pytest.raises(ValueError, match="weights"):
         risk.cvar(np.array([1.0, 2.0]), 0.3, np.array([1.0, -1.0]))
+
+
+def test_replans_predict_by_the_room_rule_and_on_the_activity_timeline(room2, bed_r_fields, space):
+    _, fields, _ = bed_r_fields
+    replanner = Replanner(room2, fields, make_planner("expected"), "Bed_R", space=space)
+    assert replanner.free_space is Replanner(room2, fields, make_planner("cvar"), "Bed_R", space=space).free_space
+    state = replanner.observe(replanner.initial_state(), room2.place("Bed_R").start.pose.xy)
+    _, record = replanner.replan(state, room2.robot_starts[0].robot, seed=0)
+    prediction = record.prediction
+    rising = rising_samples(replanner.sampler.activities.sit_to_stand_duration, replanner.config.dt)
+    assert np.all(prediction.activities[:, :rising] == SIT_TO_STAND)  # the patient is still seated
+    assert np.all(prediction.positions[:, :rising] == prediction.positions[:, :1])
+    assert replanner.free_space.violations(prediction.positions) == (0, 0)
+    # Walking on: no sample rises again, and still none enters an obstacle.
+    for xy in WALKED[1:]:
+        state = replanner.observe(state, xy)
+    _, record = replanner.replan(state, room2.robot_starts[0].robot, seed=0)
+    assert not np.any(record.prediction.activities == SIT_TO_STAND)
+    assert replanner.free_space.violations(record.prediction.positions) == (0, 0)

@@ -120,7 +120,9 @@ class ActivityTimeline:
 class AtStart:
     """The patient is still at the start place, ``elapsed`` seconds into the trajectory's timeline.
 
-    ``heading`` is the start pose's; ``sitting`` whether the start is a sitting one.
+    ``heading`` is the start pose's; ``sitting`` whether the start is a sitting one. Time beyond
+    the sit-to-stand (or the standing first sample) counts as turning on the spot: the samples
+    continue the turn towards their first step rather than begin it again.
     """
 
     heading: float
@@ -333,9 +335,15 @@ class TrajectorySampler:
             start_heading = walk_headings[:, 0]
         else:
             rising = rising_samples(plan.sit_to_stand_duration, self.dt) if at_start.sitting else 1
-            lead = np.full(S, max(rising - int(round(at_start.elapsed / self.dt)), 0))
+            elapsed = int(round(at_start.elapsed / self.dt))
+            lead = np.full(S, max(rising - elapsed, 0))
+            # Time at the start beyond the rise went into the turn: it continues from where it is.
             start_heading = np.full(S, at_start.heading)
-            turn = turn_samples(walk_headings[:, 0] - start_heading, plan.turn_in_place_rate, self.dt)
+            full_delta = wrap_angle(walk_headings[:, 0] - start_heading)
+            full_turn = turn_samples(full_delta, plan.turn_in_place_rate, self.dt)
+            done = np.minimum(max(elapsed - rising, 0), full_turn)
+            start_heading = start_heading + full_delta * done / np.maximum(full_turn, 1)
+            turn = full_turn - done
             offset = lead + turn - 1  # the walk's index 1 comes right after the turn
             offset = np.where(lead + turn == 0, 0, offset)
         w = np.clip(j - offset[:, None], 0, H1 - 1)

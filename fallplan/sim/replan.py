@@ -4,8 +4,12 @@ Every dt the closed loop calls :meth:`Replanner.observe` with the patient's obse
 then :meth:`Replanner.replan` with the robot's pose. A replan
 
 1. updates the intent posterior with the last observed step (paper Eq. 10),
-2. samples K futures per goal from the unaided motion model,
-3. scores the futures unaided and, from every sample and step, aided (:func:`handoff_scores`),
+2. samples K futures per goal from the unaided motion model, by the room rule (no position in
+   furniture, a wall or off the floor, no step across one; :class:`FreeSpace`) and on the
+   generator's activity timeline (a patient still at a sitting start rises first, a sample that
+   reaches a sitting goal turns and sits down; :class:`ActivityTimeline`),
+3. scores the futures unaided and, from every sample and step, aided (:func:`handoff_scores`,
+   whose continuations obey the same room rule),
 4. asks the planner for an intervention (x_I, y_I, t_I) on the robot's reach field,
 5. commits: the robot keeps the intervention it is executing unless the new one improves the
    objective, evaluated on this replan's prediction, by ``commit_margin`` (a fraction of the
@@ -30,6 +34,7 @@ from scipy.special import logsumexp
 
 from fallplan.errors import ConfigError, InfeasibleError
 from fallplan.fallrisk import FallRiskModel, TabulatedFallRisk
+from fallplan.patient.config import GeneratorConfig
 from fallplan.planning.handoff import handoff_scores
 from fallplan.planning.objective import HandoffScores
 from fallplan.planning.planners import Intervention
@@ -39,11 +44,25 @@ from fallplan.prediction import (
     Prediction,
     TrajectorySampler,
 )
+from fallplan.prediction.free_space import FreeSpace
+from fallplan.prediction.sampler import ActivityTimeline, AtStart
 from fallplan.robot.reach import ConfigurationSpace, RobotReach
 from fallplan.room.geometry import RoomGeometry
 from fallplan.room.spec import Room
 
 STAGES = ("intent", "sampling", "continuations", "reach", "planner", "robot_plan")
+#: An observed position this close (m) to the start pose counts as "still at the start".
+AT_START_TOLERANCE_M = 0.02
+#: One FreeSpace per room object (its clearance grid takes a tenth of a second to build).
+_FREE_SPACES: dict[int, tuple[Room, FreeSpace]] = {}
+
+
+def free_space_of(room: Room) -> FreeSpace:
+    """The room's default :class:`FreeSpace`, built once per room object and reused."""
+    cached = _FREE_SPACES.get(id(room))
+    if cached is None or cached[0] is not room:
+        cached = _FREE_SPACES[id(room)] = (room, FreeSpace(room))
+    return cached[1]
 
 
 @dataclass(frozen=True)
@@ -146,6 +165,13 @@ class Replanner:
     robot : RobotMotionPlanner, optional -- without it the replan stops at the intervention
     fall_model : FallRiskModel, optional (its baseline is tabulated for the replans)
     space : ConfigurationSpace, optional -- the reach lattice (shared with ``robot`` if given)
+    free_space : FreeSpace, optional -- the room rule of the predicted samples and the aided
+        continuations (default: the room's, :func:`free_space_of`)
+    activities : ActivityTimeline or GeneratorConfig, optional -- the activities around the
+        predicted walks; give the generator settings of the patients' data (a dataset's manifest)
+        so that both timelines have one source (default: ``GeneratorConfig()``'s)
+    goal_jitter : float, optional -- radius (m) around the goal where a predicted walk ends (the
+        generator's ``jitter``; default: that of ``activities`` when it is a generator configuration, else 0)
     """
 
     def __init__(
@@ -158,6 +184,9 @@ class Replanner:
         fall_model: FallRiskModel | TabulatedFallRisk | None = None,
         space: ConfigurationSpace | None = None,
         config: ReplanConfig | None = None,
+        free_space: FreeSpace | None = None,
+        activities: ActivityTimeline | GeneratorConfig | dict | None = None,
+        goal_jitter: float | None = None,
     ):
         if start not in room.goal_sets:
             raise ConfigError(f"replan: start {start!r} is not a place with a goal set in {room.name}")
@@ -178,8 +207,28 @@ class Replanner:
             raise ConfigError(f"replan: the motion models have no goals {unknown} of start {start!r}")
         cfg = self.config
         self.estimator = IntentEstimator(priors, cfg.forgetting, cfg.obs_cov)
+        self.free_space = free_space if free_space is not None else free_space_of(room)
+        if activities is None:
+            activities = GeneratorConfig()
+        if not isinstance(activities, ActivityTimeline):
+            if goal_jitter is None:
+                values = activities if isinstance(activities, dict) else activities.to_dict()
+                goal_jitter = float(values.get("jitter", 0.0))
+            activities = ActivityTimeline.from_generator(activities, room)
+        start_place = room.place(start)
+        self.start_pose = None if start_place.start is None else start_place.start.pose
+        self.sitting_start = bool(start_place.is_sitting_start)
         self.sampler = TrajectorySampler(
-            fields["unaided"], self.goal_xy, cfg.samples_per_goal, cfg.horizon, cfg.dt, cfg.goal_radius
+            fields["unaided"],
+            self.goal_xy,
+            cfg.samples_per_goal,
+            cfg.horizon,
+            cfg.dt,
+            cfg.goal_radius,
+            free_space=self.free_space,
+            activities=activities,
+            step_correlation=fields["unaided"].step_correlation,
+            goal_jitter=goal_jitter or 0.0,
         )
 
     @property
@@ -242,14 +291,27 @@ class Replanner:
         probabilities = self.probabilities(state)
 
         started = time.perf_counter()
+        observed = state.observed
         prediction = self.sampler.sample(
-            state.observed[-1], probabilities, seed=sampling_seed, heading=_heading(state.observed)
+            observed[-1],
+            probabilities,
+            seed=sampling_seed,
+            heading=_heading(observed),
+            previous_xy=observed[-2] if len(observed) > 1 else None,
+            at_start=self.at_start(observed),
         )
         latency["sampling"] = time.perf_counter() - started
 
         started = time.perf_counter()
         scores = handoff_scores(
-            prediction, self.fall_model, self.fields["aided"], self.goal_xy, self.config.dt, seed=continuation_seed
+            prediction,
+            self.fall_model,
+            self.fields["aided"],
+            self.goal_xy,
+            self.config.dt,
+            seed=continuation_seed,
+            goal_radius=self.config.goal_radius,
+            free_space=self.free_space,
         )
         latency["continuations"] = time.perf_counter() - started
 
@@ -276,7 +338,7 @@ class Replanner:
                 )
             )
             if kept:
-                new_state.target = replace(current, t=now + proposed.t)
+                new_state.target = replace(current, t=now + self._kept_time(current, proposed, scores, reach, now))
             else:
                 robot_plan, error = self._plan_robot(reach, proposed, prediction, robot_velocity)
                 if robot_plan is not None:
@@ -295,6 +357,18 @@ class Replanner:
         )
         return new_state, record
 
+    def at_start(self, observed: np.ndarray) -> AtStart | None:
+        """The patient has not left the start place when every observation so far is at its start pose.
+
+        ``elapsed`` counts the observations since the first (the trajectory's clock starts there).
+        """
+        if self.start_pose is None or not len(observed):
+            return None
+        if np.any(np.linalg.norm(observed - self.start_pose.xy, axis=1) > AT_START_TOLERANCE_M):
+            return None
+        elapsed = (len(observed) - 1) * self.config.dt
+        return AtStart(float(self.start_pose.heading), self.sitting_start, elapsed)
+
     def _switches(self, state: ReplanState, proposed, scores, reach, now: float) -> bool:
         """Whether the robot turns to the planner's new choice (the commitment rule)."""
         if proposed is None:
@@ -309,6 +383,20 @@ class Replanner:
         if not np.isfinite(value):
             return True  # the current intervention has become infeasible
         return proposed.cost < value - margin * abs(value)
+
+    def _kept_time(self, current: Target, proposed, scores, reach, now: float) -> float:
+        """t_I (replan clock) of a kept target: the proposal's, or the current one when that is earlier and no worse.
+
+        Where the patient is predicted to reach the walker only later, every t_I before that costs
+        the same and the planner's is arbitrary among them; a later one would postpone the hand-off
+        of a patient who walks faster than predicted (the hand-off waits for t_I).
+        """
+        earlier = max(current.t - now, 0.0)
+        if earlier >= proposed.t:
+            return proposed.t
+        candidates = np.array([[proposed.x, proposed.y, proposed.t], [proposed.x, proposed.y, earlier]])
+        cost = self.planner.evaluate(scores, reach, self.geometry, candidates, committed=True)
+        return earlier if cost[1] <= cost[0] else proposed.t
 
     @staticmethod
     def _executed(target: Target | None, proposed, now: float):

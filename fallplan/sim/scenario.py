@@ -34,7 +34,7 @@ from fallplan.planning.handoff_rule import line_of_sight_for, takes_walker, walk
 from fallplan.planning.objective import ObjectiveConfig
 from fallplan.planning.planners import METHODS, make_planner
 from fallplan.robot.reach import pose_array, walker_position
-from fallplan.sim.replan import STAGES, Replan, ReplanConfig, Replanner, ReplanState
+from fallplan.sim.replan import STAGES, Replan, ReplanConfig, Replanner, ReplanState, free_space_of
 from fallplan.trajectory import Trajectory
 
 #: Arrays a saved scenario holds (what replays read).
@@ -207,6 +207,8 @@ class ClosedLoop:
             fall_model=runner.planning_fall_model,
             space=runner.robot.space,
             config=config.replan,
+            free_space=runner.free_space,
+            activities=runner.generator.config,
         )
         self.replan_seeds = planner_seed.spawn(len(self.patient.t))
         self.dt = config.replan.dt
@@ -283,6 +285,7 @@ class ScenarioRunner:
         self.robot, self.generator, self.patients = robot, generator, patients
         self.fall_model = fall_model or FallRiskModel(room)
         self.planning_fall_model = self.fall_model.tabulated()
+        self.free_space = free_space_of(room)  # the room rule of every scenario's predictions
 
     def robot_start(self, name: str | None):
         if not self.room.robot_starts:
