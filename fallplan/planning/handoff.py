@@ -66,11 +66,16 @@ def handoff_scores(
 
 
 def _scores_along(positions: np.ndarray, standing: np.ndarray, fall_model: FallRiskModel, dt: float) -> np.ndarray:
+    """Aided scores (S*H1, H1) of the rollouts; a rollout from step i is scored for its H1 - i used steps only."""
+    rows, H1 = positions.shape[:2]
     _, _, turn_rate = step_kinematics(positions, dt, heading=None)
     activity = np.where(standing, STANDING, WALKING)
-    return fall_model.score_points(
-        positions.reshape(-1, 2), aided=True, activity=activity.ravel(), turn_rate=turn_rate.ravel()
-    ).reshape(positions.shape[:2])
+    used = np.arange(H1)[None, :] < (H1 - np.arange(rows) % H1)[:, None]
+    scores = np.zeros((rows, H1))
+    scores[used] = fall_model.score_points(
+        positions[used], aided=True, activity=activity[used], turn_rate=turn_rate[used]
+    )
+    return scores
 
 
 def aided_continuations(
@@ -84,32 +89,40 @@ def aided_continuations(
     """Aided rollouts from every sample k and step i to the sample's goal.
 
     Returns positions (S*(H+1), H+1, 2), row k*(H+1)+i starting at zeta_k,i, and whether each
-    rollout has arrived (stands) at each of its steps.
+    rollout has arrived (stands) at each of its steps. A rollout from step i is needed for
+    H - i steps only (the horizon ends there) and a rollout that has arrived stands: only the
+    others are advanced, and the rest of each row repeats its last position.
     """
     S, H1 = prediction.positions.shape[:2]
     goal_names = [prediction.goals[g] for g in prediction.goal_index]
     field_goal = np.repeat(np.array([aided_field.goals.index(g) for g in goal_names]), H1)  # per (k, i)
     target = np.repeat(np.array([goal_positions[g] for g in goal_names], dtype=float), H1, axis=0)
-    positions = np.empty((S * H1, H1, 2))
     start = prediction.positions.reshape(S * H1, 2)
-    positions[:, 0] = start
+    positions = np.repeat(start[:, None], H1, axis=1)
     arrived = np.linalg.norm(start - target, axis=1) < goal_radius
     standing = np.zeros((S * H1, H1), dtype=bool)
     standing[:, 0] = arrived
+    step_of_row = np.tile(np.arange(H1), S)
     if free_space is not None:
         bound = free_space.lower_bound(start)
         bound[::H1] = free_space.start_bound(prediction.positions[:, 0])
         required = free_space.required_clearance(bound)
     for step in range(1, H1):
-        mean, variance = aided_field.lookup(field_goal, positions[:, step - 1])
+        rows = np.flatnonzero(~arrived & (step_of_row <= H1 - 1 - step))
+        if not len(rows):
+            break
+        here = positions[rows, step - 1]
+        mean, variance = aided_field.lookup(field_goal[rows], here)
         std = np.sqrt(variance)
         if free_space is None:
             move = mean + std * rng.standard_normal(mean.shape)
-            move[arrived] = 0.0
         else:
             propose = gaussian_steps(mean, std, rng)
-            move, _, bound = free_space.advance(positions[:, step - 1], bound, required, propose, ~arrived)
-        positions[:, step] = positions[:, step - 1] + move
-        arrived |= np.linalg.norm(positions[:, step] - target, axis=1) < goal_radius
+            move, _, bound[rows] = free_space.advance(here, bound[rows], required[rows], propose)
+        there = here + move
+        positions[rows, step:] = there[:, None]
+        arriving = np.linalg.norm(there - target[rows], axis=1) < goal_radius
+        arrived[rows[arriving]] = True
         standing[:, step] = arrived
+    standing[:, step:] = arrived[:, None]
     return positions, standing

@@ -86,27 +86,31 @@ class CachedField:
     def lookup(self, goal_index, xy) -> tuple[np.ndarray, np.ndarray]:
         """Bilinear mean (N, 2) and variance (N, 2) at positions xy (N, 2) for goal indices (N,)."""
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-        goal_index = np.broadcast_to(np.asarray(goal_index), (len(xy),))
-        u = np.clip((xy - self.lower) / self.resolution, 0.0, np.array(self.shape) - 1.000001)
-        i0 = np.floor(u).astype(int)
+        table, corners, last = self._table()
+        u = xy * (1.0 / self.resolution)
+        u -= self.lower * (1.0 / self.resolution)
+        np.maximum(u, 0.0, out=u)
+        np.minimum(u, last, out=u)
+        i0 = u.astype(np.intp)
         f = u - i0
-        i, j = i0[:, 0], i0[:, 1]
-        w = [
-            ((1 - f[:, 0]) * (1 - f[:, 1]))[:, None],
-            (f[:, 0] * (1 - f[:, 1]))[:, None],
-            ((1 - f[:, 0]) * f[:, 1])[:, None],
-            (f[:, 0] * f[:, 1])[:, None],
-        ]
+        cell = i0[:, 0] * self.shape[1] + i0[:, 1] + np.asarray(goal_index) * (self.shape[0] * self.shape[1])
+        # The four corners of every cell, mean and variance together, in one gather.
+        values = np.take(table, cell[:, None] + corners, axis=0)  # (N, 4, 4)
+        fx, fy = f[:, 0], f[:, 1]
+        gx, gy = 1.0 - fx, 1.0 - fy
+        weights = np.stack([gx * gy, fx * gy, gx * fy, fx * fy], axis=1)
+        value = np.einsum("nc,nck->nk", weights, values)
+        return value[:, :2], value[:, 2:]
 
-        def interpolate(table):
-            return (
-                w[0] * table[goal_index, i, j]
-                + w[1] * table[goal_index, i + 1, j]
-                + w[2] * table[goal_index, i, j + 1]
-                + w[3] * table[goal_index, i + 1, j + 1]
-            )
-
-        return interpolate(self.mean), interpolate(self.variance)
+    def _table(self):
+        """Mean and variance side by side, (G * nx * ny, 4), the corner offsets and the last cell (built once)."""
+        cached = self.__dict__.get("_lookup")
+        if cached is None:
+            table = np.concatenate([self.mean, self.variance], axis=-1).reshape(-1, 4)
+            ny = self.shape[1]
+            corners = np.array([0, ny, 1, ny + 1], dtype=np.intp)
+            cached = self._lookup = (table, corners, np.array(self.shape, dtype=float) - 1.000001)
+        return cached
 
     def error_against(self, model, points, goal_index) -> tuple[float, float]:
         """Interpolation error against the exact model at points (P, 2) for goal indices (P,).

@@ -115,6 +115,7 @@ class FreeSpace:
         self._scale = 1.0 / resolution
         self._offset = 1.5 - self.lower * self._scale  # +1 for the border, +0.5 to round by truncation
         self._last_cell = self._padded_shape - 1.0
+        self._strides = np.array([self._padded_shape[1], 1], dtype=np.intp)
 
     def exact_clearance(self, points) -> np.ndarray:
         """c(p): distance to the nearest obstacle or the floor's edge, negative inside or off the floor."""
@@ -143,9 +144,10 @@ class FreeSpace:
     def _flat_node(self, points: np.ndarray) -> np.ndarray:
         cell = points * self._scale
         cell += self._offset
-        np.clip(cell, 0.0, self._last_cell, out=cell)
+        np.maximum(cell, 0.0, out=cell)
+        np.minimum(cell, self._last_cell, out=cell)
         index = cell.astype(np.intp)
-        return index[..., 0] * self._padded_shape[1] + index[..., 1]
+        return index @ self._strides
 
     def lower_bound(self, points) -> np.ndarray:
         """b(p) <= c(p) for points (..., 2); -inf beyond the grid."""
@@ -172,7 +174,7 @@ class FreeSpace:
         bounds at the ends (N,).
         """
         delta = end - start
-        length = np.hypot(delta[:, 0], delta[:, 1])
+        length = np.sqrt(np.einsum("ij,ij->i", delta, delta))
         end_bound = self._bounds[self._flat_node(end)]
         # The clearance asked for is met at the nearest grid node (to within the grid's error);
         # that the step never touches an obstacle is exact.
