@@ -28,8 +28,11 @@ import time
 import numpy as np
 
 from fallplan import room_path
-from fallplan.fallrisk import WALKING
+from fallplan.fallrisk import WALKING, FallRiskModel
+from fallplan.patient.activities import assemble_trajectory
+from fallplan.patient.config import GeneratorConfig
 from fallplan.patient.dataset import load_dataset
+from fallplan.planning.handoff import handoff_scores
 from fallplan.prediction import CachedField, IntentEstimator, MotionModel, TrajectorySampler
 from fallplan.prediction.evaluation import COLUMNS, LEAD_STEPS, constant_velocity_noise, evaluate
 from fallplan.prediction.free_space import FreeSpace
@@ -66,6 +69,22 @@ def replan_prediction_times(field, room, goal_xy, free_space, repeats=300):
             times[which].append(time.perf_counter() - began)
     assert prediction.positions.shape == (100, 21, 2)
     return [(np.percentile(t, 50) * 1000, np.percentile(t, 95) * 1000) for t in times]
+
+
+def continuation_times(field, aided_field, room, goal_xy, free_space, repeats=40):
+    """p50 (ms) of a replan's hand-off scores (continuations from every sample and step), without and with the rule."""
+    priors = room.goals_of("Toilet")
+    start = room.place("Toilet").start.pose.xy + np.array([0.0, 0.3])
+    sampler = TrajectorySampler(field, goal_xy, samples_per_goal=20, horizon=20, free_space=free_space)
+    prediction = sampler.sample(start, {g: p for g, p in priors.items() if g in field.goals}, seed=0)
+    fall_model = FallRiskModel(room).tabulated()
+    times = [[], []]
+    for k in range(repeats):
+        for which, rule in enumerate((None, free_space)):
+            began = time.perf_counter()
+            handoff_scores(prediction, fall_model, aided_field, goal_xy, 0.5, seed=k, free_space=rule)
+            times[which].append(time.perf_counter() - began)
+    return [np.percentile(t, 50) * 1000 for t in times]
 
 
 def held_out_points(test, stride=3):
@@ -127,10 +146,43 @@ def room_rule_adversarial(room, target=10_000, seed=0):
     return result
 
 
-def turn_shares(field, room, goal_xy, test, free_space, horizon=20):
+def walk_turn_rates(trajectory, room, generator):
+    """The walk's turn rates by the generator's current heading rule (the walk re-assembled from its waypoints).
+
+    Datasets made before the heading rule ignored millimetre steps carry turn rates of up to
+    2 pi rad/s; the measure of the truth is the rule's, whatever the dataset holds.
+    """
+    walking = np.flatnonzero(trajectory.activity == WALKING)
+    waypoints = np.vstack([trajectory.xy[max(walking[0] - 1, 0)], trajectory.xy[walking]])
+    start, goal = room.place(trajectory.start), room.place(trajectory.goal)
+    arrays = assemble_trajectory(
+        waypoints,
+        generator.dt,
+        start.start.pose.heading,
+        goal.goal.pose.heading,
+        start.is_sitting_start,
+        goal.is_sitting_goal,
+        generator.sit_to_stand_duration,
+        generator.stand_to_sit_duration,
+        generator.turn_in_place_rate,
+        t0=float(trajectory.t[0]),
+    )
+    if len(arrays["t"]) != len(trajectory.t):
+        return trajectory.turn_rate  # not a walk this generator assembled; keep its own
+    return arrays["turn_rate"]
+
+
+def turn_shares(field, room, goal_xy, test, free_space, timeline, generator, horizon=20):
     """Per start: shares of walking points above 0.2 and 0.4 rad/s, walks vs predictions."""
     sampler = TrajectorySampler(
-        field, goal_xy, 20, horizon, free_space=free_space, step_correlation=field.step_correlation
+        field,
+        goal_xy,
+        20,
+        horizon,
+        free_space=free_space,
+        activities=timeline,
+        step_correlation=field.step_correlation,
+        goal_jitter=generator.jitter,
     )
     by_start = {}
     for n, trajectory in enumerate(test):
@@ -140,7 +192,9 @@ def turn_shares(field, room, goal_xy, test, free_space, horizon=20):
             continue
         index = walking[k]
         future = slice(index + 1, index + 1 + horizon)
-        true_rates = np.abs(trajectory.turn_rate[future][trajectory.activity[future] == WALKING])
+        true_rates = np.abs(
+            walk_turn_rates(trajectory, room, generator)[future][trajectory.activity[future] == WALKING]
+        )
         priors = {g: p for g, p in room.goals_of(trajectory.start).items() if g in field.goals}
         estimator = IntentEstimator(priors)
         for m in range(k):
@@ -196,6 +250,7 @@ def main():
     steps = steps[steps > 0.01]
     cv = constant_velocity_noise(train), constant_velocity_noise(train, LEAD_STEPS)
     timeline = ActivityTimeline.from_generator(dataset.manifest["generator"], room)
+    generator = GeneratorConfig.from_dict(dataset.manifest["generator"])
     rng = np.random.default_rng(0)
     lower, upper = room.bounds
     print(f"dataset {args.dataset}: {len(train)} train / {len(test)} test unaided trajectories, goals {goals}")
@@ -236,6 +291,13 @@ def main():
             f"  intent update + 5 goals x 20 samples x 20 steps: p50 {p50:.2f} ms, p95 {p95:.2f} ms without the "
             f"room rule; p50 {p50_rule:.2f} ms, p95 {p95_rule:.2f} ms with it"
         )
+        if args.models and prior_mean == "zero" and "aided" in load_models(args.models)[1]:
+            aided_field = CachedField(load_models(args.models)[1]["aided"], lower, upper, resolution=0.05)
+            plain, ruled = continuation_times(field, aided_field, room, goal_xy, free_space)
+            print(
+                f"  one replan's hand-off scores (continuations from 100 samples x 21 steps): p50 {plain:.2f} ms "
+                f"without the room rule, {ruled:.2f} ms with it"
+            )
         for rule, figures in room_rule_on_held_out(field, room, goal_xy, test, free_space).items():
             print(
                 f"  from held-out points, {rule}: {figures[0]} futures, {figures[1]} with a position inside "
@@ -245,7 +307,7 @@ def main():
             "  turn rates, walking points from a third of the way along the held-out walks (% above 0.2 / 0.4 rad/s):"
         )
         print(f"  {'start':>14} {'walks':>5} {'walk>0.2':>9} {'walk>0.4':>9} {'pred>0.2':>9} {'pred>0.4':>9}")
-        for start, count, w2, w4, p2, p4 in turn_shares(field, room, goal_xy, test, free_space):
+        for start, count, w2, w4, p2, p4 in turn_shares(field, room, goal_xy, test, free_space, timeline, generator):
             print(f"  {start:>14} {count:>5} {w2:>9.1f} {w4:>9.1f} {p2:>9.1f} {p4:>9.1f}")
         print("  held-out split of the training style:")
         rows = evaluate(
@@ -257,6 +319,7 @@ def main():
             free_space=free_space,
             cv_variance_lead=cv[1],
             activities=timeline,
+            goal_jitter=generator.jitter,
         )
         print_table(rows)
         if args.other:
@@ -272,6 +335,7 @@ def main():
                 free_space=free_space,
                 cv_variance_lead=cv[1],
                 activities=timeline,
+                goal_jitter=generator.jitter,
             )
             print_table(rows)
 

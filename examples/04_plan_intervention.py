@@ -21,7 +21,7 @@ for method in ("expected", "mean_cvar"):
     replanner = Replanner(room, fields, make_planner(method), "Bed_R", robot=robot)
     state = replanner.observe(replanner.initial_state(), patient)
     _, decision = replanner.replan(state, room.robot_starts[0].robot, seed=0)
-    i, plan = decision.intervention, decision.robot_plan
+    i, plan = decision.proposed, decision.robot_plan  # the planner's choice (executed once the robot can)
     print(
         f"{method:>9}: walker at ({i.x:.2f}, {i.y:.2f}) m by {i.t:.1f} s; objective {i.cost:.1f} "
         f"(no walker {i.no_intervention_cost:.1f}); replan {1000 * decision.total_latency_s:.0f} ms"
@@ -31,5 +31,7 @@ for method in ("expected", "mean_cvar"):
             f"{'':>11}robot arrives after {plan.arrival_time:.1f} s "
             f"along {plan.path_length:.2f} m (c_M {plan.cost:.1f})"
         )
+    else:
+        print(f"{'':>11}no robot motion this replan: {decision.robot_plan_error}")
 (out / "decision.txt").write_text(f"{i.x} {i.y} {i.t}\n")
 print(f"wrote {out / 'decision.txt'}")

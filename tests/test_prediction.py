@@ -331,3 +331,19 @@ def test_calibration_on_held_out_walks(dataset, goal_xy, tmp_path):
     rho = 0.6
     assert _ar1_correlation_for_sum_variance(4 + 2 * (3 * rho + 2 * rho**2 + rho**3), 4) == pytest.approx(rho)
     assert _ar1_correlation_for_sum_variance(3.0, 4) == 0.0
+
+
+def test_creeping_steps_do_not_turn_the_heading():
+    """Millimetre steps (solver noise while the patient all but stands) keep the heading; real steps set it."""
+    from fallplan.fallrisk import WALKING as WALK
+    from fallplan.patient.activities import assemble_trajectory
+
+    rng = np.random.default_rng(0)
+    straight = np.column_stack([0.3 * np.arange(6), np.zeros(6)])
+    creep = straight[-1] + np.cumsum(rng.normal(0.0, 0.004, size=(6, 2)), axis=0)
+    turn = creep[-1] + np.column_stack([np.zeros(4), 0.3 * np.arange(1, 5)])  # then a real left turn
+    arrays = assemble_trajectory(np.vstack([straight, creep, turn]), 0.5, 0.0, None, False, False, 2.0, 2.0, 0.8)
+    walking = arrays["activity"] == WALK
+    rates = np.abs(arrays["turn_rate"][walking])
+    assert np.count_nonzero(rates > 0.2) == 1  # the one real turn, not the creeping
+    assert rates.max() == pytest.approx(np.pi / 2 / 0.5, rel=0.2)

@@ -7,11 +7,16 @@ import numpy as np
 from fallplan.fallrisk import SIT_TO_STAND, STAND_TO_SIT, STANDING, WALKING
 from fallplan.trajectory import Trajectory, rising_samples, sitting_samples, turn_samples, wrap_angle
 
-MIN_STEP_M = 1e-4
+#: A step shorter than this (m per sample, 0.1 m/s at dt = 0.5 s) does not turn the body: the
+#: patient shuffles or creeps. The direction of a step of a few millimetres is noise of the
+#: solver, and taking it as the heading gave walking turn rates up to 2 pi rad/s (12 % of the
+#: walking points of a room2 dataset above 1.25 rad/s, with steps of 5 mm at the median).
+MIN_STEP_M = 0.05
 
 
 def motion_headings(waypoints: np.ndarray, initial_heading: float) -> np.ndarray:
-    """Heading of each waypoint: the direction of its next step (the last one keeps the previous)."""
+    """Heading of each waypoint: the direction of its next step of at least ``MIN_STEP_M``; a
+    waypoint whose next step is shorter keeps the previous heading (the last one too)."""
     steps = np.diff(waypoints, axis=0)
     headings = np.empty(len(waypoints))
     current = initial_heading

@@ -37,13 +37,12 @@ import numpy as np
 
 from fallplan.errors import ConfigError
 from fallplan.fallrisk import SIT_TO_STAND, STAND_TO_SIT, STANDING, WALKING
+from fallplan.patient.activities import MIN_STEP_M
 from fallplan.prediction.field import CachedField
 from fallplan.prediction.free_space import FreeSpace
 from fallplan.room.spec import Room
 from fallplan.trajectory import rising_samples, sitting_samples, turn_samples, wrap_angle
 
-#: Steps shorter than this (m) keep the previous heading.
-_MIN_STEP_M = 1e-4
 #: An observed step's standardised deviation is clipped to this (a goal the step contradicts
 #: would otherwise start its samples walking away from it).
 _MAX_DEVIATION = 3.0
@@ -407,10 +406,11 @@ def _correlated_steps(mean, std, persistent, innovation, rng):
 
 
 def _next_step_headings(positions: np.ndarray, heading: float | None) -> np.ndarray:
-    """Heading of each point: the direction of its next step; a point without one keeps the last."""
+    """Heading of each point: the direction of its next step; a point without one (or whose step is
+    shorter than the generator's ``MIN_STEP_M``) keeps the last."""
     steps = np.diff(positions, axis=1)
     direction = np.arctan2(steps[..., 1], steps[..., 0])
-    moving = np.linalg.norm(steps, axis=2) > _MIN_STEP_M
+    moving = np.linalg.norm(steps, axis=2) > MIN_STEP_M  # the generator's rule
     S, H = moving.shape
     headings = np.empty((S, H + 1))
     first = np.where(moving.any(axis=1), direction[np.arange(S), np.argmax(moving, axis=1)], 0.0)
