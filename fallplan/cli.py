@@ -259,6 +259,7 @@ def _cmd_train(args) -> int:
         seed=args.seed,
         validation_fraction=args.validation_fraction,
         bounds=room.bounds,
+        room=room,
     )
     for mode, goals in description["modes"].items():
         print(f"{mode}: one GP pair per goal for {', '.join(goals)}")
@@ -489,8 +490,9 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument(
         "--validation-fraction",
         type=_fraction,
-        default=0.0,
-        help="share of each goal's walks held out to calibrate the variance and the step correlation (e.g. 0.2)",
+        default=0.2,
+        help="share of each goal's walks held out to calibrate the variance, the step correlation and the"
+        " predictive density's floor (default 0.2; 0: no calibration)",
     )
     train.add_argument("--seed", type=_seed, default=0)
     train.add_argument("--out", required=True, help="model folder")

@@ -333,6 +333,30 @@ def test_calibration_on_held_out_walks(dataset, goal_xy, tmp_path):
     assert _ar1_correlation_for_sum_variance(3.0, 4) == 0.0
 
 
+def test_the_density_floor_is_learned_on_held_out_walks(dataset, room2, tmp_path):
+    """train_models with the room learns the predictive density's floor on the held-out walks; with it,
+    more positions 2 s ahead of unseen walks fall in the 90 % region than with the fixed 1e-4 m^2."""
+    from fallplan.prediction.evaluation import constant_velocity_noise, evaluate
+    from fallplan.prediction.motion_model import POSITION_FLOOR_M2
+    from fallplan.prediction.training import load_models, train_models
+
+    goal_xy = {p.name: p.goal.pose.xy for p in room2.places if p.goal is not None}
+    train_models(dataset, goal_xy, tmp_path, validation_fraction=0.5, bounds=room2.bounds, room=room2)
+    _, models = load_models(tmp_path)
+    floor = models["unaided"].position_floor_m2_
+    assert floor > POSITION_FLOOR_M2
+    field = CachedField(models["unaided"], *room2.bounds, 0.05)
+    assert field.position_floor == floor
+    test = dataset.trajectories(split="test")
+    cv = constant_velocity_noise(dataset.trajectories(split="train"))
+    coverage = {}
+    for name, value in (("learned", floor), ("fixed", POSITION_FLOOR_M2)):
+        field.position_floor = value
+        rows = evaluate(field, test, room2.goal_sets, goal_xy, cv, free_space=room2)
+        coverage[name] = np.mean([r["coverage90_2s"] for r in rows if r["fraction"] >= 0.3])
+    assert coverage["learned"] > coverage["fixed"], coverage
+
+
 def test_creeping_steps_do_not_turn_the_heading():
     """Millimetre steps (solver noise while the patient all but stands) keep the heading; real steps set it."""
     from fallplan.fallrisk import WALKING as WALK

@@ -13,7 +13,9 @@ p(true) exceeds the (1 - q) quantile of p over draws from the mixture. The colum
 next step and for the position ``LEAD_STEPS`` ahead (2 s at dt = 0.5 s), the share of true
 positions inside the 50 % and 90 % regions (a calibrated model has 0.5 and 0.9) and the NLL of
 the true position, each beside the constant-velocity baseline (an isotropic Gaussian around the
-extrapolated position whose variance at each lead is fitted on the training walks).
+extrapolated position whose variance at each lead is fitted on the training walks). Every goal's
+Gaussian has the motion model's variance floor added (``CachedField.position_floor``, learned on
+held-out walks by :func:`calibrate_position_floor`; 1e-4 m^2 for an uncalibrated model).
 """
 
 from __future__ import annotations
@@ -77,8 +79,13 @@ def constant_velocity_noise(trajectories, lead: int = 1) -> float:
     return float(np.mean(np.concatenate(errors) ** 2)) if errors else 0.01 * lead**2
 
 
-def goal_mixture(positions: np.ndarray, goal_index: np.ndarray, weights: np.ndarray):
-    """A Gaussian per goal from samples (S, 2): (weights (G,), means (G, 2), covariances (G, 2, 2))."""
+def goal_mixture(
+    positions: np.ndarray, goal_index: np.ndarray, weights: np.ndarray, floor: float = COVARIANCE_FLOOR_M2
+):
+    """A Gaussian per goal from samples (S, 2): (weights (G,), means (G, 2), covariances (G, 2, 2)).
+
+    ``floor`` (m^2) is added to each covariance's diagonal.
+    """
     goals = np.unique(goal_index)
     mixture_weights, means, covariances = [], [], []
     for g in goals:
@@ -89,7 +96,7 @@ def goal_mixture(positions: np.ndarray, goal_index: np.ndarray, weights: np.ndar
         covariance = (w[:, None] * centred).T @ centred * (len(w) / max(len(w) - 1, 1))
         mixture_weights.append(weights[rows].sum())
         means.append(mean)
-        covariances.append(covariance + COVARIANCE_FLOOR_M2 * np.eye(2))
+        covariances.append(covariance + floor * np.eye(2))
     mixture_weights = np.array(mixture_weights)
     return mixture_weights / mixture_weights.sum(), np.array(means), np.array(covariances)
 
@@ -205,7 +212,9 @@ def evaluate(
             )
             velocity_step = walk[n_obs] - walk[n_obs - 1]
             cv_variances = (cv_variance, cv_variance_lead)
-            scores |= _calibration_one(prediction, trajectory.xy, walking[n_obs], velocity_step, cv_variances, rng)
+            scores |= _calibration_one(
+                prediction, trajectory.xy, walking[n_obs], velocity_step, cv_variances, rng, _floor_of(field)
+            )
             per_fraction[fraction].append(scores)
     rows = []
     for fraction in FRACTIONS:
@@ -270,13 +279,19 @@ def _heading_of(step) -> float | None:
     return float(np.arctan2(step[1], step[0])) if np.linalg.norm(step) > 1e-3 else None
 
 
-def _calibration_one(prediction, xy, index, velocity_step, cv_variances, rng) -> dict:
+def _floor_of(field) -> float:
+    return float(getattr(field, "position_floor", COVARIANCE_FLOOR_M2))
+
+
+def _calibration_one(prediction, xy, index, velocity_step, cv_variances, rng, floor=COVARIANCE_FLOOR_M2) -> dict:
     """Coverage of the 50 % and 90 % regions and NLL, next step and LEAD_STEPS ahead, model and baseline."""
     scores = {}
     for lead, name, cv_variance in ((1, "next", cv_variances[0]), (LEAD_STEPS, "2s", cv_variances[1])):
         truth = xy[min(index + lead, len(xy) - 1)]
         lead_in_prediction = min(lead, prediction.horizon)
-        mixture = goal_mixture(prediction.positions[:, lead_in_prediction], prediction.goal_index, prediction.weights)
+        mixture = goal_mixture(
+            prediction.positions[:, lead_in_prediction], prediction.goal_index, prediction.weights, floor
+        )
         log_p = mixture_log_pdf(truth[None], mixture)[0]
         level50, level90 = mixture_region_levels(mixture, rng)
         cv50, cv90, cv_nll = _isotropic_scores(truth - xy[index] - lead * velocity_step, cv_variance)
@@ -286,3 +301,88 @@ def _calibration_one(prediction, xy, index, velocity_step, cv_variances, rng) ->
         if name == "2s":
             scores["nll_2s"], scores["nll_2s_cv"] = float(-log_p), cv_nll
     return scores
+
+
+#: Fractions of a walk at which :func:`calibrate_position_floor` predicts (the evaluation's from 0.3 on).
+CALIBRATION_FRACTIONS = tuple(f for f in FRACTIONS if f >= 0.3)
+
+
+def calibrate_position_floor(
+    field,
+    walks_by_goal: dict,
+    goal_sets: dict,
+    goal_positions: dict,
+    target: float = 0.9,
+    free_space=None,
+    activities=None,
+    goal_jitter: float = 0.0,
+    samples_per_goal: int = 20,
+    seed: int = 0,
+) -> float | None:
+    """The smallest variance floor (m^2) under which ``target`` of held-out positions 2 s ahead lie
+    in the predictive density's ``target`` region.
+
+    The walks (goal -> list of Trajectory, none of them seen by the motion model) are predicted
+    as :func:`evaluate` does, at ``CALIBRATION_FRACTIONS`` of each, with the intent estimated from
+    the observed steps; the floor is found by bisection on a log scale between 1e-4 and 1 m^2.
+    Returns None with fewer than 20 predicted positions.
+    """
+    sampler = TrajectorySampler(
+        field,
+        goal_positions,
+        samples_per_goal,
+        LEAD_STEPS,
+        free_space=free_space,
+        activities=activities,
+        goal_jitter=goal_jitter,
+        step_correlation=getattr(field, "step_correlation", 0.0),
+    )
+    rng = np.random.default_rng(seed)
+    cases = []
+    for goal, walks in walks_by_goal.items():
+        for trajectory in walks:
+            walking = np.flatnonzero(trajectory.activity == WALKING)
+            walk = trajectory.xy[walking]
+            if len(walk) < 4 or goal not in field.goals or trajectory.start not in goal_sets:
+                continue
+            priors = {g: p for g, p in goal_sets[trajectory.start].items() if g in field.goals}
+            estimator = IntentEstimator(priors)
+            observed = 0
+            for fraction in CALIBRATION_FRACTIONS:
+                n_obs = max(1, int(round(fraction * (len(walk) - 1))))
+                while observed < n_obs:
+                    estimator.update_from_field(field, walk[observed], walk[observed + 1])
+                    observed += 1
+                prediction = sampler.sample(walk[n_obs], estimator.as_dict(), seed=rng, previous_xy=walk[n_obs - 1])
+                truth = trajectory.xy[min(walking[n_obs] + LEAD_STEPS, len(trajectory.xy) - 1)]
+                cases.append((prediction.positions[:, LEAD_STEPS], prediction.goal_index, prediction.weights, truth))
+    if len(cases) < 20:
+        return None
+    draws = rng.standard_normal((len(cases), _MIXTURE_DRAWS, 2))
+
+    def coverage(floor: float) -> float:
+        inside = []
+        for (positions, goal_index, weights, truth), z in zip(cases, draws):
+            mixture = goal_mixture(positions, goal_index, weights, floor)
+            level = _region_level(mixture, z, target)
+            inside.append(mixture_log_pdf(truth[None], mixture)[0] >= level)
+        return float(np.mean(inside))
+
+    low, high = np.log(COVARIANCE_FLOOR_M2), 0.0
+    if coverage(np.exp(low)) >= target:
+        return float(np.exp(low))
+    for _ in range(12):
+        middle = 0.5 * (low + high)
+        low, high = (low, middle) if coverage(np.exp(middle)) >= target else (middle, high)
+    return float(np.exp(high))
+
+
+def _region_level(mixture, z: np.ndarray, mass: float) -> float:
+    """log p threshold of the highest-density region of ``mass``, from fixed standard normal draws z."""
+    weights, means, covariances = mixture
+    component = np.minimum(
+        np.searchsorted(np.cumsum(weights), np.linspace(0, 1, len(z), endpoint=False)), len(weights) - 1
+    )
+    factors = np.linalg.cholesky(covariances)
+    points = means[component] + np.einsum("pij,pj->pi", factors[component], z)
+    return float(np.quantile(mixture_log_pdf(points, mixture), 1 - mass))

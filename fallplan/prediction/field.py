@@ -13,6 +13,9 @@ import numpy as np
 from fallplan.errors import FallplanError
 from fallplan.io import atomic_path
 
+#: The predictive density's variance floor of an uncalibrated model (m^2), as in motion_model.
+POSITION_FLOOR_M2 = 1e-4
+
 
 class CachedField:
     """Step mean and variance of every goal of a :class:`MotionModel` on a regular grid.
@@ -27,6 +30,7 @@ class CachedField:
     def __init__(self, model, lower, upper, resolution: float = 0.05):
         self.goals = list(model.goals_)
         self.step_correlation = float(getattr(model, "step_correlation_", 0.0))  # for the sampler's AR(1) steps
+        self.position_floor = float(getattr(model, "position_floor_m2_", POSITION_FLOOR_M2))  # the density's floor
         self.lower = np.asarray(lower, dtype=float)
         self.resolution = float(resolution)
         self.shape = tuple(int(n) for n in np.ceil((np.asarray(upper) - self.lower) / resolution).astype(int) + 1)
@@ -55,6 +59,7 @@ class CachedField:
             "lower": self.lower,
             "resolution": np.array(self.resolution),
             "step_correlation": np.array(self.step_correlation),
+            "position_floor": np.array(self.position_floor),
             "mean": self.mean,
             "variance": self.variance,
             "source_sha256": np.array(source_sha256, dtype="U64"),
@@ -74,6 +79,7 @@ class CachedField:
             field.lower = arrays["lower"].astype(float)
             field.resolution = float(arrays["resolution"])
             field.step_correlation = float(arrays["step_correlation"]) if "step_correlation" in arrays else 0.0
+            field.position_floor = float(arrays.get("position_floor", POSITION_FLOOR_M2))
             field.mean, field.variance = arrays["mean"].astype(float), arrays["variance"].astype(float)
             source = str(arrays["source_sha256"])
         except (OSError, ValueError, KeyError) as error:

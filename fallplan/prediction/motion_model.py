@@ -10,6 +10,11 @@ mean square is ``variance_scale_`` (the GPs' predictive variances are multiplied
 a step's predictive spread matches unseen walks), and ``step_correlation_`` is the persistence
 of a patient's deviation from the mean step that the sampler's AR(1) step noise uses, chosen so
 that the spread of the position 2 s ahead matches them too (see :meth:`MotionModel.calibrate`).
+``position_floor_m2_`` is the variance (m^2, per axis) that the predictive density of a position
+adds to the spread of the sampled futures (their Gaussian per goal), learned on the same held-out
+walks by :func:`fallplan.prediction.evaluation.calibrate_position_floor` so that the 90 % region
+of the position 2 s ahead holds 90 % of them: what the samples cannot represent (a patient who
+pauses, or creeps the last centimetres to the goal after the samples have arrived).
 """
 
 from __future__ import annotations
@@ -26,6 +31,8 @@ from fallplan.io import atomic_path, read_npz, read_yaml, reading
 from fallplan.prediction.gp import ExactGP
 
 PRIOR_MEANS = ("zero", "goal_directed")
+#: The predictive density's variance floor (m^2 per axis) of an uncalibrated model.
+POSITION_FLOOR_M2 = 1e-4
 #: Consecutive waypoints lie ~0.3 m apart along a path; shorter length scales only memorise them.
 LENGTHSCALE_BOUNDS_M = (0.25, 20.0)
 
@@ -65,6 +72,11 @@ class MotionModel:
     gps_ : dict goal -> (ExactGP for dx, ExactGP for dy)
     variance_scale_ : float
     step_correlation_ : float in [0, 1)
+    position_floor_m2_ : float
+        The predictive density's variance floor (see the module docstring; set by
+        :func:`fallplan.prediction.training.train_models` when it has a room to sample in).
+    validation_walks_ : dict goal -> list of Trajectory
+        The held-out walks of the last :meth:`fit` (not saved).
     """
 
     def __init__(
@@ -126,6 +138,8 @@ class MotionModel:
                 for k in range(2)
             )
         self.variance_scale_, self.step_correlation_ = 1.0, 0.0
+        self.position_floor_m2_ = POSITION_FLOOR_M2
+        self.validation_walks_ = validation
         self.calibrate(validation)
         return self
 
@@ -216,6 +230,7 @@ class MotionModel:
             "validation_fraction": self.validation_fraction,
             "variance_scale": self.variance_scale_,
             "step_correlation": self.step_correlation_,
+            "position_floor_m2": getattr(self, "position_floor_m2_", POSITION_FLOOR_M2),
             **(extra or {}),
         }
         with atomic_path(directory / f"{name}.npz") as temporary, open(temporary, "wb") as handle:
@@ -243,6 +258,7 @@ class MotionModel:
         )
         model.variance_scale_ = float(description.get("variance_scale", 1.0))
         model.step_correlation_ = float(description.get("step_correlation", 0.0))
+        model.position_floor_m2_ = float(description.get("position_floor_m2", POSITION_FLOOR_M2))
         model.goals_ = list(description["goals"])
         model.goal_xy_ = {g: np.array(v) for g, v in description["goal_xy"].items()}
         model.mean_step_ = {g: float(v) for g, v in description["mean_step"].items()}

@@ -33,12 +33,15 @@ def train_models(
     seed: int = 0,
     validation_fraction: float = 0.0,
     bounds=None,
+    room=None,
 ) -> dict:
     """Fit and save one MotionModel per mode present in the dataset's training split.
 
-    ``validation_fraction`` of each goal's walks calibrate the models (see :class:`MotionModel`).
-    With ``bounds`` (the room's lower and upper corners), each model's :class:`CachedField` at
-    ``FIELD_RESOLUTION_M`` is saved beside it.
+    ``validation_fraction`` of each goal's walks calibrate the models (see :class:`MotionModel`);
+    with the ``room`` too, the unaided model's ``position_floor_m2_`` is learned on them
+    (:func:`fallplan.prediction.evaluation.calibrate_position_floor`, the room rule and the
+    dataset's generator timeline). With ``bounds`` (the room's lower and upper corners), each
+    model's :class:`CachedField` at ``FIELD_RESOLUTION_M`` is saved beside it.
     """
     out = Path(out)
     trained = {}
@@ -51,6 +54,8 @@ def train_models(
         model = MotionModel(
             max_points=max_points, prior_mean=prior_mean, seed=seed, validation_fraction=validation_fraction
         ).fit(by_goal, goal_positions)
+        if room is not None and not aided and validation_fraction > 0:
+            _calibrate_floor(model, dataset, room, goal_positions)
         model.save(out, name)
         if bounds is not None:
             CachedField(model, *bounds, FIELD_RESOLUTION_M).save(_field_path(out, name), _model_sha256(out, name))
@@ -69,6 +74,26 @@ def train_models(
     with atomic_path(out / "models.yaml") as temporary:
         temporary.write_text(yaml.safe_dump(description, sort_keys=False))
     return description
+
+
+def _calibrate_floor(model: MotionModel, dataset: Dataset, room, goal_positions: dict) -> None:
+    from fallplan.prediction.evaluation import calibrate_position_floor
+    from fallplan.prediction.free_space import FreeSpace
+    from fallplan.prediction.sampler import ActivityTimeline
+
+    generator = dataset.manifest.get("generator") or {}
+    floor = calibrate_position_floor(
+        CachedField(model, *room.bounds, FIELD_RESOLUTION_M),
+        model.validation_walks_,
+        room.goal_sets,
+        goal_positions,
+        free_space=FreeSpace(room),
+        activities=ActivityTimeline.from_generator(generator, room) if generator else None,
+        goal_jitter=float(generator.get("jitter", 0.0)),
+        seed=model.seed,
+    )
+    if floor is not None:
+        model.position_floor_m2_ = floor
 
 
 def load_models(directory: str | Path) -> tuple[dict, dict[str, MotionModel]]:
