@@ -37,13 +37,12 @@ import numpy as np
 
 from fallplan.errors import ConfigError
 from fallplan.fallrisk import SIT_TO_STAND, STAND_TO_SIT, STANDING, WALKING
+from fallplan.patient.activities import MIN_STEP_M
 from fallplan.prediction.field import CachedField
 from fallplan.prediction.free_space import FreeSpace
 from fallplan.room.spec import Room
 from fallplan.trajectory import rising_samples, sitting_samples, turn_samples, wrap_angle
 
-#: Steps shorter than this (m) keep the previous heading.
-_MIN_STEP_M = 1e-4
 #: An observed step's standardised deviation is clipped to this (a goal the step contradicts
 #: would otherwise start its samples walking away from it).
 _MAX_DEVIATION = 3.0
@@ -120,7 +119,9 @@ class ActivityTimeline:
 class AtStart:
     """The patient is still at the start place, ``elapsed`` seconds into the trajectory's timeline.
 
-    ``heading`` is the start pose's; ``sitting`` whether the start is a sitting one.
+    ``heading`` is the start pose's; ``sitting`` whether the start is a sitting one. Time beyond
+    the sit-to-stand (or the standing first sample) counts as turning on the spot: the samples
+    continue the turn towards their first step rather than begin it again.
     """
 
     heading: float
@@ -333,9 +334,15 @@ class TrajectorySampler:
             start_heading = walk_headings[:, 0]
         else:
             rising = rising_samples(plan.sit_to_stand_duration, self.dt) if at_start.sitting else 1
-            lead = np.full(S, max(rising - int(round(at_start.elapsed / self.dt)), 0))
+            elapsed = int(round(at_start.elapsed / self.dt))
+            lead = np.full(S, max(rising - elapsed, 0))
+            # Time at the start beyond the rise went into the turn: it continues from where it is.
             start_heading = np.full(S, at_start.heading)
-            turn = turn_samples(walk_headings[:, 0] - start_heading, plan.turn_in_place_rate, self.dt)
+            full_delta = wrap_angle(walk_headings[:, 0] - start_heading)
+            full_turn = turn_samples(full_delta, plan.turn_in_place_rate, self.dt)
+            done = np.minimum(max(elapsed - rising, 0), full_turn)
+            start_heading = start_heading + full_delta * done / np.maximum(full_turn, 1)
+            turn = full_turn - done
             offset = lead + turn - 1  # the walk's index 1 comes right after the turn
             offset = np.where(lead + turn == 0, 0, offset)
         w = np.clip(j - offset[:, None], 0, H1 - 1)
@@ -399,10 +406,11 @@ def _correlated_steps(mean, std, persistent, innovation, rng):
 
 
 def _next_step_headings(positions: np.ndarray, heading: float | None) -> np.ndarray:
-    """Heading of each point: the direction of its next step; a point without one keeps the last."""
+    """Heading of each point: the direction of its next step; a point without one (or whose step is
+    shorter than the generator's ``MIN_STEP_M``) keeps the last."""
     steps = np.diff(positions, axis=1)
     direction = np.arctan2(steps[..., 1], steps[..., 0])
-    moving = np.linalg.norm(steps, axis=2) > _MIN_STEP_M
+    moving = np.linalg.norm(steps, axis=2) > MIN_STEP_M  # the generator's rule
     S, H = moving.shape
     headings = np.empty((S, H + 1))
     first = np.where(moving.any(axis=1), direction[np.arange(S), np.argmax(moving, axis=1)], 0.0)
