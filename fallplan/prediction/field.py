@@ -13,6 +13,9 @@ import numpy as np
 from fallplan.errors import FallplanError
 from fallplan.io import atomic_path
 
+#: The predictive density's variance floor of an uncalibrated model (m^2), as in motion_model.
+POSITION_FLOOR_M2 = 1e-4
+
 
 class CachedField:
     """Step mean and variance of every goal of a :class:`MotionModel` on a regular grid.
@@ -27,6 +30,7 @@ class CachedField:
     def __init__(self, model, lower, upper, resolution: float = 0.05):
         self.goals = list(model.goals_)
         self.step_correlation = float(getattr(model, "step_correlation_", 0.0))  # for the sampler's AR(1) steps
+        self.position_floor = float(getattr(model, "position_floor_m2_", POSITION_FLOOR_M2))  # the density's floor
         self.lower = np.asarray(lower, dtype=float)
         self.resolution = float(resolution)
         self.shape = tuple(int(n) for n in np.ceil((np.asarray(upper) - self.lower) / resolution).astype(int) + 1)
@@ -55,6 +59,7 @@ class CachedField:
             "lower": self.lower,
             "resolution": np.array(self.resolution),
             "step_correlation": np.array(self.step_correlation),
+            "position_floor": np.array(self.position_floor),
             "mean": self.mean,
             "variance": self.variance,
             "source_sha256": np.array(source_sha256, dtype="U64"),
@@ -74,6 +79,7 @@ class CachedField:
             field.lower = arrays["lower"].astype(float)
             field.resolution = float(arrays["resolution"])
             field.step_correlation = float(arrays["step_correlation"]) if "step_correlation" in arrays else 0.0
+            field.position_floor = float(arrays.get("position_floor", POSITION_FLOOR_M2))
             field.mean, field.variance = arrays["mean"].astype(float), arrays["variance"].astype(float)
             source = str(arrays["source_sha256"])
         except (OSError, ValueError, KeyError) as error:
@@ -86,27 +92,31 @@ class CachedField:
     def lookup(self, goal_index, xy) -> tuple[np.ndarray, np.ndarray]:
         """Bilinear mean (N, 2) and variance (N, 2) at positions xy (N, 2) for goal indices (N,)."""
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-        goal_index = np.broadcast_to(np.asarray(goal_index), (len(xy),))
-        u = np.clip((xy - self.lower) / self.resolution, 0.0, np.array(self.shape) - 1.000001)
-        i0 = np.floor(u).astype(int)
+        table, corners, last = self._table()
+        u = xy * (1.0 / self.resolution)
+        u -= self.lower * (1.0 / self.resolution)
+        np.maximum(u, 0.0, out=u)
+        np.minimum(u, last, out=u)
+        i0 = u.astype(np.intp)
         f = u - i0
-        i, j = i0[:, 0], i0[:, 1]
-        w = [
-            ((1 - f[:, 0]) * (1 - f[:, 1]))[:, None],
-            (f[:, 0] * (1 - f[:, 1]))[:, None],
-            ((1 - f[:, 0]) * f[:, 1])[:, None],
-            (f[:, 0] * f[:, 1])[:, None],
-        ]
+        cell = i0[:, 0] * self.shape[1] + i0[:, 1] + np.asarray(goal_index) * (self.shape[0] * self.shape[1])
+        # The four corners of every cell, mean and variance together, in one gather.
+        values = np.take(table, cell[:, None] + corners, axis=0)  # (N, 4, 4)
+        fx, fy = f[:, 0], f[:, 1]
+        gx, gy = 1.0 - fx, 1.0 - fy
+        weights = np.stack([gx * gy, fx * gy, gx * fy, fx * fy], axis=1)
+        value = np.einsum("nc,nck->nk", weights, values)
+        return value[:, :2], value[:, 2:]
 
-        def interpolate(table):
-            return (
-                w[0] * table[goal_index, i, j]
-                + w[1] * table[goal_index, i + 1, j]
-                + w[2] * table[goal_index, i, j + 1]
-                + w[3] * table[goal_index, i + 1, j + 1]
-            )
-
-        return interpolate(self.mean), interpolate(self.variance)
+    def _table(self):
+        """Mean and variance side by side, (G * nx * ny, 4), the corner offsets and the last cell (built once)."""
+        cached = self.__dict__.get("_lookup")
+        if cached is None:
+            table = np.concatenate([self.mean, self.variance], axis=-1).reshape(-1, 4)
+            ny = self.shape[1]
+            corners = np.array([0, ny, 1, ny + 1], dtype=np.intp)
+            cached = self._lookup = (table, corners, np.array(self.shape, dtype=float) - 1.000001)
+        return cached
 
     def error_against(self, model, points, goal_index) -> tuple[float, float]:
         """Interpolation error against the exact model at points (P, 2) for goal indices (P,).
