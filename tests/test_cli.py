@@ -104,6 +104,15 @@ def test_subprocess_exit_code_and_no_traceback(tmp_path):
     assert "Traceback" not in result.stderr
 
 
+def test_a_closed_output_pipe_ends_quietly(tmp_path):
+    command = [sys.executable, "-m", "fallplan", "riskmap", str(room_path("room2")), "--out", str(tmp_path / "r.csv")]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    process.stdout.close()  # like `| head -0`: nobody reads what fallplan prints
+    err = process.stderr.read()
+    assert process.wait() == 141 and err == "", err
+    assert (tmp_path / "r.csv").is_file()
+
+
 def test_demo_runs_the_pipeline_and_a_second_run_reuses_it(tmp_path, capsys):
     demo = tmp_path / "demo"
     code, out, _ = run_cli(capsys, "demo", "--out", str(demo), "--no-progress")
