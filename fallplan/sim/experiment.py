@@ -90,12 +90,13 @@ class DatasetConfig:
 
 @dataclass(frozen=True)
 class ModelsConfig:
-    """The motion models (``fallplan train``'s settings); trained when ``out`` has none."""
+    """The motion models (``fallplan train``'s settings and defaults); trained when ``out`` has none."""
 
     out: Path
     max_points: int = 600
     prior_mean: str = "zero"
     seed: int = 0
+    validation_fraction: float = 0.2
 
 
 @dataclass(frozen=True)
@@ -325,7 +326,9 @@ def ensure_models(
             max_points=models.max_points,
             prior_mean=models.prior_mean,
             seed=models.seed,
+            validation_fraction=models.validation_fraction,
             bounds=room.bounds,
+            room=room,
         )
         timings["models_s"] = time.perf_counter() - began
     check_models_room(config.models_dir, room)
