@@ -88,14 +88,15 @@ def test_failures_are_recorded(tmp_path):
     assert "max_horizon" in failure["reason"]
 
 
-def test_cli_generate_and_bad_input(tmp_path, capsys):
+def test_cli_generate_and_bad_input(tmp_path, capsys, monkeypatch):
     room = str(room_path("room2"))
     out = tmp_path / "cli"
+    monkeypatch.chdir(room_path("room2").parent)
     code = main(
         [
             "generate",
             "--room",
-            room,
+            room_path("room2").name,  # relative: the manifest records where it is from anywhere
             "--pairs",
             "Bed_R:Main Door",
             "--per-pair",
@@ -108,6 +109,7 @@ def test_cli_generate_and_bad_input(tmp_path, capsys):
         ]
     )
     assert code == 0 and (out / "trajectories.npz").is_file()
+    assert load_dataset(out).manifest["room_file"] == str(room_path("room2").resolve())
     capsys.readouterr()
     negative = tmp_path / "negative.yaml"
     negative.write_text("max_acceleration: -1.0\n")

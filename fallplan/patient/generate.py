@@ -130,7 +130,7 @@ def _run_description(
     room: Room, room_file: Path, pairs, per_pair, mode, seed, test_fraction, chunk_size, config
 ) -> dict:
     return {
-        "room_file": str(room_file),
+        "room_file": str(room_file.resolve()),  # readable from any working directory
         "room_sha256": room.sha256,
         "pairs": [f"{s}:{g}" for s, g in pairs],
         "per_pair": per_pair,
