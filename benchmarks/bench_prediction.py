@@ -12,7 +12,8 @@ the training split of a dataset folder, or loads it from ``--models``, and measu
   steps, 0.12 m noise) on room2 and on the second shipped room;
 - turning: from points a third of the way along the held-out walks, the share of walking points
   above 0.2 and 0.4 rad/s in the walks (over the prediction horizon) and in the predicted samples,
-  per start;
+  per start, with its decomposition (the fraction of walking points that move, the shares among
+  those, the shares of the true goal's samples);
 - the evaluation table (intent, ADE/FDE, NLL, coverage of the 50 % and 90 % regions of the next
   step and of the position 2 s ahead, NLL 2 s ahead) on the held-out split, beside the
   constant-velocity baseline, and the same on ``--other`` (all its walks: a style not trained on).
@@ -29,7 +30,7 @@ import numpy as np
 
 from fallplan import room_path
 from fallplan.fallrisk import WALKING, FallRiskModel
-from fallplan.patient.activities import assemble_trajectory
+from fallplan.patient.activities import MIN_STEP_M, assemble_trajectory
 from fallplan.patient.config import GeneratorConfig
 from fallplan.patient.dataset import load_dataset
 from fallplan.planning.handoff import handoff_scores
@@ -172,8 +173,25 @@ def walk_turn_rates(trajectory, room, generator):
     return arrays["turn_rate"]
 
 
+def _moving(xy: np.ndarray) -> np.ndarray:
+    """Points (..., n) whose steps to and from are both longer than ``MIN_STEP_M`` (their heading is measured)."""
+    step = np.linalg.norm(np.diff(xy, axis=-2), axis=-1)
+    pad = np.zeros(step.shape[:-1] + (1,))
+    return (np.concatenate([pad, step], axis=-1) > MIN_STEP_M) & (np.concatenate([step, pad], axis=-1) > MIN_STEP_M)
+
+
+def _share(rates, weights, threshold):
+    return 100 * np.sum(weights * (rates > threshold)) / max(weights.sum(), 1e-12)
+
+
 def turn_shares(field, room, goal_xy, test, free_space, timeline, generator, horizon=20):
-    """Per start: shares of walking points above 0.2 and 0.4 rad/s, walks vs predictions."""
+    """Per start: shares of walking points above 0.2 and 0.4 rad/s, walks vs predictions.
+
+    Beside them, the decomposition of a difference: the fraction of walking points that move
+    (both adjacent steps longer than ``MIN_STEP_M``; the others keep their heading, turn rate 0,
+    by the heading rule), the shares among those moving points, and the predicted shares when
+    only the samples of the walk's true goal count.
+    """
     sampler = TrajectorySampler(
         field,
         goal_xy,
@@ -191,10 +209,10 @@ def turn_shares(field, room, goal_xy, test, free_space, timeline, generator, hor
         if k < 1 or trajectory.goal not in field.goals:
             continue
         index = walking[k]
-        future = slice(index + 1, index + 1 + horizon)
-        true_rates = np.abs(
-            walk_turn_rates(trajectory, room, generator)[future][trajectory.activity[future] == WALKING]
-        )
+        future = np.arange(index + 1, min(index + 1 + horizon, len(trajectory.t)))
+        walks = trajectory.activity[future] == WALKING
+        true_rates = np.abs(walk_turn_rates(trajectory, room, generator)[future])
+        true_moving = _moving(trajectory.xy)[future] & walks
         priors = {g: p for g, p in room.goals_of(trajectory.start).items() if g in field.goals}
         estimator = IntentEstimator(priors)
         for m in range(k):
@@ -202,27 +220,39 @@ def turn_shares(field, room, goal_xy, test, free_space, timeline, generator, hor
         prediction = sampler.sample(
             trajectory.xy[index], estimator.as_dict(), seed=n, previous_xy=trajectory.xy[walking[k - 1]]
         )
-        moving = prediction.activities[:, 1:] == WALKING
-        rates = np.abs(prediction.turn_rates[:, 1:][moving])
-        weights = np.broadcast_to(prediction.weights[:, None], moving.shape)[moving]
-        entry = by_start.setdefault(trajectory.start, {"walks": [], "predicted": [], "weights": []})
-        entry["walks"].append(true_rates)
-        entry["predicted"].append(rates)
-        entry["weights"].append(weights / max(weights.sum(), 1e-12))
+        walking_points = prediction.activities[:, 1:] == WALKING
+        moving = _moving(prediction.positions)[:, 1:] & walking_points
+        rates = np.abs(prediction.turn_rates[:, 1:])
+        weights = np.broadcast_to(prediction.weights[:, None], walking_points.shape)
+        true_goal = prediction.goal_index == prediction.goals.index(trajectory.goal)
+        entry = by_start.setdefault(trajectory.start, {key: [] for key in ("walks", "walks_moving", "rows")})
+        entry["walks"].append(true_rates[walks])
+        entry["walks_moving"].append(true_rates[true_moving])
+        entry["rows"].append(
+            (walks.sum(), true_moving.sum(), (weights * walking_points).sum(), (weights * moving).sum())
+        )
+        for key, mask in (
+            ("pred", walking_points),
+            ("pred_moving", moving),
+            ("pred_goal", walking_points & true_goal[:, None]),
+        ):
+            w = weights[mask]
+            entry.setdefault(key, []).append((rates[mask], w / max(w.sum(), 1e-12)))
     rows = []
     for start, entry in sorted(by_start.items()):
-        walks = np.concatenate(entry["walks"])
-        predicted, weights = np.concatenate(entry["predicted"]), np.concatenate(entry["weights"])
-        rows.append(
-            (
-                start,
-                len(entry["walks"]),
-                100 * np.mean(walks > 0.2),
-                100 * np.mean(walks > 0.4),
-                100 * np.sum(weights * (predicted > 0.2)) / weights.sum(),
-                100 * np.sum(weights * (predicted > 0.4)) / weights.sum(),
-            )
-        )
+        walks, walks_moving = np.concatenate(entry["walks"]), np.concatenate(entry["walks_moving"])
+        counts = np.sum(entry["rows"], axis=0)
+        row = {"start": start, "walks": len(entry["walks"])}
+        for key, values in (("walk", walks), ("walk_moving", walks_moving)):
+            for threshold in (0.2, 0.4):
+                row[f"{key}>{threshold}"] = _share(values, np.ones(len(values)), threshold)
+        for key in ("pred", "pred_moving", "pred_goal"):
+            values, weights = (np.concatenate(part) for part in zip(*entry[key]))
+            for threshold in (0.2, 0.4):
+                row[f"{key}>{threshold}"] = _share(values, weights, threshold)
+        row["walk_moving_fraction"] = counts[1] / max(counts[0], 1)
+        row["pred_moving_fraction"] = counts[3] / max(counts[2], 1e-12)
+        rows.append(row)
     return rows
 
 
@@ -306,9 +336,22 @@ def main():
         print(
             "  turn rates, walking points from a third of the way along the held-out walks (% above 0.2 / 0.4 rad/s):"
         )
-        print(f"  {'start':>14} {'walks':>5} {'walk>0.2':>9} {'walk>0.4':>9} {'pred>0.2':>9} {'pred>0.4':>9}")
-        for start, count, w2, w4, p2, p4 in turn_shares(field, room, goal_xy, test, free_space, timeline, generator):
-            print(f"  {start:>14} {count:>5} {w2:>9.1f} {w4:>9.1f} {p2:>9.1f} {p4:>9.1f}")
+        print(
+            "  (beside them: the fraction of walking points that move, both adjacent steps > MIN_STEP_M, walks /"
+            " predicted; the shares among those moving points; the predicted shares of the true goal's samples)"
+        )
+        header = ("start", "walks", "walk>0.2", "walk>0.4", "pred>0.2", "pred>0.4", "moving", "mov.walk", "mov.pred")
+        print(f"  {header[0]:>14} {header[1]:>5} " + " ".join(f"{h:>9}" for h in header[2:6]), end="")
+        print(" " + " ".join(f"{h:>11}" for h in header[6:]) + f" {'true goal':>11}")
+        for r in turn_shares(field, room, goal_xy, test, free_space, timeline, generator):
+            pairs = (
+                f"{r['walk_moving_fraction']:.2f}/{r['pred_moving_fraction']:.2f}",
+                f"{r['walk_moving>0.2']:.1f}/{r['walk_moving>0.4']:.1f}",
+                f"{r['pred_moving>0.2']:.1f}/{r['pred_moving>0.4']:.1f}",
+                f"{r['pred_goal>0.2']:.1f}/{r['pred_goal>0.4']:.1f}",
+            )
+            shares = " ".join(f"{r[k]:>9.1f}" for k in ("walk>0.2", "walk>0.4", "pred>0.2", "pred>0.4"))
+            print(f"  {r['start']:>14} {r['walks']:>5} {shares} " + " ".join(f"{p:>11}" for p in pairs))
         print("  held-out split of the training style:")
         rows = evaluate(
             field,
