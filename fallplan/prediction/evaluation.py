@@ -190,12 +190,7 @@ def evaluate(
             continue
         priors = {g: p for g, p in goal_sets[trajectory.start].items() if g in field.goals}
         estimator = IntentEstimator(priors, forgetting, obs_cov)
-        observed_until = 0
-        for fraction in FRACTIONS:
-            n_obs = max(1, int(round(fraction * (len(walk) - 1))))
-            while observed_until < n_obs:
-                estimator.update_from_field(field, walk[observed_until], walk[observed_until + 1])
-                observed_until += 1
+        for fraction, n_obs in _observed_fractions(field, estimator, walk, FRACTIONS):
             scores, prediction = _score_one(
                 field,
                 sampler,
@@ -224,6 +219,18 @@ def evaluate(
             row[column] = float(np.mean([s[column] for s in scores])) if scores else float("nan")
         rows.append(row)
     return rows
+
+
+def _observed_fractions(field, estimator, walk: np.ndarray, fractions):
+    """Yield (fraction, observed points) along ``walk`` (its walking points), the intent updated
+    with every observed step first."""
+    observed = 0
+    for fraction in fractions:
+        n_obs = max(1, int(round(fraction * (len(walk) - 1))))
+        while observed < n_obs:
+            estimator.update_from_field(field, walk[observed], walk[observed + 1])
+            observed += 1
+        yield fraction, n_obs
 
 
 def _score_one(
@@ -347,12 +354,7 @@ def calibrate_position_floor(
                 continue
             priors = {g: p for g, p in goal_sets[trajectory.start].items() if g in field.goals}
             estimator = IntentEstimator(priors)
-            observed = 0
-            for fraction in CALIBRATION_FRACTIONS:
-                n_obs = max(1, int(round(fraction * (len(walk) - 1))))
-                while observed < n_obs:
-                    estimator.update_from_field(field, walk[observed], walk[observed + 1])
-                    observed += 1
+            for _, n_obs in _observed_fractions(field, estimator, walk, CALIBRATION_FRACTIONS):
                 prediction = sampler.sample(walk[n_obs], estimator.as_dict(), seed=rng, previous_xy=walk[n_obs - 1])
                 truth = trajectory.xy[min(walking[n_obs] + LEAD_STEPS, len(trajectory.xy) - 1)]
                 cases.append((prediction.positions[:, LEAD_STEPS], prediction.goal_index, prediction.weights, truth))
