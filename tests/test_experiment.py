@@ -107,6 +107,7 @@ def test_resume_runs_only_what_is_missing(one_worker, small_config, tmp_path):
     ("change", "match"),
     [
         ({"starts": ["Attic"]}, "unknown start"),
+        ({"room": "attic"}, "room: no bundled room 'attic'"),
         ({"methods": ["hope"]}, "unknown method"),
         ({"scenarios": 0}, "scenarios"),
         ({"colour": "red"}, "unknown field"),

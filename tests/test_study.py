@@ -79,6 +79,7 @@ def test_a_study_runs_each_room_and_compares_them(tmp_path, capsys):
         ({"rooms": [{"name": "a", "blueprint": "missing.png"}]}, "a: blueprint: no such file"),
         ({"rooms": [{"name": "a", "room": "room2", "starts": ["Attic"]}]}, "rooms: a: .*unknown start 'Attic'"),
         ({"rooms": [{"name": "a", "room": "room2", "robot_start": "roof"}]}, "rooms: a: .*robot_start: unknown"),
+        ({"rooms": [{"name": "a", "room": "attic"}]}, "rooms: a: room: no bundled room 'attic'"),
         ({"rooms": []}, "rooms: expected a list"),
         ({"room": "room2"}, "drop 'room'"),
     ],

@@ -160,11 +160,20 @@ def load_experiment(path: str | Path, scenarios: int | None = None) -> Experimen
     data = read_experiment_file(path)
     if "rooms" in data:
         raise ConfigError(f"{path}: rooms: a config over several rooms is read by fallplan.sim.study.load_study")
-    room_value = data.pop("room", "room2")
-    if not isinstance(room_value, str):
-        raise ConfigError(f"{path}: room: expected a room name or a path, got {room_value!r}")
-    room_file = room_path(room_value) if "/" not in room_value else (path.parent / room_value).resolve()
+    room_file = resolve_room(path, data.pop("room", "room2"), "room")
     return experiment_from_data(path, data, room_file, scenarios)
+
+
+def resolve_room(path: Path, value, where: str) -> Path:
+    """A config's room: a bundled room's name, or a room file's path relative to the config."""
+    if not isinstance(value, str):
+        raise ConfigError(f"{path}: {where}: expected a room name or a path, got {value!r}")
+    if "/" in value or value.endswith(".yaml"):
+        return (path.parent / value).resolve()
+    try:
+        return room_path(value)
+    except FileNotFoundError as error:
+        raise ConfigError(f"{path}: {where}: {error}") from None
 
 
 def read_experiment_file(path: Path) -> dict:

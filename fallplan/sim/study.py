@@ -29,7 +29,6 @@ from pathlib import Path
 
 from fallplan.errors import ConfigError
 from fallplan.io import atomic_path
-from fallplan.paths import room_path
 from fallplan.room.spec import load_room
 from fallplan.sim.experiment import (
     ConfigReader,
@@ -37,6 +36,7 @@ from fallplan.sim.experiment import (
     experiment_from_data,
     format_value,
     read_experiment_file,
+    resolve_room,
     run_experiment,
     write_csv,
 )
@@ -91,9 +91,7 @@ class StudyConfig:
     def room_file(self, entry: RoomEntry, out: Path) -> Path:
         if entry.blueprint is not None:
             return (out / "rooms" / f"{entry.name}.yaml").resolve()
-        if "/" in entry.room or entry.room.endswith(".yaml"):
-            return (self.path.parent / entry.room).resolve()
-        return room_path(entry.room)
+        return resolve_room(self.path, entry.room, f"rooms: {entry.name}: room")
 
 
 def is_study(path: str | Path) -> bool:
@@ -117,7 +115,7 @@ def load_study(path: str | Path) -> StudyConfig:
         if names.count(name) > 1:
             raise ConfigError(f"{path}: rooms: the name {name!r} is used twice")
     for section in ("dataset", "models", "patients"):
-        out = (data.get(section) or {}).get("out") if isinstance(data.get(section), dict) else None
+        out = data[section].get("out") if isinstance(data.get(section), dict) else None
         if out is not None and ROOM_PLACEHOLDER not in str(out):
             raise ConfigError(
                 f"{path}: {section}.out: every room needs its own folder; put {ROOM_PLACEHOLDER} in {out!r}"
