@@ -242,27 +242,15 @@ def _cmd_export_csv(args) -> int:
 
 def _cmd_train(args) -> int:
     from fallplan.patient.dataset import load_dataset
-    from fallplan.prediction.training import train_models
     from fallplan.room import load_room
+    from fallplan.sim.experiment import ModelsConfig, train_room_models
 
     dataset = load_dataset(args.dataset)
     room = load_room(args.room or dataset.manifest["room_file"])
     if room.sha256 != dataset.manifest.get("room_sha256"):
-        from fallplan.errors import ConfigError
-
         raise ConfigError(f"{room.source}: not the room the dataset {args.dataset} was generated in (SHA-256 differs)")
-    goal_positions = {p.name: p.goal.pose.xy for p in room.places if p.goal is not None}
-    description = train_models(
-        dataset,
-        goal_positions,
-        args.out,
-        max_points=args.max_points,
-        prior_mean=args.prior_mean,
-        seed=args.seed,
-        validation_fraction=args.validation_fraction,
-        bounds=room.bounds,
-        room=room,
-    )
+    settings = ModelsConfig(Path(args.out), args.max_points, args.prior_mean, args.seed, args.validation_fraction)
+    description = train_room_models(dataset, room, settings)
     for mode, goals in description["modes"].items():
         print(f"{mode}: one GP pair per goal for {', '.join(goals)}")
     print(f"wrote {args.out}")

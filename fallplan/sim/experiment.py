@@ -293,7 +293,6 @@ def ensure_models(
     """Generate the dataset and train the models when they are missing; check they belong to the room."""
     from fallplan.patient.dataset import load_dataset
     from fallplan.patient.generate import generate_dataset
-    from fallplan.prediction.training import train_models
 
     room = load_room(config.room_file)
     timings = {}
@@ -326,19 +325,7 @@ def ensure_models(
         )
     if not (config.models_dir / "models.yaml").is_file():
         began = time.perf_counter()
-        goal_xy = {p.name: p.goal.pose.xy for p in room.places if p.goal is not None}
-        models = config.models
-        train_models(
-            dataset,
-            goal_xy,
-            models.out,
-            max_points=models.max_points,
-            prior_mean=models.prior_mean,
-            seed=models.seed,
-            validation_fraction=models.validation_fraction,
-            bounds=room.bounds,
-            room=room,
-        )
+        train_room_models(dataset, room, config.models)
         timings["models_s"] = time.perf_counter() - began
     check_models_room(config.models_dir, room)
     if config.patients is not None:
@@ -356,6 +343,24 @@ def ensure_models(
         )
         timings["patients_s"] = time.perf_counter() - began
     return timings
+
+
+def train_room_models(dataset, room, models: ModelsConfig) -> dict:
+    """Train and save the motion models of ``room`` on ``dataset`` with ``models``' settings
+    (what ``fallplan train`` does); returns the model folder's description."""
+    from fallplan.prediction.training import train_models
+
+    return train_models(
+        dataset,
+        {p.name: p.goal.pose.xy for p in room.places if p.goal is not None},
+        models.out,
+        max_points=models.max_points,
+        prior_mean=models.prior_mean,
+        seed=models.seed,
+        validation_fraction=models.validation_fraction,
+        bounds=room.bounds,
+        room=room,
+    )
 
 
 def check_models_room(models_dir: str | Path, room) -> dict:
