@@ -352,35 +352,14 @@ def main():
             )
             shares = " ".join(f"{r[k]:>9.1f}" for k in ("walk>0.2", "walk>0.4", "pred>0.2", "pred>0.4"))
             print(f"  {r['start']:>14} {r['walks']:>5} {shares} " + " ".join(f"{p:>11}" for p in pairs))
+        settings = {"free_space": free_space, "cv_variance_lead": cv[1], "activities": timeline}
+        settings["goal_jitter"] = generator.jitter
         print("  held-out split of the training style:")
-        rows = evaluate(
-            field,
-            test,
-            room.goal_sets,
-            goal_xy,
-            cv[0],
-            free_space=free_space,
-            cv_variance_lead=cv[1],
-            activities=timeline,
-            goal_jitter=generator.jitter,
-        )
-        print_table(rows)
+        print_table(evaluate(field, test, room.goal_sets, goal_xy, cv[0], **settings))
         if args.other:
-            other = load_dataset(args.other)
-            walks = other.trajectories(aided=False)
+            walks = load_dataset(args.other).trajectories(aided=False)
             print(f"  {args.other} (all {len(walks)} unaided walks; a style the model was not trained on):")
-            rows = evaluate(
-                field,
-                walks,
-                room.goal_sets,
-                goal_xy,
-                cv[0],
-                free_space=free_space,
-                cv_variance_lead=cv[1],
-                activities=timeline,
-                goal_jitter=generator.jitter,
-            )
-            print_table(rows)
+            print_table(evaluate(field, walks, room.goal_sets, goal_xy, cv[0], **settings))
 
 
 if __name__ == "__main__":
