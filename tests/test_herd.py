@@ -15,7 +15,7 @@ from fallplan.room import load_room
 from fallplan.room.checks import check_room
 
 zxingcpp = pytest.importorskip("zxingcpp", reason="the herd importer needs zxing-cpp (pip install 'fallplan[herd]')")
-segno = pytest.importorskip("segno", reason="synthetic blueprints need segno (the test extra)")
+segno = pytest.importorskip("segno", reason="synthetic blueprints need segno (pip install 'fallplan[test]')")
 
 from fallplan.room import herd  # noqa: E402
 
@@ -183,7 +183,9 @@ def test_unknown_and_unboxed_tags_are_errors_naming_the_tag(tmp_path, capsys):
 
 def _herd_files():
     if not (HERD_DIR / "Room-2-Inboard-Footwall_day.png").is_file():
-        pytest.skip(f"the design study's blueprints are not at {HERD_DIR} (they ship in ../shared)")
+        pytest.skip(
+            f"the design study's blueprints are not at {HERD_DIR} (they ship in ../shared; or set FALLPLAN_HERD_DIR)"
+        )
     return sorted(HERD_DIR.glob("*_day.png"))
 
 
