@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from fallplan.fallrisk import FallRiskModel
+from fallplan.fallrisk import STANDING, WALKING, FallRiskModel
 from fallplan.planning.handoff import aided_continuations, handoff_scores
 from fallplan.planning.handoff_rule import line_of_sight_for
 from fallplan.planning.objective import (
@@ -13,6 +13,7 @@ from fallplan.planning.objective import (
 )
 from fallplan.prediction import IntentEstimator, TrajectorySampler
 from fallplan.prediction.free_space import FreeSpace
+from fallplan.prediction.sampler import step_kinematics
 
 
 @pytest.fixture(scope="module")
@@ -92,3 +93,26 @@ def test_planners(setup, robot):
     baseline = DeterministicPlanner().plan(scores, reach, geometry)
     assert baseline is not None and baseline.t in prediction.times
     assert baseline.cost <= baseline.no_intervention_cost + 1e-9
+
+
+def test_aided_scores_are_the_continuations_scored_point_by_point(setup, bed_r_fields):
+    """The hand-off scores score each continuation's points as its path has them: the turn rate of
+    :func:`step_kinematics`, standing from arrival (the same draws, seed for seed)."""
+    prediction, _, model, free_space = setup
+    _, fields, goal_xy = bed_r_fields
+    S, H1 = prediction.positions.shape[:2]
+    for rule in (None, free_space):
+        scores = handoff_scores(prediction, model, fields["aided"], goal_xy, dt=0.5, seed=3, free_space=rule)
+        positions, standing = aided_continuations(
+            prediction, fields["aided"], goal_xy, np.random.default_rng(3), free_space=rule
+        )
+        _, _, turn_rate = step_kinematics(positions, 0.5, heading=None)
+        along = model.score_points(
+            positions.reshape(-1, 2),
+            aided=True,
+            activity=np.where(standing, STANDING, WALKING).ravel(),
+            turn_rate=turn_rate.ravel(),
+        ).reshape(S, H1, H1)
+        for i in range(H1):
+            np.testing.assert_array_equal(scores.aided[:, i, i:], along[:, i, : H1 - i])
+            np.testing.assert_array_equal(scores.aided[:, i, :i], 0.0)

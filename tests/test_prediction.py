@@ -393,3 +393,43 @@ def test_creeping_steps_do_not_turn_the_heading():
     rates = np.abs(arrays["turn_rate"][walking])
     assert np.count_nonzero(rates > 0.2) == 1  # the one real turn, not the creeping
     assert rates.max() == pytest.approx(np.pi / 2 / 0.5, rel=0.2)
+
+
+def _reference_step_test(free_space, start, end, start_bound, required):
+    """The room rule's step test written out plainly (FreeSpace's module docstring)."""
+    delta = end - start
+    length = np.linalg.norm(delta, axis=1)
+    end_bound = free_space.lower_bound(end)
+    allowed = (end_bound + free_space.error_bound >= required) & (end_bound > 0)
+    finer = np.flatnonzero(allowed & (start_bound + end_bound <= length))
+    if len(finer):
+        pieces = int(min(max(np.ceil(length[finer].max() / 0.1), 2), 12))
+        for row in finer:
+            ends = start[row] + np.arange(pieces + 1)[:, None] / pieces * delta[row]
+            bounds = np.concatenate([[start_bound[row]], free_space.lower_bound(ends[1:-1]), [end_bound[row]]])
+            allowed[row] = np.all((bounds[:-1] + bounds[1:] > length[row] / pieces) & (bounds[1:] > 0))
+    return allowed, end_bound
+
+
+def test_the_step_test_agrees_with_its_plain_form_and_is_exact(room2):
+    free_space = FreeSpace(room2)
+    rng = np.random.default_rng(5)
+    starts = rng.uniform(*room2.bounds, size=(6000, 2))
+    starts = starts[free_space.exact_clearance(starts) > 0.0][:2000]
+    ends = starts + rng.normal(0.0, 0.25, size=starts.shape)
+    start_bound = free_space.start_bound(starts)
+    required = free_space.required_clearance(start_bound)
+    # Batches of every size: a few steps near walls among many (checked on their own) and
+    # batches where they are most (checked with the rest).
+    for size in (1, 3, 10, 40, 100, 2000):
+        for chunk in range(0, len(starts), size * 7 + 1):
+            part = slice(chunk, chunk + size)
+            args = starts[part], ends[part], start_bound[part], required[part]
+            allowed, end_bound = free_space.step_allowed(*args)
+            expected, expected_bound = _reference_step_test(free_space, *args)
+            np.testing.assert_array_equal(allowed, expected)
+            np.testing.assert_array_equal(end_bound, expected_bound)
+    allowed, _ = free_space.step_allowed(starts, ends, start_bound, required)
+    assert 0.2 < allowed.mean() < 0.95
+    paths = np.stack([starts[allowed], ends[allowed]], axis=1)
+    assert free_space.violations(paths) == (0, 0)

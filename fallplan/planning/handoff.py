@@ -17,7 +17,8 @@ from fallplan.fallrisk import STANDING, WALKING, FallRiskModel
 from fallplan.planning.objective import HandoffScores
 from fallplan.prediction.field import CachedField
 from fallplan.prediction.free_space import FreeSpace, gaussian_steps
-from fallplan.prediction.sampler import Prediction, step_kinematics
+from fallplan.prediction.sampler import Prediction
+from fallplan.trajectory import wrap_angle
 
 
 def handoff_scores(
@@ -47,17 +48,8 @@ def handoff_scores(
         turn_rate=prediction.turn_rates.ravel(),
     ).reshape(S, H1)
 
-    positions, standing = aided_continuations(
-        prediction, aided_field, goal_positions, np.random.default_rng(seed), goal_radius, free_space
-    )
-    continuation = _scores_along(positions, standing, fall_model, dt)  # (S*H1, H1): relative step
-    # aided[k, i, j] = continuation of (k, i) at relative step j - i.
-    aided = np.zeros((S, H1, H1))
-    relative = np.arange(H1)[None, :] - np.arange(H1)[:, None]  # (i, j)
-    valid = relative >= 0
-    continuation = continuation.reshape(S, H1, H1)
-    index_i, index_j = np.nonzero(valid)
-    aided[:, index_i, index_j] = continuation[:, index_i, relative[index_i, index_j]]
+    rollouts = _roll_out(prediction, aided_field, goal_positions, np.random.default_rng(seed), goal_radius, free_space)
+    aided = _scores_along(prediction, rollouts, fall_model, dt).reshape(S, H1, H1)
     scores = HandoffScores(
         prediction.positions, prediction.times, prediction.weights, unaided, aided, prediction.goal_index
     )
@@ -65,17 +57,113 @@ def handoff_scores(
     return scores
 
 
-def _scores_along(positions: np.ndarray, standing: np.ndarray, fall_model: FallRiskModel, dt: float) -> np.ndarray:
-    """Aided scores (S*H1, H1) of the rollouts; a rollout from step i is scored for its H1 - i used steps only."""
-    rows, H1 = positions.shape[:2]
-    _, _, turn_rate = step_kinematics(positions, dt, heading=None)
-    activity = np.where(standing, STANDING, WALKING)
-    used = np.arange(H1)[None, :] < (H1 - np.arange(rows) % H1)[:, None]
-    scores = np.zeros((rows, H1))
-    scores[used] = fall_model.score_points(
-        positions[used], aided=True, activity=activity[used], turn_rate=turn_rate[used]
+def _scores_along(prediction: Prediction, rollouts, fall_model: FallRiskModel, dt: float) -> np.ndarray:
+    """Aided scores (S*H1, H1) by absolute step: row k*H1+i holds the continuation from (k, i) at steps i..H.
+
+    A point is scored as :func:`fallplan.prediction.sampler.step_kinematics` and the standing
+    flags of :func:`aided_continuations` would have it: the turn rate from the heading of the
+    last step longer than 1 mm; a rollout that has arrived stands where it arrived, its turn
+    rate 0 after the arrival step. Only the points the rollouts reached are scored, the standing
+    tail once per rollout.
+    """
+    S, H1 = prediction.positions.shape[:2]
+    R = S * H1
+    start = prediction.positions.reshape(R, 2)
+    first = np.arange(R) % H1  # the absolute step of each rollout's start
+    heading = np.zeros(R)
+    rest = start.copy()  # where each rollout stands after arriving
+    arrival = np.where(rollouts.arrived, 0, H1)  # the relative step of arrival (H1: never)
+    points, activities, turns, flat = [start], [np.where(rollouts.arrived, STANDING, WALKING)], [np.zeros(R)], []
+    for step, rows, here, there, arriving in rollouts.steps:
+        delta = there - here
+        direction = np.arctan2(delta[:, 1], delta[:, 0])
+        if step == 1:
+            heading[rows] = direction
+            turn = np.zeros(len(rows))
+        else:
+            moved = np.sqrt(np.einsum("ij,ij->i", delta, delta)) > 1e-3
+            previous = heading[rows]
+            current = np.where(moved, direction, previous)
+            turn = wrap_angle(current - previous) / dt
+            heading[rows] = current
+        points.append(there)
+        activities.append(np.where(arriving, STANDING, WALKING))
+        turns.append(turn)
+        flat.append(rows * H1 + first[rows] + step)
+        arrived = rows[arriving]
+        rest[arrived] = there[arriving]
+        arrival[arrived] = step
+    standing = np.flatnonzero(arrival < H1)
+    points.append(rest[standing])
+    activities.append(np.full(len(standing), STANDING))
+    turns.append(np.zeros(len(standing)))
+    values = fall_model.score_points(
+        np.concatenate(points), aided=True, activity=np.concatenate(activities), turn_rate=np.concatenate(turns)
     )
+    scores = np.zeros((R, H1))
+    scores.ravel()[np.arange(R) * H1 + first] = values[:R]
+    scores.ravel()[np.concatenate(flat) if flat else np.zeros(0, dtype=np.intp)] = values[
+        R : len(values) - len(standing)
+    ]
+    # After its arrival a rollout stands: the same score to the horizon.
+    tail = np.arange(H1)[None, :] > (first + arrival)[standing, None]
+    tail_values = values[len(values) - len(standing) :]
+    scores[standing] = np.where(tail, tail_values[:, None], scores[standing])
     return scores
+
+
+class _Rollouts:
+    """The aided rollouts of one replan as they advanced: the start's arrival flags and, per step,
+    ``(step, rows, here, there, arriving)`` of the rollouts moved at that step."""
+
+    def __init__(self, arrived: np.ndarray):
+        self.arrived = arrived
+        self.steps: list[tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+
+
+def _roll_out(prediction, aided_field, goal_positions, rng, goal_radius, free_space) -> _Rollouts:
+    """Advance the rollout from every sample k and step i (row k*(H+1)+i) to its goal.
+
+    A rollout from step i is needed for H - i steps only (the horizon ends there) and a rollout
+    that has arrived stands: only the others are advanced, in row order, each step drawing
+    from ``rng`` for them alone.
+    """
+    S, H1 = prediction.positions.shape[:2]
+    goal_names = [prediction.goals[g] for g in prediction.goal_index]
+    field_goal = np.repeat(np.array([aided_field.goals.index(g) for g in goal_names]), H1)  # per (k, i)
+    target = np.repeat(np.array([goal_positions[g] for g in goal_names], dtype=float), H1, axis=0)
+    start = prediction.positions.reshape(S * H1, 2)
+    offset = start - target
+    arrived = np.sqrt(np.einsum("ij,ij->i", offset, offset)) < goal_radius
+    rollouts = _Rollouts(arrived)
+    need = H1 - 1 - np.tile(np.arange(H1), S)  # the steps each rollout is needed for
+    rows = np.flatnonzero(~arrived & (need >= 1))
+    here, goal, target = start[rows], field_goal[rows], target[rows]
+    if free_space is not None:
+        bound = free_space.lower_bound(start)
+        bound[::H1] = free_space.start_bound(prediction.positions[:, 0])
+        required = free_space.required_clearance(bound)
+        bound, required = bound[rows], required[rows]
+    for step in range(1, H1):
+        if not len(rows):
+            break
+        mean, variance = aided_field.lookup(goal, here)
+        std = np.sqrt(variance)
+        if free_space is None:
+            move = mean + std * rng.standard_normal(mean.shape)
+        else:
+            move, _, bound = free_space.advance(here, bound, required, gaussian_steps(mean, std, rng))
+        there = here + move
+        offset = there - target
+        arriving = np.sqrt(np.einsum("ij,ij->i", offset, offset)) < goal_radius
+        rollouts.steps.append((step, rows, here, there, arriving))
+        keep = ~arriving & (need[rows] > step)
+        if not keep.all():
+            rows, there, goal, target = rows[keep], there[keep], goal[keep], target[keep]
+            if free_space is not None:
+                bound, required = bound[keep], required[keep]
+        here = there
+    return rollouts
 
 
 def aided_continuations(
@@ -94,35 +182,15 @@ def aided_continuations(
     others are advanced, and the rest of each row repeats its last position.
     """
     S, H1 = prediction.positions.shape[:2]
-    goal_names = [prediction.goals[g] for g in prediction.goal_index]
-    field_goal = np.repeat(np.array([aided_field.goals.index(g) for g in goal_names]), H1)  # per (k, i)
-    target = np.repeat(np.array([goal_positions[g] for g in goal_names], dtype=float), H1, axis=0)
-    start = prediction.positions.reshape(S * H1, 2)
-    positions = np.repeat(start[:, None], H1, axis=1)
-    arrived = np.linalg.norm(start - target, axis=1) < goal_radius
-    standing = np.zeros((S * H1, H1), dtype=bool)
-    standing[:, 0] = arrived
-    step_of_row = np.tile(np.arange(H1), S)
-    if free_space is not None:
-        bound = free_space.lower_bound(start)
-        bound[::H1] = free_space.start_bound(prediction.positions[:, 0])
-        required = free_space.required_clearance(bound)
-    for step in range(1, H1):
-        rows = np.flatnonzero(~arrived & (step_of_row <= H1 - 1 - step))
-        if not len(rows):
-            break
-        here = positions[rows, step - 1]
-        mean, variance = aided_field.lookup(field_goal[rows], here)
-        std = np.sqrt(variance)
-        if free_space is None:
-            move = mean + std * rng.standard_normal(mean.shape)
-        else:
-            propose = gaussian_steps(mean, std, rng)
-            move, _, bound[rows] = free_space.advance(here, bound[rows], required[rows], propose)
-        there = here + move
-        positions[rows, step:] = there[:, None]
-        arriving = np.linalg.norm(there - target[rows], axis=1) < goal_radius
-        arrived[rows[arriving]] = True
-        standing[:, step] = arrived
-    standing[:, step:] = arrived[:, None]
+    rollouts = _roll_out(prediction, aided_field, goal_positions, rng, goal_radius, free_space)
+    positions = np.repeat(prediction.positions.reshape(S * H1, 1, 2), H1, axis=1)
+    last = np.zeros((S * H1, H1), dtype=np.intp)  # the step whose position each entry repeats
+    arrival = np.where(rollouts.arrived, 0, H1)
+    for step, rows, _, there, arriving in rollouts.steps:
+        positions[rows, step] = there
+        last[rows, step] = step
+        arrival[rows[arriving]] = step
+    np.maximum.accumulate(last, axis=1, out=last)
+    positions = positions[np.arange(S * H1)[:, None], last]
+    standing = np.arange(H1)[None, :] >= arrival[:, None]
     return positions, standing

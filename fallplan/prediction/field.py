@@ -92,30 +92,35 @@ class CachedField:
     def lookup(self, goal_index, xy) -> tuple[np.ndarray, np.ndarray]:
         """Bilinear mean (N, 2) and variance (N, 2) at positions xy (N, 2) for goal indices (N,)."""
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-        table, corners, last = self._table()
+        table, corners, last, strides, goal_stride = self._table()
         u = xy * (1.0 / self.resolution)
         u -= self.lower * (1.0 / self.resolution)
         np.maximum(u, 0.0, out=u)
         np.minimum(u, last, out=u)
         i0 = u.astype(np.intp)
-        f = u - i0
-        cell = i0[:, 0] * self.shape[1] + i0[:, 1] + np.asarray(goal_index) * (self.shape[0] * self.shape[1])
+        cell = i0 @ strides
+        cell += np.asarray(goal_index) * goal_stride
         # The four corners of every cell, mean and variance together, in one gather.
-        values = np.take(table, cell[:, None] + corners, axis=0)  # (N, 4, 4)
-        fx, fy = f[:, 0], f[:, 1]
-        gx, gy = 1.0 - fx, 1.0 - fy
-        weights = np.stack([gx * gy, fx * gy, gx * fy, fx * fy], axis=1)
-        value = np.einsum("nc,nck->nk", weights, values)
+        cell = cell[:, None] + corners
+        values = np.take(table, cell, axis=0)  # (N, 4, 4)
+        # The bilinear weights (1 - fx, fx) x (1 - fy, fy), in the corners' order.
+        fractions = np.empty((len(u), 2, 2))
+        np.subtract(u, i0, out=fractions[:, 1])
+        np.subtract(1.0, fractions[:, 1], out=fractions[:, 0])
+        weights = fractions[:, :, None, 1] * fractions[:, None, :, 0]
+        value = np.einsum("nc,nck->nk", weights.reshape(-1, 4), values)
         return value[:, :2], value[:, 2:]
 
     def _table(self):
-        """Mean and variance side by side, (G * nx * ny, 4), the corner offsets and the last cell (built once)."""
+        """Mean and variance side by side, (G * nx * ny, 4), the corner offsets, the last cell and the
+        strides of a cell and of a goal (built once)."""
         cached = self.__dict__.get("_lookup")
         if cached is None:
             table = np.concatenate([self.mean, self.variance], axis=-1).reshape(-1, 4)
-            ny = self.shape[1]
+            nx, ny = self.shape
             corners = np.array([0, ny, 1, ny + 1], dtype=np.intp)
-            cached = self._lookup = (table, corners, np.array(self.shape, dtype=float) - 1.000001)
+            last = np.array(self.shape, dtype=float) - 1.000001
+            cached = self._lookup = (table, corners, last, np.array([ny, 1], dtype=np.intp), nx * ny)
         return cached
 
     def error_against(self, model, points, goal_index) -> tuple[float, float]:

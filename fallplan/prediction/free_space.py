@@ -21,10 +21,14 @@ edge) is 1-Lipschitz; it is tabulated on a grid of spacing r, and the value at t
 less r / sqrt(2) is a lower bound b(p) <= c(p). A segment is split at n + 1 checkpoints; it is
 free when every checkpoint has b > 0 and each consecutive pair (a, a') satisfies
 b(a) + b(a') > |a - a'|: the two discs of radii b(a), b(a') then cover the piece between them,
-and no disc meets an obstacle. Every check is a grid lookup, vectorised over the samples.
+and no disc meets an obstacle. Every check is a grid lookup, vectorised over the samples. The end
+discs alone (n = 1) decide most steps; the steps they do not clear are split into n pieces of at
+most 0.1 m for the longest of them (n the same for a batch of steps tested together).
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -38,6 +42,8 @@ _MARGIN_M = 0.3
 #: Largest piece (m) between two checkpoints of a step; the test stays sound for any value.
 _CHECKPOINT_SPACING_M = 0.1
 _MAX_CHECKPOINTS = 12
+#: The interior checkpoints' fractions (1, pieces - 1, 1) of a step split into ``pieces`` pieces.
+_FRACTIONS = {n: (np.arange(1, n) / n)[None, :, None] for n in range(2, _MAX_CHECKPOINTS + 1)}
 
 
 def gaussian_steps(mean: np.ndarray, std: np.ndarray, rng: np.random.Generator):
@@ -110,6 +116,10 @@ class FreeSpace:
         normals = gradient / np.maximum(np.linalg.norm(gradient, axis=-1, keepdims=True), 1e-12)
         # Flat tables with a border of -inf cells, where every point beyond the grid lands.
         self._bounds = np.pad(self.values - self.error_bound, 1, constant_values=-np.inf).ravel()
+        # The end test of a step in one lookup: b + r / sqrt(2) where b > 0, -inf elsewhere, so
+        # that "b + r / sqrt(2) >= required and b > 0" is "reach >= required" for any finite required.
+        self._reach = np.where(self._bounds > 0, self._bounds + self.error_bound, -np.inf)
+        self._positive = np.where(self._bounds > 0, self._bounds, -np.inf)
         self._normals = np.pad(normals, ((1, 1), (1, 1), (0, 0))).reshape(-1, 2)
         self._padded_shape = np.array(self.shape) + 2
         self._scale = 1.0 / resolution
@@ -146,8 +156,7 @@ class FreeSpace:
         cell += self._offset
         np.maximum(cell, 0.0, out=cell)
         np.minimum(cell, self._last_cell, out=cell)
-        index = cell.astype(np.intp)
-        return index @ self._strides
+        return cell.astype(np.intp) @ self._strides
 
     def lower_bound(self, points) -> np.ndarray:
         """b(p) <= c(p) for points (..., 2); -inf beyond the grid."""
@@ -175,24 +184,42 @@ class FreeSpace:
         """
         delta = end - start
         length = np.sqrt(np.einsum("ij,ij->i", delta, delta))
-        end_bound = self._bounds[self._flat_node(end)]
+        node = self._flat_node(end)
+        end_bound = self._bounds[node]
         # The clearance asked for is met at the nearest grid node (to within the grid's error);
         # that the step never touches an obstacle is exact.
-        allowed = (end_bound + self.error_bound >= required) & (end_bound > 0)
+        allowed = self._reach[node] >= required
         # One piece first (the two end discs); only steps it cannot clear get more checkpoints.
-        finer = allowed & (start_bound + end_bound <= length)
-        if finer.any():
+        finer = start_bound + end_bound
+        finer = (finer <= length) & allowed
+        count = np.count_nonzero(finer)
+        if count == 0:
+            return allowed, end_bound
+        # All steps split at the spacing the longest of those steps needs (a step the end discs
+        # clear keeps that verdict); only those steps when they are few.
+        longest = np.maximum.reduce(length, where=finer, initial=0.0)
+        pieces = int(min(max(math.ceil(longest / _CHECKPOINT_SPACING_M), 2), _MAX_CHECKPOINTS))
+        if 4 * count < len(length):
             finer = np.flatnonzero(finer)
-            pieces = int(min(max(np.ceil(length[finer].max() / _CHECKPOINT_SPACING_M), 2), _MAX_CHECKPOINTS))
-            fraction = np.arange(1, pieces) / pieces
-            checkpoints = start[finer, None] + fraction[None, :, None] * delta[finer, None]
-            bounds = np.empty((len(finer), pieces + 1))
-            bounds[:, 0] = start_bound[finer]
-            bounds[:, 1:-1] = self.lower_bound(checkpoints)
-            bounds[:, -1] = end_bound[finer]
-            piece = (length[finer] / pieces)[:, None]
-            allowed[finer] = ((bounds[:, :-1] + bounds[:, 1:] > piece) & (bounds[:, 1:] > 0)).all(axis=1)
+            allowed[finer] = self._pieces_free(
+                start[finer], delta[finer], length[finer] / pieces, start_bound[finer], end_bound[finer], pieces
+            )
+        else:
+            free = self._pieces_free(start, delta, length / pieces, start_bound, end_bound, pieces)
+            free |= ~finer
+            allowed &= free
         return allowed, end_bound
+
+    def _pieces_free(self, start, delta, piece, start_bound, end_bound, pieces) -> np.ndarray:
+        """The disc test of steps (N, 2) split into ``pieces`` pieces of length ``piece`` (N,)."""
+        checkpoints = start[:, None] + _FRACTIONS[pieces] * delta[:, None]
+        bounds = np.empty((len(start), pieces + 1))
+        bounds[:, 0] = start_bound
+        # A checkpoint with b <= 0 fails whatever its neighbour's b is: -inf in this table.
+        bounds[:, 1:-1] = self._positive[self._flat_node(checkpoints)]
+        bounds[:, -1] = end_bound
+        sums = bounds[:, :-1] + bounds[:, 1:]
+        return (sums > piece[:, None]).all(axis=1)
 
     def required_clearance(self, start_bound) -> np.ndarray:
         """The clearance each sample keeps: ``clearance``, or less where it starts closer."""
@@ -215,42 +242,46 @@ class FreeSpace:
         refused : (N,) bool, moving samples whose step was refused
         bound : (N,) clearance lower bounds after the step
         """
-        N = len(position)
         proposal = propose(None)
-        if moving is not None:
+        if moving is not None and not moving.all():
             proposal[~moving] = 0.0
-        ok, end_bound = self.step_allowed(position, position + proposal, position_bound, required)
+        else:
+            moving = None
+        ok, bound = self.step_allowed(position, position + proposal, position_bound, required)
         if moving is not None:
             ok |= ~moving
-        step = np.where(ok[:, None], proposal, 0.0)
-        bound = np.where(ok, end_bound, position_bound)
-        rows = np.flatnonzero(~ok)
+        refused = ~ok
+        if not refused.any():
+            return proposal, refused, bound
+        rows = np.flatnonzero(refused)
+        step = proposal
         proposal = proposal[rows]
-        if len(rows):
-            # The redraws and the slide of the first draw of every refused sample, in one test;
-            # each sample takes the first allowed of them, in that order.
-            normal = self.normal(position[rows])
-            into = np.minimum(np.sum(proposal * normal, axis=1), 0.0)
-            slide = proposal - into[:, None] * normal
-            tries = self.redraws + 1
-            candidates = np.empty((len(rows), tries, 2))
-            if self.redraws:
-                candidates[:, :-1] = propose(np.repeat(rows, self.redraws)).reshape(len(rows), self.redraws, 2)
-            candidates[:, -1] = slide
-            repeated = np.repeat(rows, tries)
-            flat = candidates.reshape(-1, 2)
-            ok, end_bound = self.step_allowed(
-                position[repeated], position[repeated] + flat, position_bound[repeated], required[repeated]
-            )
-            ok = ok.reshape(len(rows), tries)
-            accepted = ok.any(axis=1)
-            first = np.argmax(ok, axis=1)[accepted]
-            taken = rows[accepted]
+        step[rows] = 0.0
+        bound[rows] = position_bound[rows]
+        # The redraws and the slide of the first draw of every refused sample, in one test; each
+        # sample takes the first allowed of them, in that order.
+        here = position[rows]
+        normal = self.normal(here)
+        into = np.minimum(np.add.reduce(proposal * normal, axis=1), 0.0)
+        tries = self.redraws + 1
+        candidates = np.empty((len(rows), tries, 2))
+        if self.redraws:
+            candidates[:, :-1] = propose(rows.repeat(self.redraws)).reshape(len(rows), self.redraws, 2)
+        into = into[:, None] * normal
+        np.subtract(proposal, into, out=candidates[:, -1])
+        origin = here.repeat(tries, axis=0)
+        flat = candidates.reshape(-1, 2)
+        ok, end_bound = self.step_allowed(
+            origin, origin + flat, position_bound[rows].repeat(tries), required[rows].repeat(tries)
+        )
+        ok = ok.reshape(len(rows), tries)
+        first = ok.argmax(axis=1)
+        accepted = ok[np.arange(len(rows)), first]
+        if accepted.any():
+            first, taken = first[accepted], rows[accepted]
             step[taken] = candidates[accepted, first]
             bound[taken] = end_bound.reshape(len(rows), tries)[accepted, first]
-            rows = rows[~accepted]
-        refused = np.zeros(N, dtype=bool)
-        refused[rows] = True
+            refused[taken] = False
         return step, refused, bound
 
     def violations(self, positions) -> tuple[int, int]:

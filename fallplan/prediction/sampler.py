@@ -268,8 +268,10 @@ class TrajectorySampler:
         if free is not None:
             bound = np.repeat(free.start_bound(xy[None]), S)
             required = free.required_clearance(bound)
+        finishing = self.activities is not None
         for h in range(H):
-            mean, variance = self.field.lookup(goal_of_sample, positions[:, h])
+            here = positions[:, h]
+            mean, variance = self.field.lookup(goal_of_sample, here)
             std = np.sqrt(variance)
             moving = ~arrived[:, h]
             persistent = rho * deviation
@@ -279,16 +281,21 @@ class TrajectorySampler:
             else:
                 propose = _correlated_steps(mean, std, persistent, innovation, rng)
                 previous_bound = bound
-                step, refused, bound = free.advance(positions[:, h], bound, required, propose, moving)
-                waiting = np.where(refused, waiting + 1, 0)
+                step, refused, bound = free.advance(here, bound, required, propose, moving)
+                waiting += 1
+                waiting *= refused
                 stuck |= waiting >= free.stuck_steps
-                deviation = np.where((refused | ~moving)[:, None], 0.0, (step - mean) / std)
-            positions[:, h + 1] = positions[:, h] + step
-            arriving = ~arrived[:, h] & (np.linalg.norm(positions[:, h + 1] - target, axis=1) < self.goal_radius)
-            if arriving.any() and self.activities is not None:
+                if rho:  # the deviations carry over only with a correlation
+                    deviation = (step - mean) / std
+                    deviation[refused | ~moving] = 0.0
+            there = np.add(here, step, out=positions[:, h + 1])
+            offset = there - target
+            arriving = np.sqrt(np.einsum("ij,ij->i", offset, offset)) < self.goal_radius
+            arriving &= moving
+            if finishing and arriving.any():
                 bounds = (previous_bound, bound) if free is not None else None
-                self._finish_at_goal(positions[:, h], positions[:, h + 1], target, arriving, bounds, rng)
-            arrived[:, h + 1] = arrived[:, h] | arriving
+                self._finish_at_goal(here, there, target, arriving, bounds, rng)
+            np.logical_or(arrived[:, h], arriving, out=arrived[:, h + 1])
         return positions, arrived, stuck
 
     def _finish_at_goal(self, start, position, target, arriving, bounds, rng) -> None:
