@@ -42,6 +42,8 @@ _MARGIN_M = 0.3
 #: Largest piece (m) between two checkpoints of a step; the test stays sound for any value.
 _CHECKPOINT_SPACING_M = 0.1
 _MAX_CHECKPOINTS = 12
+#: Up to this many steps, the checkpoint test runs on all of them rather than pick out those it decides.
+_SMALL_BATCH = 256
 #: The interior checkpoints' fractions (1, pieces - 1, 1) of a step split into ``pieces`` pieces.
 _FRACTIONS = {n: (np.arange(1, n) / n)[None, :, None] for n in range(2, _MAX_CHECKPOINTS + 1)}
 
@@ -196,10 +198,10 @@ class FreeSpace:
         if count == 0:
             return allowed, end_bound
         # All steps split at the spacing the longest of those steps needs (a step the end discs
-        # clear keeps that verdict); only those steps when they are few.
+        # clear keeps that verdict); only those steps when they are a few of many.
         longest = np.maximum.reduce(length, where=finer, initial=0.0)
         pieces = int(min(max(math.ceil(longest / _CHECKPOINT_SPACING_M), 2), _MAX_CHECKPOINTS))
-        if 4 * count < len(length):
+        if len(length) > _SMALL_BATCH and 4 * count < len(length):
             finer = np.flatnonzero(finer)
             allowed[finer] = self._pieces_free(
                 start[finer], delta[finer], length[finer] / pieces, start_bound[finer], end_bound[finer], pieces

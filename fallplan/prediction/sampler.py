@@ -39,7 +39,7 @@ from fallplan.errors import ConfigError
 from fallplan.fallrisk import SIT_TO_STAND, STAND_TO_SIT, STANDING, WALKING
 from fallplan.patient.activities import MIN_STEP_M
 from fallplan.prediction.field import CachedField
-from fallplan.prediction.free_space import FreeSpace
+from fallplan.prediction.free_space import FreeSpace, gaussian_steps
 from fallplan.room.spec import Room
 from fallplan.trajectory import rising_samples, sitting_samples, turn_samples, wrap_angle
 
@@ -274,12 +274,14 @@ class TrajectorySampler:
             mean, variance = self.field.lookup(goal_of_sample, here)
             std = np.sqrt(variance)
             moving = ~arrived[:, h]
-            persistent = rho * deviation
+            persistent = rho * deviation if rho else 0.0
             if free is None:
                 deviation = persistent + innovation * rng.standard_normal((S, 2))
                 step = np.where(moving[:, None], mean + std * deviation, 0.0)
             else:
-                propose = _correlated_steps(mean, std, persistent, innovation, rng)
+                propose = (
+                    _correlated_steps(mean, std, persistent, innovation, rng) if rho else gaussian_steps(mean, std, rng)
+                )
                 previous_bound = bound
                 step, refused, bound = free.advance(here, bound, required, propose, moving)
                 waiting += 1
@@ -419,15 +421,20 @@ def _next_step_headings(positions: np.ndarray, heading: float | None) -> np.ndar
     direction = np.arctan2(steps[..., 1], steps[..., 0])
     moving = np.linalg.norm(steps, axis=2) > MIN_STEP_M  # the generator's rule
     S, H = moving.shape
-    headings = np.empty((S, H + 1))
     first = np.where(moving.any(axis=1), direction[np.arange(S), np.argmax(moving, axis=1)], 0.0)
-    previous = first if heading is None else np.full(S, heading)
-    previous = np.where(moving[:, 0], direction[:, 0], previous)
-    for h in range(H):
-        previous = np.where(moving[:, h], direction[:, h], previous)
-        headings[:, h] = previous
-    headings[:, H] = previous
+    initial = first if heading is None else np.full(S, heading)
+    headings = np.empty((S, H + 1))
+    headings[:, :H] = _hold_last(direction, moving, initial)
+    headings[:, H] = headings[:, H - 1]
     return headings
+
+
+def _hold_last(values: np.ndarray, valid: np.ndarray, initial: np.ndarray) -> np.ndarray:
+    """(S, H): at each step the value of the latest valid step so far, ``initial`` (S,) before any."""
+    index = np.where(valid, np.arange(valid.shape[1]), -1)
+    np.maximum.accumulate(index, axis=1, out=index)
+    held = np.take_along_axis(values, np.maximum(index, 0), axis=1)
+    return np.where(index >= 0, held, initial[:, None])
 
 
 def step_kinematics(positions: np.ndarray, dt: float, heading: float | None):
@@ -438,8 +445,7 @@ def step_kinematics(positions: np.ndarray, dt: float, heading: float | None):
     S, H = length.shape
     headings = np.empty((S, H + 1))
     headings[:, 0] = direction[:, 0] if heading is None else heading
-    for h in range(H):
-        headings[:, h + 1] = np.where(length[:, h] > 1e-3, direction[:, h], headings[:, h])
+    headings[:, 1:] = _hold_last(direction, length > 1e-3, headings[:, 0])
     speeds = np.concatenate([length[:, :1], length], axis=1) / dt
     turn_rates = np.concatenate([np.zeros((S, 1)), wrap_angle(np.diff(headings, axis=1)) / dt], axis=1)
     return headings, speeds, turn_rates
