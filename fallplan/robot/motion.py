@@ -15,7 +15,8 @@ the walker's positions w_0..w_N:
           ||w_{k+1} - 2 w_k + w_{k-1}|| <= a_max h^2, from the current velocity, to rest
                                                                       (acceleration, Lorentz cones)
           signed distance(robot + walker, room) >= clearance at every knot and segment midpoint,
-              and at the eighths of intervals that cut a corner (MinimumDistanceLowerBoundConstraint)
+              at the quarters of intervals whose warm start passes near the room, and at the
+              eighths of intervals that cut a corner (MinimumDistanceLowerBoundConstraint)
           |q_k - warm start_k| within a trust region                  (near the reach lattice's path)
 
 p is the base position and d the walker's offset. The warm start is the reach lattice's path
@@ -67,6 +68,10 @@ MIN_SLACK_S = 0.5
 TOO_SLOW = 1.05
 #: Where an interval that cuts a corner gets more clearance samples (fractions of it; the middle has one).
 PROBES = (0.125, 0.25, 0.375, 0.625, 0.75, 0.875)
+#: The probes (indices into ``PROBES``: its quarters) of an interval whose warm start passes near the
+#: room; one that the dense check still finds cutting a corner gets all of ``PROBES``.
+NEAR_PROBES = (1, 4)
+ALL_PROBES = tuple(range(len(PROBES)))
 #: The dense check looks at the motion between knots wherever a point of the robot or the walker has
 #: moved this far (m), and at least this often per knot interval.
 DENSE_CHECK_SPACING = 0.02
@@ -90,7 +95,7 @@ class RobotMotionConfig:
     facing_tolerance: float = 0.5  # rad
     trust_radius: float = 0.15  # m, how far a knot may leave the warm-start path
     trust_angle: float = 0.5  # rad
-    probe_distance: float = 0.12  # m: warm-start intervals this near the room are sampled at their eighths
+    probe_distance: float = 0.12  # m: warm-start intervals this near the room are sampled at their quarters
     major_iterations: int = 100
     # SNOPT's, relative: the effort only smooths the motion, so its optimum is not needed to 1e-6.
     optimality_tolerance: float = 1e-4
@@ -289,7 +294,8 @@ class RobotMotionPlanner:
     def _plan_with_duration(self, request: _Request, duration: float, knots: int, guess: np.ndarray) -> RobotPlan:
         for _refinement in range(2):
             program = self._program_for(knots)
-            centers, probed = guess, self._near_intervals(guess)
+            centers = guess
+            probed = dict.fromkeys(self._near_intervals(guess), NEAR_PROBES)
             while True:
                 result = program.solve(request, duration, guess, centers, probed)
                 if not (result.is_success() or solving.feasible_iterate(program.program, result)):
@@ -304,11 +310,12 @@ class RobotMotionPlanner:
                 if not touching:
                     base = solution[:, self.base_index]
                     return RobotPlan(np.linspace(0.0, duration, knots + 1), base, walker_position(base), 0.0)
-                if touching <= probed:
+                if all(probed.get(k) == ALL_PROBES for k in touching):
                     break
                 # The samples clear the room but the motion between two of them cuts a corner: sample
                 # those intervals at their eighths too, and solve again from this solution.
-                probed, guess = probed | touching, solution
+                probed = probed | dict.fromkeys(touching, ALL_PROBES)
+                guess = solution
             # Even the eighths do not keep the motion clear: halve the knot spacing.
             guess = np.empty((2 * knots + 1, self.nq))
             guess[0::2], guess[1::2] = solution, 0.5 * (solution[:-1] + solution[1:])
@@ -516,8 +523,9 @@ class _MotionProgram:
             ).evaluator().set_description(f"midpoint[{k}]")
         for k in range(1, n - 1):
             program.AddConstraint(self.clearance, self.middle[k]).evaluator().set_description(f"clearance_mid[{k}]")
-        # Points at every eighth of each interval (but the middle); their clearance is added to the
-        # intervals a dense check found cutting a corner (see solve).
+        # Points at every eighth of each interval (but the middle); the clearance of its quarters is added
+        # to the intervals whose warm start passes near the room, that of all to those the dense check
+        # found cutting a corner (see solve).
         self.probe = program.NewContinuousVariables((n - 1) * len(PROBES) * nq, "q_probe").reshape(n - 1, -1, nq)
         for k in range(n - 1):
             for j, f in enumerate(PROBES):
@@ -553,23 +561,23 @@ class _MotionProgram:
         self._near_start[1].evaluator().set_description("clearance_mid[0]")
         self._near_start_bound, self._near_start_constraint = bound, constraint
 
-    def _set_probes(self, intervals) -> None:
-        """Clearance at the probe points of ``intervals`` (and nowhere else)."""
+    def _set_probes(self, probed: dict) -> None:
+        """Clearance at the probe points ``probed[k]`` (indices into ``PROBES``) of each interval k only."""
         for binding in self._probes:
             self.program.RemoveConstraint(binding)
         self._probes = []
-        for k in sorted(intervals):
+        for k, probes in sorted(probed.items()):
             constraint = self._near_start_constraint if k == 0 else self.clearance
-            for j in range(len(PROBES)):
+            for j in probes:
                 binding = self.program.AddConstraint(constraint, self.probe[k, j])
                 binding.evaluator().set_description(f"clearance_probe[{k},{j}]")
                 self._probes.append(binding)
 
-    def solve(self, request: _Request, duration: float, guess: np.ndarray, centers=None, probed=()):
+    def solve(self, request: _Request, duration: float, guess: np.ndarray, centers=None, probed=None):
         """Update the parameters for ``request`` in ``duration`` s from ``guess`` (N + 1, nq), and solve.
 
-        ``centers`` (N + 1, nq), default ``guess``: the trust region's; ``probed``: the intervals
-        whose eighths must clear the room too.
+        ``centers`` (N + 1, nq), default ``guess``: the trust region's; ``probed``: {interval: the
+        indices into ``PROBES`` of its points that must clear the room too}.
         """
         cfg, planner = self.config, self.planner
         h = duration / self.knots
@@ -596,7 +604,7 @@ class _MotionProgram:
             binding.evaluator().UpdateCoefficients(self.second_difference, [bound, 0.0, 0.0])
         self.acceleration[-1].evaluator().UpdateCoefficients(self.first_difference, [bound, 0.0, 0.0])
         self._set_near_start(request.start_clearance)
-        self._set_probes(probed)
+        self._set_probes(probed or {})
         # Keep the knots near the collision-free warm start: the solver smooths and times that path.
         radius = np.array([cfg.trust_radius, cfg.trust_radius, cfg.trust_angle])
         centers = (guess if centers is None else centers)[1:, planner.base_index]
