@@ -6,6 +6,7 @@ from pydrake.geometry import Box, Role
 
 from fallplan.errors import ConfigError, InfeasibleError
 from fallplan.robot import RobotMotionPlanner, RobotReach
+from fallplan.robot.motion import DENSE_CHECK_SPACING, FOOTPRINT_RADIUS, MIN_DENSE_CHECKS
 from fallplan.robot.reach import FOOTPRINT_BOXES
 
 
@@ -110,6 +111,30 @@ def test_the_dense_check_finds_a_collision_between_clear_samples(planner):
     assert planner._touching_segments(q) == {0}
 
 
+def test_the_dense_check_skips_only_intervals_whose_ends_prove_them_clear(planner, start, reach):
+    """Its verdicts equal those of checking every interval at all its points: a plan's motion sampled
+    finely (short intervals, mostly proven clear by their ends) and random jumps near it (some touch)."""
+    rng = np.random.default_rng(3)
+    plan = planner.plan(start, (4.9, 3.5), reach.lookup(np.array([[4.9, 3.5]]))[0][0] + 1.0, reach=reach)
+    fine = np.array([plan.base_at(t) for t in np.linspace(0.0, plan.arrival_time, 30)])
+    jumps = plan.base[rng.integers(len(plan.base), size=40)] + rng.normal(0, [0.2, 0.2, 0.3], (40, 3))
+    poses = np.vstack([fine, jumps])
+    q = np.zeros((len(poses), planner.nq))
+    q[:, planner.base_index] = poses
+    q = q[[planner.min_distance(pose) > 0.01 for pose in poses]]
+    step = np.diff(q[:, planner.base_index], axis=0)
+    travel = np.linalg.norm(step[:, :2], axis=1) + FOOTPRINT_RADIUS * np.abs(step[:, 2])
+    every_point = set()
+    for k, distance in enumerate(travel):
+        checks = max(int(np.ceil(distance / DENSE_CHECK_SPACING)), MIN_DENSE_CHECKS)
+        if any(planner._closer_than((1 - f) * q[k] + f * q[k + 1], 0.01) for f in np.arange(1, checks) / checks):
+            every_point.add(k)
+    assert planner._touching_segments(q) == every_point
+    ends = np.array([planner.min_distance(x) for x in q[:, planner.base_index]])
+    proven = 0.5 * (ends[:-1] + ends[1:] - travel) >= DENSE_CHECK_SPACING / 2
+    assert every_point and proven.any(), "the test's premise failed: no interval touches, or none is proven clear"
+
+
 def test_start_in_collision(planner):
     with pytest.raises(InfeasibleError, match="in collision"):
         planner.plan((5.56, 5.11, 0.0), (4.9, 3.5), 10.0)
@@ -147,7 +172,9 @@ def test_programs_are_built_once_and_updated_with_the_same_results(room2, planne
     fresh = RobotMotionPlanner(room2, space=planner.space)
     for target, plan in ((targets[1], again), (targets[0], plans[2])):
         expected = fresh.plan(start, target, reach.lookup(target[None])[0][0] + 1.5, reach=reach)
-        np.testing.assert_allclose(plan.base, expected.base, atol=1e-6)
+        # Bit for bit: a program's constraints do not depend on the requests it solved before, so a
+        # plan does not depend on which plans a worker made earlier.
+        np.testing.assert_array_equal(plan.base, expected.base)
         fresh = RobotMotionPlanner(room2, space=planner.space)
 
 

@@ -398,12 +398,18 @@ class RobotMotionPlanner:
 
         Each interval is checked at points between which no point of the robot and the walker
         moves more than ``DENSE_CHECK_SPACING``; a motion whose check points all keep half that
-        spacing from a convex piece of the room does not touch it in between.
+        spacing from a convex piece of the room does not touch it in between. An interval needs no
+        check points when its ends are clear enough: no point moves more than its ``travel`` L along
+        it, so a clearance d_0 and d_1 at the ends keeps at least (d_0 + d_1 - L) / 2 everywhere.
         """
         step = np.diff(q[:, self.base_index], axis=0)
         travel = np.linalg.norm(step[:, :2], axis=1) + FOOTPRINT_RADIUS * np.abs(step[:, 2])
+        ends = np.array([self._min_distance_at(x) for x in q])
+        certain = 0.5 * (ends[:-1] + ends[1:] - travel) >= DENSE_CHECK_SPACING / 2
         touching = set()
         for k, distance in enumerate(travel):
+            if certain[k]:
+                continue
             checks = max(int(np.ceil(distance / DENSE_CHECK_SPACING)), MIN_DENSE_CHECKS)
             fractions = np.arange(1, checks) / checks
             if any(self._closer_than((1 - f) * q[k] + f * q[k + 1], DENSE_CHECK_SPACING / 2) for f in fractions):
@@ -426,10 +432,11 @@ class _MotionProgram:
     """The robot's MathematicalProgram for one number of knots: built once, its parameters updated.
 
     Decision variables in named blocks: the plant's positions ``q`` (N + 1, nq), of which
-    ``position`` (N + 1, 2) and ``heading`` (N + 1,) are the base's; ``turn`` (N,) bounds the
-    heading steps; ``middle`` (N, nq) are the segment midpoints. A solve updates what depends on
-    the request and the duration (h = T / N): the start, the target, the facing band, the speed,
-    acceleration and yaw-rate bounds, the trust region and the warm start.
+    ``position`` (N + 1, 2) and ``heading`` (N + 1,) are the base's; ``walker`` (N + 1, 2) the
+    walker's positions; ``middle`` (N, nq) the segment midpoints and ``probe`` (N, 6, nq) the
+    other eighths of each interval. A solve updates what depends on the request and the duration
+    (h = T / N): the start, the target, the facing band, the speed, acceleration and yaw-rate
+    bounds, the probes in use, the trust region and the warm start.
     """
 
     def __init__(self, planner: RobotMotionPlanner, knots: int):
@@ -476,12 +483,14 @@ class _MotionProgram:
         # The walker, d ahead of the base: w_k = p_k + d (cos theta_k, sin theta_k).
         self.walker = program.NewContinuousVariables(n * 2, "walker").reshape(n, 2)
         d = planner.walker_offset
-        ahead = np.array([[d * cos(theta), d * sin(theta)] for theta in self.heading])
-        with np.errstate(invalid="ignore"):  # symbolic arithmetic on object arrays trips numpy's float flags
-            kinematics = (self.walker - self.position - ahead).ravel()
-        kinematics = ExpressionConstraint(kinematics, np.zeros(2 * n), np.zeros(2 * n))
-        kinematics.set_description("walker_kinematics")
-        program.AddConstraint(kinematics, kinematics.vars())
+        # One small constraint per knot: Drake evaluates an expression constraint's whole symbolic
+        # Jacobian, which for all knots at once is mostly zeros.
+        for k, theta in enumerate(self.heading):
+            with np.errstate(invalid="ignore"):  # symbolic arithmetic on object arrays trips numpy's float flags
+                rows = self.walker[k] - self.position[k] - np.array([d * cos(theta), d * sin(theta)])
+            kinematics = ExpressionConstraint(rows, np.zeros(2), np.zeros(2))
+            kinematics.set_description(f"walker_kinematics[{k}]")
+            program.AddConstraint(kinematics, kinematics.vars())
         # Walker speed: ||w_{k+1} - w_k|| <= v h.
         eye2, zero2 = np.eye(2), np.zeros((1, 2))
         self.first_difference = np.block([[zero2, zero2], [-eye2, eye2]])
@@ -525,53 +534,62 @@ class _MotionProgram:
             program.AddConstraint(self.clearance, self.middle[k]).evaluator().set_description(f"clearance_mid[{k}]")
         # Points at every eighth of each interval (but the middle); the clearance of its quarters is added
         # to the intervals whose warm start passes near the room, that of all to those the dense check
-        # found cutting a corner (see solve).
+        # found cutting a corner (see solve). A probe point is tied to its interval only while its
+        # clearance is asked for; unused, it is held at zero, out of the solver's way.
         self.probe = program.NewContinuousVariables((n - 1) * len(PROBES) * nq, "q_probe").reshape(n - 1, -1, nq)
-        for k in range(n - 1):
-            for j, f in enumerate(PROBES):
-                weights = np.hstack([np.eye(nq), -(1 - f) * np.eye(nq), -f * np.eye(nq)])
-                program.AddLinearEqualityConstraint(
-                    weights, np.zeros(nq), np.concatenate([self.probe[k, j], self.q[k], self.q[k + 1]])
-                ).evaluator().set_description(f"probe[{k},{j}]")
-        self._probes: list = []
-        self._near_start_bound, self._near_start = None, []
+        self._probe_weights = [np.hstack([np.eye(nq), -(1 - f) * np.eye(nq), -f * np.eye(nq)]) for f in PROBES]
+        self._probe_held = {
+            (k, j): program.AddBoundingBoxConstraint(0.0, 0.0, self.probe[k, j])
+            for k in range(n - 1)
+            for j in range(len(PROBES))
+        }
+        self._probe_links: list[tuple[int, int]] = []
+        self._per_request: list = []
+        self._near_start_bound = self._near_start_constraint = None
         self.trust = program.AddBoundingBoxConstraint(
             np.zeros(3 * knots), np.zeros(3 * knots), self.q[1:, base].ravel()
         )
         self.trust.evaluator().set_description("near_warm_start")
 
-    def _set_near_start(self, start_clearance: float) -> None:
-        """A robot that starts closer to the room than the bound may keep that distance for the first knot."""
-        bound = min(self.config.clearance, 0.5 * start_clearance)
-        if bound == self._near_start_bound:
-            return
-        for binding in self._near_start:
-            self.program.RemoveConstraint(binding)
-        planner = self.planner
-        constraint = (
-            self.clearance
-            if bound == self.config.clearance
-            else MinimumDistanceLowerBoundConstraint(planner.scene.plant, bound, planner.plant_context, None, 0.05)
-        )
-        self._near_start = [
-            self.program.AddConstraint(constraint, self.q[1]),
-            self.program.AddConstraint(constraint, self.middle[0]),
-        ]
-        self._near_start[0].evaluator().set_description("clearance[1]")
-        self._near_start[1].evaluator().set_description("clearance_mid[0]")
-        self._near_start_bound, self._near_start_constraint = bound, constraint
+    def _set_per_request(self, start_clearance: float, probed: dict) -> None:
+        """The constraints that change with the request: the first knot's and midpoint's clearance, the probes.
 
-    def _set_probes(self, probed: dict) -> None:
-        """Clearance at the probe points ``probed[k]`` (indices into ``PROBES``) of each interval k only."""
-        for binding in self._probes:
+        A robot that starts closer to the room than the bound may keep that distance for the first
+        knot. The probe points ``probed[k]`` (indices into ``PROBES``) of each interval k are tied to
+        it and clear the room. All of these are added afresh, in one order, for every solve, so that
+        a program's constraints never depend on the requests it solved before.
+        """
+        for binding in self._per_request:
             self.program.RemoveConstraint(binding)
-        self._probes = []
-        for k, probes in sorted(probed.items()):
+        nq = self.planner.nq
+        for point in self._probe_links:
+            self._probe_held[point].evaluator().set_bounds(np.zeros(nq), np.zeros(nq))
+        bound = min(self.config.clearance, 0.5 * start_clearance)
+        if bound != self._near_start_bound:
+            planner = self.planner
+            self._near_start_constraint = (
+                self.clearance
+                if bound == self.config.clearance
+                else MinimumDistanceLowerBoundConstraint(planner.scene.plant, bound, planner.plant_context, None, 0.05)
+            )
+            self._near_start_bound = bound
+        added = [
+            (self.program.AddConstraint(self._near_start_constraint, self.q[1]), "clearance[1]"),
+            (self.program.AddConstraint(self._near_start_constraint, self.middle[0]), "clearance_mid[0]"),
+        ]
+        self._probe_links = sorted((k, j) for k, probes in probed.items() for j in probes)
+        for k, j in self._probe_links:
+            self._probe_held[k, j].evaluator().set_bounds(np.full(nq, -np.inf), np.full(nq, np.inf))
+            link = self.program.AddLinearEqualityConstraint(
+                self._probe_weights[j], np.zeros(nq), np.concatenate([self.probe[k, j], self.q[k], self.q[k + 1]])
+            )
+            added.append((link, f"probe[{k},{j}]"))
+        for k, j in self._probe_links:
             constraint = self._near_start_constraint if k == 0 else self.clearance
-            for j in probes:
-                binding = self.program.AddConstraint(constraint, self.probe[k, j])
-                binding.evaluator().set_description(f"clearance_probe[{k},{j}]")
-                self._probes.append(binding)
+            added.append((self.program.AddConstraint(constraint, self.probe[k, j]), f"clearance_probe[{k},{j}]"))
+        for binding, name in added:
+            binding.evaluator().set_description(name)
+        self._per_request = [binding for binding, _ in added]
 
     def solve(self, request: _Request, duration: float, guess: np.ndarray, centers=None, probed=None):
         """Update the parameters for ``request`` in ``duration`` s from ``guess`` (N + 1, nq), and solve.
@@ -603,16 +621,17 @@ class _MotionProgram:
         for binding in self.acceleration[1:-1]:
             binding.evaluator().UpdateCoefficients(self.second_difference, [bound, 0.0, 0.0])
         self.acceleration[-1].evaluator().UpdateCoefficients(self.first_difference, [bound, 0.0, 0.0])
-        self._set_near_start(request.start_clearance)
-        self._set_probes(probed or {})
+        self._set_per_request(request.start_clearance, probed or {})
         # Keep the knots near the collision-free warm start: the solver smooths and times that path.
         radius = np.array([cfg.trust_radius, cfg.trust_radius, cfg.trust_angle])
         centers = (guess if centers is None else centers)[1:, planner.base_index]
         self.trust.evaluator().set_bounds((centers - radius).ravel(), (centers + radius).ravel())
         self.program.SetInitialGuess(self.q, guess)
         self.program.SetInitialGuess(self.middle, 0.5 * (guess[:-1] + guess[1:]))
-        for j, f in enumerate(PROBES):
-            self.program.SetInitialGuess(self.probe[:, j], (1 - f) * guess[:-1] + f * guess[1:])
+        for k, j in self._probe_held:
+            f = PROBES[j]
+            point = (1 - f) * guess[k] + f * guess[k + 1] if (k, j) in self._probe_links else np.zeros(planner.nq)
+            self.program.SetInitialGuess(self.probe[k, j], point)
         self.program.SetInitialGuess(self.walker, walker_position(guess[:, planner.base_index]))
         options = {
             "Major iterations limit": cfg.major_iterations,
