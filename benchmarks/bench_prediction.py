@@ -18,7 +18,8 @@ the training split of a dataset folder, or loads it from ``--models``, and measu
   step and of the position 2 s ahead, NLL 2 s ahead) on the held-out split, beside the
   constant-velocity baseline, and the same on ``--other`` (all its walks: a style not trained on).
 
-Run: ``python benchmarks/bench_prediction.py DATASET_DIR [--models MODELS] [--other DATASET]``.
+Run: ``python benchmarks/bench_prediction.py DATASET_DIR [--models MODELS] [--other DATASET]``
+(``--timing`` with ``--models``: the two timings only).
 """
 
 from __future__ import annotations
@@ -262,13 +263,32 @@ def print_table(rows):
         print("  " + " ".join(f"{row[c]:>13.3f}" if isinstance(row[c], float) else f"{row[c]:>13}" for c in COLUMNS))
 
 
+def timings_only(dataset_dir, models_dir):
+    """The sampling and hand-off timings of ``main`` alone, from a model folder."""
+    room = load_room(load_dataset(dataset_dir).manifest["room_file"])
+    free_space, lower, upper = FreeSpace(room), *room.bounds
+    goal_xy = {p.name: p.goal.pose.xy for p in room.places if p.goal is not None}
+    models = load_models(models_dir)[1]
+    field, aided_field = (CachedField(models[mode], lower, upper, resolution=0.05) for mode in ("unaided", "aided"))
+    (p50, p95), (p50_rule, p95_rule) = replan_prediction_times(field, room, goal_xy, free_space)
+    print(
+        f"intent update + 5 goals x 20 samples x 20 steps: p50 {p50:.2f} ms, p95 {p95:.2f} ms without the room rule;"
+        f" p50 {p50_rule:.2f} ms, p95 {p95_rule:.2f} ms with it"
+    )
+    plain, ruled = continuation_times(field, aided_field, room, goal_xy, free_space)
+    print(f"one replan's hand-off scores: p50 {plain:.2f} ms without the room rule, {ruled:.2f} ms with it")
+
+
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("dataset")
     parser.add_argument("--models", help="a model folder (fallplan train) instead of training here")
     parser.add_argument("--other", help="a dataset of the same room in another walking style")
     parser.add_argument("--prior-means", nargs="+", default=["zero"], choices=("zero", "goal_directed"))
+    parser.add_argument("--timing", action="store_true", help="only the two timings (needs --models)")
     args = parser.parse_args()
+    if args.timing:
+        return timings_only(args.dataset, args.models)
     dataset = load_dataset(args.dataset)
     room = load_room(dataset.manifest["room_file"])
     free_space = FreeSpace(room)

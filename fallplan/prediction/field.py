@@ -12,6 +12,7 @@ import numpy as np
 
 from fallplan.errors import FallplanError
 from fallplan.io import atomic_path
+from fallplan.prediction.free_space import repeated_rows
 
 #: The predictive density's variance floor of an uncalibrated model (m^2), as in motion_model.
 POSITION_FLOOR_M2 = 1e-4
@@ -94,21 +95,26 @@ class CachedField:
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
         table, corners, last, strides, goal_stride = self._table()
         u = xy * (1.0 / self.resolution)
-        u -= self.lower * (1.0 / self.resolution)
+        origin, last = repeated_rows(self.__dict__, len(u), self.lower * (1.0 / self.resolution), last)
+        u -= origin
         np.maximum(u, 0.0, out=u)
         np.minimum(u, last, out=u)
-        i0 = u.astype(np.intp)
-        cell = i0 @ strides
+        i0 = np.floor(u)  # the cells' corners (u >= 0)
+        cell = (i0 @ strides).astype(np.intp)
         cell += np.asarray(goal_index) * goal_stride
         # The four corners of every cell, mean and variance together, in one gather.
         cell = cell[:, None] + corners
         values = np.take(table, cell, axis=0)  # (N, 4, 4)
-        # The bilinear weights (1 - fx, fx) x (1 - fy, fy), in the corners' order.
-        fractions = np.empty((len(u), 2, 2))
-        np.subtract(u, i0, out=fractions[:, 1])
-        np.subtract(1.0, fractions[:, 1], out=fractions[:, 0])
-        weights = fractions[:, :, None, 1] * fractions[:, None, :, 0]
-        value = np.einsum("nc,nck->nk", weights.reshape(-1, 4), values)
+        # The bilinear weights of the corners, each a column (every operation runs along the N points).
+        f = u - i0
+        fx, fy = f[:, 0], f[:, 1]
+        gx, gy = 1.0 - fx, 1.0 - fy
+        weights = np.empty((len(u), 4))
+        np.multiply(gx, gy, out=weights[:, 0])
+        np.multiply(fx, gy, out=weights[:, 1])
+        np.multiply(gx, fy, out=weights[:, 2])
+        np.multiply(fx, fy, out=weights[:, 3])
+        value = np.einsum("nc,nck->nk", weights, values)
         return value[:, :2], value[:, 2:]
 
     def _table(self):
@@ -120,7 +126,7 @@ class CachedField:
             nx, ny = self.shape
             corners = np.array([0, ny, 1, ny + 1], dtype=np.intp)
             last = np.array(self.shape, dtype=float) - 1.000001
-            cached = self._lookup = (table, corners, last, np.array([ny, 1], dtype=np.intp), nx * ny)
+            cached = self._lookup = (table, corners, last, np.array([ny, 1], dtype=float), nx * ny)
         return cached
 
     def error_against(self, model, points, goal_index) -> tuple[float, float]:

@@ -45,7 +45,17 @@ _MAX_CHECKPOINTS = 12
 #: Up to this many steps, the checkpoint test runs on all of them rather than pick out those it decides.
 _SMALL_BATCH = 256
 #: The interior checkpoints' fractions (1, pieces - 1, 1) of a step split into ``pieces`` pieces.
-_FRACTIONS = {n: (np.arange(1, n) / n)[None, :, None] for n in range(2, _MAX_CHECKPOINTS + 1)}
+_FRACTIONS = {n: (np.arange(1, n) / n)[:, None, None] for n in range(2, _MAX_CHECKPOINTS + 1)}
+
+
+def repeated_rows(cache: dict, n: int, *vectors) -> tuple[np.ndarray, ...]:
+    """(2,) vectors repeated in n rows, kept in ``cache`` (grown as needed): adding a (2,) vector to
+    (n, 2) rows broadcasts along the length-2 axis, which numpy does several times slower."""
+    rows = cache.get("_vector_rows")
+    if rows is None or len(rows[0]) < n:
+        size = max(n, 256, 2 * len(rows[0]) if rows is not None else 0)
+        rows = cache["_vector_rows"] = tuple(np.tile(v, (size, 1)) for v in vectors)
+    return tuple(r[:n] for r in rows)
 
 
 def gaussian_steps(mean: np.ndarray, std: np.ndarray, rng: np.random.Generator):
@@ -127,7 +137,7 @@ class FreeSpace:
         self._scale = 1.0 / resolution
         self._offset = 1.5 - self.lower * self._scale  # +1 for the border, +0.5 to round by truncation
         self._last_cell = self._padded_shape - 1.0
-        self._strides = np.array([self._padded_shape[1], 1], dtype=np.intp)
+        self._strides = np.array([self._padded_shape[1], 1], dtype=float)
 
     def exact_clearance(self, points) -> np.ndarray:
         """c(p): distance to the nearest obstacle or the floor's edge, negative inside or off the floor."""
@@ -154,11 +164,15 @@ class FreeSpace:
         return floor
 
     def _flat_node(self, points: np.ndarray) -> np.ndarray:
-        cell = points * self._scale
-        cell += self._offset
+        """Index into the flat tables of the node nearest each point (..., 2)."""
+        cell = points.reshape(-1, 2) * self._scale
+        offset, last = repeated_rows(self.__dict__, len(cell), self._offset, self._last_cell)
+        cell += offset
         np.maximum(cell, 0.0, out=cell)
-        np.minimum(cell, self._last_cell, out=cell)
-        return cell.astype(np.intp) @ self._strides
+        np.minimum(cell, last, out=cell)
+        # Row-major flat index of the (non-negative) cells, exact in floating point, then to integers.
+        np.floor(cell, out=cell)
+        return (cell @ self._strides).astype(np.intp).reshape(points.shape[:-1])
 
     def lower_bound(self, points) -> np.ndarray:
         """b(p) <= c(p) for points (..., 2); -inf beyond the grid."""
@@ -184,9 +198,12 @@ class FreeSpace:
         end bound, or that of the observed position). Returns the verdicts (N,) and the lower
         bounds at the ends (N,).
         """
+        return self._step_test(start, end, start_bound, required, self._flat_node(end))
+
+    def _step_test(self, start, end, start_bound, required, node):
+        """:meth:`step_allowed` with the ends' flat grid nodes ``node`` (N,) given."""
         delta = end - start
         length = np.sqrt(np.einsum("ij,ij->i", delta, delta))
-        node = self._flat_node(end)
         end_bound = self._bounds[node]
         # The clearance asked for is met at the nearest grid node (to within the grid's error);
         # that the step never touches an obstacle is exact.
@@ -214,14 +231,16 @@ class FreeSpace:
 
     def _pieces_free(self, start, delta, piece, start_bound, end_bound, pieces) -> np.ndarray:
         """The disc test of steps (N, 2) split into ``pieces`` pieces of length ``piece`` (N,)."""
-        checkpoints = start[:, None] + _FRACTIONS[pieces] * delta[:, None]
-        bounds = np.empty((len(start), pieces + 1))
-        bounds[:, 0] = start_bound
+        # Checkpoint-major (pieces - 1, N, 2), so that every operation runs along the N steps.
+        checkpoints = _FRACTIONS[pieces] * delta
+        checkpoints += start
+        bounds = np.empty((pieces + 1, len(start)))
+        bounds[0] = start_bound
         # A checkpoint with b <= 0 fails whatever its neighbour's b is: -inf in this table.
-        bounds[:, 1:-1] = self._positive[self._flat_node(checkpoints)]
-        bounds[:, -1] = end_bound
-        sums = bounds[:, :-1] + bounds[:, 1:]
-        return (sums > piece[:, None]).all(axis=1)
+        bounds[1:-1] = self._positive[self._flat_node(checkpoints)]
+        bounds[-1] = end_bound
+        sums = bounds[:-1] + bounds[1:]
+        return (sums > piece).all(axis=0)
 
     def required_clearance(self, start_bound) -> np.ndarray:
         """The clearance each sample keeps: ``clearance``, or less where it starts closer."""
@@ -249,7 +268,12 @@ class FreeSpace:
             proposal[~moving] = 0.0
         else:
             moving = None
-        ok, bound = self.step_allowed(position, position + proposal, position_bound, required)
+        # The nodes of the positions (for the slide's normal) and of the ends, in one lookup.
+        points = np.empty((2, len(position), 2))
+        points[0] = position
+        end = np.add(position, proposal, out=points[1])
+        nodes = self._flat_node(points)
+        ok, bound = self._step_test(position, end, position_bound, required, nodes[1])
         if moving is not None:
             ok |= ~moving
         refused = ~ok
@@ -263,7 +287,7 @@ class FreeSpace:
         # The redraws and the slide of the first draw of every refused sample, in one test; each
         # sample takes the first allowed of them, in that order.
         here = position[rows]
-        normal = self.normal(here)
+        normal = self._normals[nodes[0, rows]]
         into = np.minimum(np.add.reduce(proposal * normal, axis=1), 0.0)
         tries = self.redraws + 1
         candidates = np.empty((len(rows), tries, 2))

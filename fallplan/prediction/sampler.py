@@ -256,8 +256,8 @@ class TrajectorySampler:
         S, H = len(goal_of_sample), self.horizon
         rho = self.step_correlation
         innovation = np.sqrt(1.0 - rho**2)
-        positions = np.empty((S, H + 1, 2))
-        positions[:, 0] = xy
+        path = np.empty((H + 1, S, 2))  # step-major while walking: each step's positions are contiguous
+        path[0] = xy
         arrived = np.zeros((S, H + 1), dtype=bool)
         target = self.goal_xy[goal_of_sample]
         arrived[:, 0] = np.linalg.norm(xy - target, axis=1) < self.goal_radius
@@ -270,7 +270,7 @@ class TrajectorySampler:
             required = free.required_clearance(bound)
         finishing = self.activities is not None
         for h in range(H):
-            here = positions[:, h]
+            here = path[h]
             mean, variance = self.field.lookup(goal_of_sample, here)
             std = np.sqrt(variance)
             moving = ~arrived[:, h]
@@ -290,7 +290,7 @@ class TrajectorySampler:
                 if rho:  # the deviations carry over only with a correlation
                     deviation = (step - mean) / std
                     deviation[refused | ~moving] = 0.0
-            there = np.add(here, step, out=positions[:, h + 1])
+            there = np.add(here, step, out=path[h + 1])
             offset = there - target
             arriving = np.sqrt(np.einsum("ij,ij->i", offset, offset)) < self.goal_radius
             arriving &= moving
@@ -298,7 +298,7 @@ class TrajectorySampler:
                 bounds = (previous_bound, bound) if free is not None else None
                 self._finish_at_goal(here, there, target, arriving, bounds, rng)
             np.logical_or(arrived[:, h], arriving, out=arrived[:, h + 1])
-        return positions, arrived, stuck
+        return np.ascontiguousarray(path.transpose(1, 0, 2)), arrived, stuck
 
     def _finish_at_goal(self, start, position, target, arriving, bounds, rng) -> None:
         """A sample that comes within ``goal_radius`` ends this step at the goal (within
