@@ -111,28 +111,31 @@ def test_the_dense_check_finds_a_collision_between_clear_samples(planner):
     assert planner._touching_segments(q) == {0}
 
 
-def test_the_dense_check_skips_only_intervals_whose_ends_prove_them_clear(planner, start, reach):
-    """Its verdicts equal those of checking every interval at all its points: a plan's motion sampled
-    finely (short intervals, mostly proven clear by their ends) and random jumps near it (some touch)."""
+def test_the_dense_check_skips_only_points_that_its_neighbours_prove_clear(planner, start, reach, monkeypatch):
+    """Its verdicts equal those of looking at every check point: a plan's motion sampled finely (short
+    intervals, mostly proven clear by their ends) and random jumps near it (some touch the room)."""
     rng = np.random.default_rng(3)
     plan = planner.plan(start, (4.9, 3.5), reach.lookup(np.array([[4.9, 3.5]]))[0][0] + 1.0, reach=reach)
     fine = np.array([plan.base_at(t) for t in np.linspace(0.0, plan.arrival_time, 30)])
     jumps = plan.base[rng.integers(len(plan.base), size=40)] + rng.normal(0, [0.2, 0.2, 0.3], (40, 3))
-    poses = np.vstack([fine, jumps])
+    poses = np.array([pose for pose in np.vstack([fine, jumps]) if planner.min_distance(pose) > 0.01])
     q = np.zeros((len(poses), planner.nq))
     q[:, planner.base_index] = poses
-    q = q[[planner.min_distance(pose) > 0.01 for pose in poses]]
-    step = np.diff(q[:, planner.base_index], axis=0)
-    travel = np.linalg.norm(step[:, :2], axis=1) + FOOTPRINT_RADIUS * np.abs(step[:, 2])
-    every_point = set()
+    travel = np.linalg.norm(np.diff(poses[:, :2], axis=0), axis=1) + FOOTPRINT_RADIUS * np.abs(np.diff(poses[:, 2]))
+    every_point, points = set(), 0
     for k, distance in enumerate(travel):
         checks = max(int(np.ceil(distance / DENSE_CHECK_SPACING)), MIN_DENSE_CHECKS)
-        if any(planner._closer_than((1 - f) * q[k] + f * q[k + 1], 0.01) for f in np.arange(1, checks) / checks):
+        points += checks - 1
+        if any(
+            planner.min_distance((1 - f) * poses[k] + f * poses[k + 1]) < 0.01 for f in np.arange(1, checks) / checks
+        ):
             every_point.add(k)
+    looked = []
+    clearance_at = planner._clearance_at
+    monkeypatch.setattr(planner, "_clearance_at", lambda x, cap: looked.append(x) or clearance_at(x, cap))
     assert planner._touching_segments(q) == every_point
-    ends = np.array([planner.min_distance(x) for x in q[:, planner.base_index]])
-    proven = 0.5 * (ends[:-1] + ends[1:] - travel) >= DENSE_CHECK_SPACING / 2
-    assert every_point and proven.any(), "the test's premise failed: no interval touches, or none is proven clear"
+    assert every_point, "the test's premise failed: no interval touches the room"
+    assert len(looked) - len(q) < points / 2, "the dense check looked at most check points"
 
 
 def test_start_in_collision(planner):

@@ -76,6 +76,8 @@ ALL_PROBES = tuple(range(len(PROBES)))
 #: moved this far (m), and at least this often per knot interval.
 DENSE_CHECK_SPACING = 0.02
 MIN_DENSE_CHECKS = 8
+#: The dense check asks SceneGraph for distances up to this far (m); anything farther counts as this far.
+CLEARANCE_CAP = 0.25
 #: The farthest point of the footprints from the base's origin (m): how far a turn moves any point.
 FOOTPRINT_RADIUS = float(max(np.hypot(abs(cx) + hx, abs(cy) + hy) for cx, cy, hx, hy in FOOTPRINT_BOXES))
 
@@ -383,38 +385,54 @@ class RobotMotionPlanner:
 
     def _near_intervals(self, q) -> set[int]:
         """Intervals whose knots or middle come within ``probe_distance`` of the room (where solutions cut corners)."""
-        distance = [self._min_distance_at(x) for x in q]
-        middle = [self._min_distance_at(x) for x in 0.5 * (q[:-1] + q[1:])]
+        cap = self.config.probe_distance
+        distance = [self._clearance_at(x, cap) for x in q]
+        middle = [self._clearance_at(x, cap) for x in 0.5 * (q[:-1] + q[1:])]
         near = np.minimum(np.minimum(distance[:-1], distance[1:]), middle) < self.config.probe_distance
         return set(np.flatnonzero(near).tolist())
 
-    def _closer_than(self, q, distance: float) -> bool:
+    def _clearance_at(self, q, cap: float) -> float:
+        """The smallest signed distance (m) of the robot-plus-walker to the room at ``q``, or ``cap`` if larger."""
         self.scene.plant.SetPositions(self.plant_context, q)
         query = self.scene.scene_graph.get_query_output_port().Eval(self._scene_graph_context)
-        return any(p.distance < distance for p in query.ComputeSignedDistancePairwiseClosestPoints(distance))
+        return min((p.distance for p in query.ComputeSignedDistancePairwiseClosestPoints(cap)), default=cap)
 
     def _touching_segments(self, q) -> set[int]:
         """Knot intervals whose linear interpolation comes closer to the room than half the check spacing (SceneGraph).
 
         Each interval is checked at points between which no point of the robot and the walker
         moves more than ``DENSE_CHECK_SPACING``; a motion whose check points all keep half that
-        spacing from a convex piece of the room does not touch it in between. An interval needs no
-        check points when its ends are clear enough: no point moves more than its ``travel`` L along
-        it, so a clearance d_0 and d_1 at the ends keeps at least (d_0 + d_1 - L) / 2 everywhere.
+        spacing from a convex piece of the room does not touch it in between. No point moves more
+        than ``travel`` L along an interval, so clearances d_a and d_b at two check points a
+        distance L_ab apart keep at least (d_a + d_b - L_ab) / 2 at every point between them: the
+        check points there are not looked at when that is enough (the verdict is the same).
         """
         step = np.diff(q[:, self.base_index], axis=0)
         travel = np.linalg.norm(step[:, :2], axis=1) + FOOTPRINT_RADIUS * np.abs(step[:, 2])
-        ends = np.array([self._min_distance_at(x) for x in q])
-        certain = 0.5 * (ends[:-1] + ends[1:] - travel) >= DENSE_CHECK_SPACING / 2
+        ends = [self._clearance_at(x, CLEARANCE_CAP) for x in q]
         touching = set()
         for k, distance in enumerate(travel):
-            if certain[k]:
-                continue
             checks = max(int(np.ceil(distance / DENSE_CHECK_SPACING)), MIN_DENSE_CHECKS)
-            fractions = np.arange(1, checks) / checks
-            if any(self._closer_than((1 - f) * q[k] + f * q[k + 1], DENSE_CHECK_SPACING / 2) for f in fractions):
+            if self._touches_between(q[k], q[k + 1], checks, distance / checks, (0, ends[k]), (checks, ends[k + 1])):
                 touching.add(k)
         return touching
+
+    def _touches_between(self, q0, q1, checks: int, spacing: float, first, last) -> bool:
+        """Whether a check point i/checks of the motion q0 -> q1 strictly between ``first`` and ``last`` touches.
+
+        ``first`` and ``last`` are (index, clearance) of two check points; ``spacing`` (m) bounds how
+        far any point moves from one check point to the next.
+        """
+        (a, clear_a), (b, clear_b) = first, last
+        if b - a < 2 or 0.5 * (clear_a + clear_b - (b - a) * spacing) >= DENSE_CHECK_SPACING / 2:
+            return False
+        m = (a + b) // 2
+        clear_m = self._clearance_at((1 - m / checks) * q0 + (m / checks) * q1, CLEARANCE_CAP)
+        if clear_m < DENSE_CHECK_SPACING / 2:
+            return True
+        return self._touches_between(q0, q1, checks, spacing, first, (m, clear_m)) or self._touches_between(
+            q0, q1, checks, spacing, (m, clear_m), last
+        )
 
 
 @dataclass
