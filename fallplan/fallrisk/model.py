@@ -362,10 +362,13 @@ class TabulatedFallRisk:
         self.table = model.baseline(np.column_stack([gx.ravel(), gy.ravel()])).reshape(self.shape)
 
     def baseline(self, points: np.ndarray) -> np.ndarray:
-        index = np.rint((np.asarray(points, dtype=float).reshape(-1, 2) - self.lower) / self.resolution).astype(int)
-        inside = np.all((index >= 0) & (index < np.array(self.shape)), axis=1)
-        index = np.clip(index, 0, np.array(self.shape) - 1)
-        return np.where(inside, self.table[index[:, 0], index[:, 1]], 0.0)
+        points = np.asarray(points, dtype=float).reshape(-1, 2)
+        # Per axis: numpy is several times slower along a length-2 axis than along the P points.
+        x, y = (np.rint((points[:, k] - self.lower[k]) / self.resolution).astype(int) for k in range(2))
+        inside = (x >= 0) & (x < self.shape[0]) & (y >= 0) & (y < self.shape[1])
+        np.clip(x, 0, self.shape[0] - 1, out=x)
+        np.clip(y, 0, self.shape[1] - 1, out=y)
+        return np.where(inside, self.table[x, y], 0.0)
 
     def score_points(self, points, aided=False, activity=WALKING, turn_rate=0.0, raw=False) -> np.ndarray:
         s = self.model.score_product(self.baseline(points), aided, activity, turn_rate)

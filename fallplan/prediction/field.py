@@ -102,19 +102,18 @@ class CachedField:
         i0 = np.floor(u)  # the cells' corners (u >= 0)
         cell = (i0 @ strides).astype(np.intp)
         cell += np.asarray(goal_index) * goal_stride
-        # The four corners of every cell, mean and variance together, in one gather.
-        cell = cell[:, None] + corners
-        values = np.take(table, cell, axis=0)  # (N, 4, 4)
-        # The bilinear weights of the corners, each a column (every operation runs along the N points).
+        # The four corners of every cell, mean and variance together, in one gather; corner-major
+        # (4, N, 4), and the weights (4, N), so that every operation runs along the N points.
+        values = np.take(table, corners + cell, axis=0)
         f = u - i0
         fx, fy = f[:, 0], f[:, 1]
         gx, gy = 1.0 - fx, 1.0 - fy
-        weights = np.empty((len(u), 4))
-        np.multiply(gx, gy, out=weights[:, 0])
-        np.multiply(fx, gy, out=weights[:, 1])
-        np.multiply(gx, fy, out=weights[:, 2])
-        np.multiply(fx, fy, out=weights[:, 3])
-        value = np.einsum("nc,nck->nk", weights, values)
+        weights = np.empty((4, len(u)))
+        np.multiply(gx, gy, out=weights[0])
+        np.multiply(fx, gy, out=weights[1])
+        np.multiply(gx, fy, out=weights[2])
+        np.multiply(fx, fy, out=weights[3])
+        value = np.einsum("cn,cnk->nk", weights, values)
         return value[:, :2], value[:, 2:]
 
     def _table(self):
@@ -124,7 +123,7 @@ class CachedField:
         if cached is None:
             table = np.concatenate([self.mean, self.variance], axis=-1).reshape(-1, 4)
             nx, ny = self.shape
-            corners = np.array([0, ny, 1, ny + 1], dtype=np.intp)
+            corners = np.array([[0], [ny], [1], [ny + 1]], dtype=np.intp)
             last = np.array(self.shape, dtype=float) - 1.000001
             cached = self._lookup = (table, corners, last, np.array([ny, 1], dtype=float), nx * ny)
         return cached

@@ -279,36 +279,31 @@ class FreeSpace:
         refused = ~ok
         if not refused.any():
             return proposal, refused, bound
-        rows = np.flatnonzero(refused)
-        step = proposal
-        proposal = proposal[rows]
-        step[rows] = 0.0
-        bound[rows] = position_bound[rows]
         # The redraws and the slide of the first draw of every refused sample, in one test; each
         # sample takes the first allowed of them, in that order.
-        here = position[rows]
-        normal = self._normals[nodes[0, rows]]
-        into = np.minimum(np.add.reduce(proposal * normal, axis=1), 0.0)
+        rows = np.flatnonzero(refused)
         tries = self.redraws + 1
         candidates = np.empty((len(rows), tries, 2))
         if self.redraws:
             candidates[:, :-1] = propose(rows.repeat(self.redraws)).reshape(len(rows), self.redraws, 2)
-        into = into[:, None] * normal
-        np.subtract(proposal, into, out=candidates[:, -1])
-        origin = here.repeat(tries, axis=0)
+        first = proposal[rows]
+        normal = self._normals[nodes[0, rows]]
+        into = np.einsum("ij,ij->i", first, normal)
+        np.minimum(into, 0.0, out=into)
+        np.multiply(into[:, None], normal, out=normal)
+        np.subtract(first, normal, out=candidates[:, -1])
+        repeated = rows.repeat(tries)
+        origin = position[repeated]
         flat = candidates.reshape(-1, 2)
-        ok, end_bound = self.step_allowed(
-            origin, origin + flat, position_bound[rows].repeat(tries), required[rows].repeat(tries)
-        )
-        ok = ok.reshape(len(rows), tries)
-        first = ok.argmax(axis=1)
-        accepted = ok[np.arange(len(rows)), first]
-        if accepted.any():
-            first, taken = first[accepted], rows[accepted]
-            step[taken] = candidates[accepted, first]
-            bound[taken] = end_bound.reshape(len(rows), tries)[accepted, first]
-            refused[taken] = False
-        return step, refused, bound
+        end = origin + flat
+        ok, end_bound = self._step_test(origin, end, position_bound[repeated], required[repeated], self._flat_node(end))
+        pick = ok.reshape(len(rows), tries).argmax(axis=1)
+        pick += np.arange(0, len(ok), tries)
+        accepted = ok[pick]
+        proposal[rows] = np.where(accepted[:, None], flat[pick], 0.0)
+        bound[rows] = np.where(accepted, end_bound[pick], position_bound[rows])
+        refused[rows] = ~accepted
+        return proposal, refused, bound
 
     def violations(self, positions) -> tuple[int, int]:
         """Exact check of sampled paths (S, T, 2), counted per sample.
