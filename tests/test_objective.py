@@ -1,5 +1,7 @@
 """The intervention objective on small hand-made predictions, against a loop reference."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -139,3 +141,39 @@ def test_fast_objective_equals_the_direct_computation_on_random_predictions(metr
     }[metric]
     direct = measure(np.swapaxes(costs, 1, 2)).sum(axis=1) if per_step else measure(costs.sum(axis=2))
     np.testing.assert_allclose(evaluate_candidates(scores, candidates, config), direct, rtol=1e-12, atol=1e-9)
+
+
+def test_grouped_handoff_search_equals_the_per_candidate_one(room2, monkeypatch):
+    """Gathered populations in room2 (walls, furniture, line of sight): grouping candidates changes no step."""
+    from fallplan.planning import objective
+    from fallplan.planning.handoff_rule import line_of_sight_for
+
+    sight = line_of_sight_for(room2)
+    rule = HandoffRule()
+    rng = np.random.default_rng(3)
+    lower, upper = room2.bounds
+    S, H1 = 12, 9
+    times = 0.5 * np.arange(H1)
+    grouped, surely, blocked = 0, 0, 0
+    for _ in range(40):
+        start = rng.uniform(lower, upper, (S, 1, 2))
+        positions = start + np.cumsum(rng.normal(0, 0.15, (S, H1, 2)), axis=1)
+        scores = HandoffScores(positions, times, np.ones(S), np.ones((S, H1)), np.ones((S, H1, H1)))
+        centre = positions[rng.integers(S), rng.integers(H1)] + rng.normal(0, 0.3, 2)
+        spread = 10.0 ** rng.uniform(-4, -0.5)
+        candidates = np.column_stack([centre + rng.normal(0, spread, (50, 2)), rng.normal(2.0, 10 * spread, 50)])
+        fast = handoff_steps(scores, candidates, rule, sight)
+        possible, group = objective._possible_steps(scores, candidates[:, :2], candidates[:, 2], rule.reach_m)
+        grouped += len(possible) < len(candidates)
+        at_handle = sight.clearance_at(candidates[:, :2])
+        sure = objective._surely_in_sight(
+            scores, possible, group, candidates[:, :2], scores.clearances(sight), at_handle
+        )
+        surely += int(sure.sum())
+        with monkeypatch.context() as patch:
+            patch.setattr(objective, "GROUP_KEY_BITS", -1)
+            patch.setattr(objective, "SIGHT_GROUP_SPREAD_M", -1.0)
+            slow = handoff_steps(scores, candidates, rule, sight)
+            blocked += int(np.sum(slow != handoff_steps(scores, candidates, replace(rule, line_of_sight=False))))
+        np.testing.assert_array_equal(fast, slow)
+    assert grouped > 10 and surely > 100 and blocked > 10  # the cases exercise groups, sure sight and walls

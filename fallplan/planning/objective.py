@@ -28,6 +28,10 @@ METRICS = ("expected", "cvar", "mean_cvar", "worst_case")
 SURE_MARGIN_M = 1e-6
 #: Above this share of undecided points the distances are computed for every point.
 UNDECIDED_SHARE = 0.5
+#: Candidates are grouped by their undecided points' distance tests when there are at most this many.
+GROUP_KEY_BITS = 48
+#: The wall test is first tried for the whole population at once when its candidates are this close (m).
+SIGHT_GROUP_SPREAD_M = 0.05
 
 
 @dataclass(frozen=True)
@@ -167,41 +171,103 @@ def handoff_steps(
     placed_from : (N,) when each candidate's walker is placed (s), optional -- used when the rule
         does not wait for t_I; default t_I
     """
-    S, H1 = scores.unaided.shape
+    H1 = scores.unaided.shape[1]
     candidates = np.asarray(candidates, dtype=float).reshape(-1, 3)
-    points, norms = scores.flat_positions
     xy = candidates[:, :2]
-    possible = _within_reach(xy, points, norms, rule.reach_m).reshape(-1, S, H1)
     start = candidates[:, 2] if rule.wait_for_t_i or placed_from is None else np.asarray(placed_from, dtype=float)
-    possible &= scores.times[None, None, :] >= start[:, None, None] - 1e-9
+    # Candidates that agree on every point's distance test and on the first step the time rule
+    # allows have the same `possible` steps: each such group is searched once.
+    possible, group = _possible_steps(scores, xy, start, rule.reach_m)
     first = np.argmax(possible, axis=2)
     found = np.take_along_axis(possible, first[..., None], 2)[..., 0]
+    first, found = first[group], found[group]
     if rule.line_of_sight:
         # Check walls only at each pair's earliest step within reach; where a wall is in the way,
         # drop that step and look at the next one.
         at_patient = scores.clearances(sight) if sight is not None else None
         at_handle = sight.clearance_at(xy) if sight is not None else None
-        n, k = np.nonzero(found)
+        pending = found
+        if sight is not None:
+            pending = found & ~_surely_in_sight(scores, possible, group, xy, at_patient, at_handle)
+        n, k = np.nonzero(pending)
+        rows = None  # the possible steps of the pairs still searching, (pairs, H+1)
         while len(n):
             i = first[n, k]
             ends = None if sight is None else (at_patient[k, i], at_handle[n])
-            ok = unobstructed(rule, sight, scores.positions[k, i], xy[n], ends)
-            n, k, i = n[~ok], k[~ok], i[~ok]
-            possible[n, k, i] = False
+            blocked = ~unobstructed(rule, sight, scores.positions[k, i], xy[n], ends)
+            n, k, i = n[blocked], k[blocked], i[blocked]
+            rows = possible[group[n], k] if rows is None else rows[blocked]
             # Only the pairs whose step was blocked look further.
-            rows = possible[n, k]
+            pair = np.arange(len(n))
+            rows[pair, i] = False
             first[n, k] = np.argmax(rows, axis=1)
-            found[n, k] = rows[np.arange(len(n)), first[n, k]]
-            n, k = n[found[n, k]], k[found[n, k]]
+            found[n, k] = rows[pair, first[n, k]]
+            searching = found[n, k]
+            n, k, rows = n[searching], k[searching], rows[searching]
     return np.where(found, first, H1)
 
 
-def _within_reach(xy: np.ndarray, points: np.ndarray, norms: np.ndarray, reach: float) -> np.ndarray:
-    """(N, P) whether each point is within ``reach`` of each candidate.
+def _surely_in_sight(scores: HandoffScores, possible, group, xy, at_patient, at_handle) -> np.ndarray:
+    """(N, S) pairs whose first possible step every candidate of the population sees by the clearance discs.
+
+    :meth:`LineOfSight.clear` accepts a segment at once when its length is at most the patient's
+    clearance plus the handle's; a segment from a point within ``spread`` of the population's
+    centre is at most that much longer than the one from the centre, so a step that passes with
+    this allowance and the smallest handle clearance passes for every candidate.
+    """
+    S = possible.shape[1]
+    centre = xy.mean(axis=0)
+    spread = float(np.max(np.linalg.norm(xy - centre, axis=1)))
+    if spread > SIGHT_GROUP_SPREAD_M:
+        return np.zeros((len(xy), S), dtype=bool)
+    i = np.argmax(possible, axis=2)  # (G, S) each group's first possible step
+    patient = at_patient[np.arange(S)[None, :], i]
+    length = np.linalg.norm(scores.positions[np.arange(S)[None, :], i] - centre, axis=2)
+    sure = (patient > 0) & (length + spread + SURE_MARGIN_M <= patient + max(float(np.min(at_handle)), 0.0))
+    return sure[group]
+
+
+def _possible_steps(scores: HandoffScores, xy: np.ndarray, start: np.ndarray, reach: float):
+    """(G, S, H+1) steps within reach and not before ``start`` for G groups of candidates, and each candidate's group.
+
+    A step is possible for a candidate when its predicted point is within ``reach`` of the
+    candidate and its time is at least the candidate's ``start`` (less 1e-9 s). Candidates that
+    give every point the same distance test and whose ``start`` leaves the same first step form
+    one group; the distance tests are those of :func:`_within_reach`.
+    """
+    S, H1 = scores.unaided.shape
+    points, norms = scores.flat_positions
+    times = scores.times
+    shared, undecided, bits = _within_reach(xy, points, norms, reach)
+    if shared is None or len(undecided) > GROUP_KEY_BITS or not np.all(np.diff(times) > 0):
+        allowed = times[None, :] >= start[:, None] - 1e-9
+        if shared is not None:
+            bits = _scatter(shared, undecided, bits)
+        return bits.reshape(-1, S, H1) & allowed[:, None, :], np.arange(len(xy))
+    first_allowed = np.searchsorted(times, start - 1e-9, side="left")  # times[j] >= start - 1e-9 from here
+    keys = (first_allowed.astype(np.int64) << len(undecided)) + bits @ (np.int64(1) << np.arange(len(undecided)))
+    _, index, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    possible = _scatter(shared, undecided, bits[index]).reshape(-1, S, H1)
+    possible &= np.arange(H1)[None, None, :] >= first_allowed[index][:, None, None]
+    return possible, inverse.reshape(-1)
+
+
+def _scatter(shared: np.ndarray, undecided: np.ndarray, bits: np.ndarray) -> np.ndarray:
+    """(N, P) rows that are ``shared`` except at the ``undecided`` points, which take ``bits`` (N, U)."""
+    rows = np.broadcast_to(shared, (len(bits), len(shared))).copy()
+    rows[:, undecided] = bits
+    return rows
+
+
+def _within_reach(xy: np.ndarray, points: np.ndarray, norms: np.ndarray, reach: float):
+    """Whether each point is within ``reach`` of each candidate, as (shared (P,), undecided (U,), bits (N, U)).
 
     Squared distances by one matrix product, |p|^2 - 2 p.c + |c|^2 <= r^2, for the points that
     are not decided for all candidates at once: once CEM's samples gather in a small disc, most
-    points are farther than the reach from all of them, or nearer than it to all.
+    points are farther than the reach from all of them, or nearer than it to all. ``shared`` is
+    the test of the decided points, the same for every candidate; ``bits`` that of the
+    ``undecided`` ones. When most points are undecided, ``shared`` and ``undecided`` are None and
+    ``bits`` is the (N, P) test of every point.
     """
     centre = xy.mean(axis=0)
     spread = float(np.max(np.linalg.norm(xy - centre, axis=1))) + SURE_MARGIN_M
@@ -209,10 +275,8 @@ def _within_reach(xy: np.ndarray, points: np.ndarray, norms: np.ndarray, reach: 
     undecided = np.flatnonzero(np.abs(distance - reach) <= spread)
     limit = reach**2 - np.sum(xy**2, axis=1)[:, None]
     if len(undecided) > UNDECIDED_SHARE * len(points):
-        return norms[None] - 2.0 * xy @ points.T <= limit
-    possible = np.broadcast_to(distance < reach, (len(xy), len(points))).copy()
-    possible[:, undecided] = norms[undecided][None] - 2.0 * xy @ points[undecided].T <= limit
-    return possible
+        return None, None, norms[None] - 2.0 * xy @ points.T <= limit
+    return distance < reach, undecided, norms[undecided][None] - 2.0 * xy @ points[undecided].T <= limit
 
 
 def evaluate_candidates(
@@ -281,6 +345,8 @@ def _fall_term(
 
 def _distinct_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The distinct rows (M, ...) in order of first appearance, and each row's index among them."""
+    if len(rows) and np.all(rows == rows[0]):  # the common case once CEM's population has gathered
+        return rows[:1], np.zeros(len(rows), dtype=np.intp)
     first_of, inverse, firsts = {}, np.empty(len(rows), dtype=np.intp), []
     for n, row in enumerate(rows):
         key = row.tobytes()
@@ -301,9 +367,9 @@ def _tail_means(scores: HandoffScores, handoff, after, first: int, weights, alph
     unaided_rank, aided_rank, table = scores.ranks
     rows = aided_rank[:, :, first:][np.arange(S)[None, :], np.minimum(handoff, H1 - 1)]
     rank = np.where(after, rows, unaided_rank[None, :, first:])
-    keys = np.sort(np.swapaxes(rank * S + np.arange(S, dtype=np.int32)[None, :, None], 1, 2), axis=2)  # (N, J, S)
+    keys = np.swapaxes(rank * S + np.arange(S, dtype=np.int32)[None, :, None], 1, 2)  # (N, J, S), distinct per row
     needed = int(min(S, np.searchsorted(np.cumsum(np.sort(weights)), alpha - 1e-12) + 1))
-    top = keys[:, :, : -needed - 1 : -1]  # the `needed` largest, in descending order
+    top = np.sort(np.partition(keys, S - needed, axis=2)[:, :, S - needed :], axis=2)[:, :, ::-1]  # the largest first
     sample, rank = top % S, top // S
     value = table[first:][np.arange(H1 - first)[None, :, None], rank]
     w = weights[sample]
