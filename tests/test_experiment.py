@@ -212,3 +212,29 @@ def test_claims_from_one_patient_per_start_are_undecided():
     per_run.update({("Bed_R", 1, m): per_run["Bed_R", 0, m] for m in methods})
     two = SimpleNamespace(seed=0, methods=methods, starts=("Bed_R",), scenarios=2)
     assert "holds" in {row["verdict"] for row in claims(two, per_run)}
+
+
+def test_jobs_keep_a_scenarios_methods_together_and_the_costliest_first(small_config):
+    """One job per (start, scenario) for the methods that bring the walker, "none" alone, indices in order."""
+    from dataclasses import replace
+
+    from fallplan.sim.experiment import scenario_dir, task_groups
+
+    config = replace(load_experiment(small_config), methods=("none", "deterministic", "expected", "mean_cvar"))
+    out = small_config.parent / "jobs"
+    tasks = [
+        (
+            "room",
+            "data",
+            "models",
+            None,
+            config.scenario_config(0, i, method),
+            str(scenario_dir(out, "Bed_R", i, method)),
+        )
+        for i in range(config.scenarios)
+        for method in config.methods
+    ]
+    groups = task_groups(tasks, config)
+    assert sorted(t[5] for g in groups for t in g) == sorted(t[5] for t in tasks)  # every task once
+    assert [[t[4].method for t in g] for g in groups] == [["deterministic", "expected", "mean_cvar"], ["none"]] * 2
+    assert [g[0][4].seed for g in groups] == [config.scenario_seed(0, 0)] * 2 + [config.scenario_seed(0, 1)] * 2

@@ -81,3 +81,32 @@ def test_planners_lower_the_executed_cvar_on_a_fixed_set_of_patients(runner):
         runs = [runner.run(ScenarioConfig("Bed_R", method, seed=seed, cem="paper")) for seed in (1, 2)]
         pooled[method] = risk.cvar(np.concatenate([r.arrays["score"] for r in runs]), 0.3)
     assert min(pooled["deterministic"], pooled["mean_cvar"]) < pooled["none"] - 0.1, pooled
+
+
+def test_an_aided_walk_is_solved_once_per_input(runner, monkeypatch):
+    """Methods that hand off at the same observation reuse the walk (and a failure), without a second solve."""
+    calls = []
+    solve = runner.generator.continue_aided
+
+    def counted(*args, **kwargs):
+        calls.append(args)
+        return solve(*args, **kwargs)
+
+    monkeypatch.setattr(runner.generator, "continue_aided", counted)
+    monkeypatch.setattr(runner, "_continuations", {})
+    patient = runner.dataset.trajectory(runner.dataset.select(split="test", aided=False, start="Bed_R")[0])
+    step = len(patient.t) // 2
+    seed = np.random.SeedSequence(4).spawn(3)[2]
+    first, failure = runner.executed_path(patient, step, seed)
+    again, _ = runner.executed_path(patient, step, np.random.SeedSequence(4).spawn(3)[2])
+    assert failure is None and len(calls) == 1 and first["aided"][step:].all()
+    for key in first:
+        np.testing.assert_array_equal(again[key], first[key])
+    runner.executed_path(patient, step, np.random.SeedSequence(5).spawn(3)[2])
+    assert len(calls) == 2  # another seed is another walk
+    lower, upper = runner.room.bounds
+    grid = np.stack(np.meshgrid(*(np.linspace(lower[d], upper[d], 40) for d in range(2))), axis=-1).reshape(-1, 2)
+    inside = grid[np.argmin(runner.generator.geometry.min_signed_distance(grid))]  # in furniture: no walk
+    answers = [runner._continue_aided(inside, np.zeros(2), 0.0, patient.goal, seed, 1.0) for _ in "ab"]
+    assert answers[0][0] is None and "inside an obstacle" in answers[0][1]
+    assert answers[1] == answers[0] and len(calls) == 3

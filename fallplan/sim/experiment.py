@@ -421,6 +421,11 @@ def run_task(
     return out_dir
 
 
+def run_tasks(tasks: list[tuple]) -> list[str]:
+    """Run several :func:`run_task` tasks one after another in this process; returns their folders."""
+    return [run_task(*task) for task in tasks]
+
+
 def scenario_dir(out: Path, start: str, index: int, method: str) -> Path:
     return out / "scenarios" / start / f"{index:03d}" / method
 
@@ -453,13 +458,75 @@ def run_experiment(
                 )
     began = time.perf_counter()
     with make_executor(workers, scheduler) as executor:
-        futures = [executor.submit(run_task, *task) for task in tasks]
-        for future in tqdm(futures, desc="scenarios", unit="run", disable=not progress):
-            future.result()
+        futures = [(len(group), executor.submit(run_tasks, group)) for group in task_groups(tasks, config)]
+        with tqdm(total=len(tasks), desc="scenarios", unit="run", disable=not progress) as bar:
+            for size, future in futures:
+                future.result()
+                bar.update(size)
     timings["scenarios_s"] = time.perf_counter() - began
     timings["scenarios_run"] = len(tasks)
     write_tables(config, out)
     return timings
+
+
+#: A scenario's relative cost per step of its patient's walk, by method (CEM methods replan with ~2,300 evaluations).
+METHOD_COST = {"none": 0.05, "deterministic": 0.4}
+
+
+def task_groups(tasks: list[tuple], config: ExperimentConfig) -> list[list[tuple]]:
+    """The tasks as the jobs a worker runs: one scenario's methods together, the costliest jobs first.
+
+    The methods that bring the walker share one job per (start, scenario): their patient and
+    seed are the same, so hand-offs at the same observation reuse one aided walk (see
+    :meth:`ScenarioRunner._continue_aided`), which needs them in one process. "none" runs alone.
+    Jobs keep the scenario indices' order, so an interrupted run still leaves the first
+    scenarios of every start; within one index the costliest come first, so at the end of the
+    run no worker waits long for another. A task's cost is its method's (:data:`METHOD_COST`,
+    1 for a CEM method) times the steps of its patient's walk when there is a patient set. The
+    grouping decides nothing about a result: every scenario has its own seed and folder.
+    """
+    steps = _patient_steps(config)
+
+    def cost(task):
+        scenario = task[4]
+        return METHOD_COST.get(scenario.method, 1.0) * steps.get((scenario.start, scenario.patient), 1)
+
+    blocks: dict[int, dict] = {}
+    for task in tasks:
+        scenario = task[4]
+        job = (scenario.start, "none") if scenario.method == "none" else (scenario.start, "walker")
+        blocks.setdefault(_scenario_index(task), {}).setdefault(job, []).append(task)
+    return [
+        group
+        for index in sorted(blocks)
+        for group in sorted(blocks[index].values(), key=lambda g: sum(map(cost, g)), reverse=True)
+    ]
+
+
+def _scenario_index(task: tuple) -> int:
+    return int(Path(task[5]).parent.name)  # .../scenarios/START/INDEX/METHOD
+
+
+def _patient_steps(config: ExperimentConfig) -> dict:
+    """{(start, patient index): observation steps of that patient's walk}, from the experiment's patient set."""
+    from fallplan.patient.dataset import load_dataset
+    from fallplan.sim.patients import folder_name
+    from fallplan.sim.scenario import patient_walk
+
+    if config.patients is None:
+        return {}
+    steps = {}
+    for start in config.starts:
+        folder = Path(config.patients.out) / folder_name(start)
+        if not (folder / "manifest.yaml").is_file():
+            continue
+        patients = load_dataset(folder)
+        for index in range(config.scenarios):
+            try:
+                steps[start, index] = len(patient_walk(patients, start, index).t)
+            except ConfigError:
+                continue
+    return steps
 
 
 def _collect(config: ExperimentConfig, out: Path):

@@ -41,6 +41,8 @@ from fallplan.trajectory import Trajectory
 SCENARIO_ARRAYS = ("t", "xy", "aided", "score", "goals", "replan_t", "intent", "robot_pose", "plan_walker")
 #: Samples of each robot plan kept in the log (the walker's path), for replays.
 PLAN_SAMPLES = 20
+#: Aided walks after a hand-off kept per runner, by their inputs (:meth:`ScenarioRunner._continue_aided`).
+CONTINUATION_CACHE = 32
 
 
 @dataclass(frozen=True)
@@ -286,6 +288,7 @@ class ScenarioRunner:
         self.fall_model = fall_model or FallRiskModel(room)
         self.planning_fall_model = self.fall_model.tabulated()
         self.free_space = free_space_of(room)  # the room rule of every scenario's predictions
+        self._continuations: dict = {}  # see _continue_aided
 
     def robot_start(self, name: str | None):
         if not self.room.robot_starts:
@@ -323,15 +326,36 @@ class ScenarioRunner:
             return parts, None
         heading = float(patient.heading[handoff])
         velocity = patient.speed[handoff] * np.array([np.cos(heading), np.sin(heading)])
-        try:
-            aided = self.generator.continue_aided(
-                patient.xy[handoff], velocity, heading, patient.goal, seed=seed, t0=float(patient.t[handoff])
-            )
-        except InfeasibleError as failure:
+        aided, failure = self._continue_aided(
+            patient.xy[handoff], velocity, heading, patient.goal, seed, patient.t[handoff]
+        )
+        if aided is None:
             tail = {**{k: getattr(patient, k)[n:] for k in keys}, "aided": np.zeros(len(patient.t) - n, dtype=bool)}
-            return {k: np.concatenate([parts[k], tail[k]]) for k in parts}, str(failure)
+            return {k: np.concatenate([parts[k], tail[k]]) for k in parts}, failure
         tail = {**{k: getattr(aided, k) for k in keys}, "aided": np.ones(len(aided.t), dtype=bool)}
         return {k: np.concatenate([parts[k], tail[k]]) for k in parts}, None
+
+    def _continue_aided(
+        self, xy, velocity, heading: float, goal: str, seed, t0
+    ) -> tuple[Trajectory | None, str | None]:
+        """The generator's aided walk from the hand-off (or None and why it failed), solved once per input.
+
+        The methods of one scenario share its patient and seed, so two that hand off at the same
+        observation ask for the same walk; the solve is deterministic, and the answer is reused
+        (the last ``CONTINUATION_CACHE`` inputs are kept).
+        """
+        seed = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+        xy, velocity = np.asarray(xy, dtype=float), np.asarray(velocity, dtype=float)
+        key = (xy.tobytes(), velocity.tobytes(), float(heading), goal, seed.generate_state(4).tobytes(), float(t0))
+        if key not in self._continuations:
+            try:
+                answer = self.generator.continue_aided(xy, velocity, heading, goal, seed=seed, t0=float(t0)), None
+            except InfeasibleError as failure:
+                answer = None, str(failure)
+            while len(self._continuations) >= CONTINUATION_CACHE:
+                del self._continuations[next(iter(self._continuations))]
+            self._continuations[key] = answer
+        return self._continuations[key]
 
     def summary(self, config, patient, state: LoopState, failure, scores, log, dt) -> dict:
         latency = log.latency_ms()
