@@ -110,3 +110,23 @@ def test_an_aided_walk_is_solved_once_per_input(runner, monkeypatch):
     answers = [runner._continue_aided(inside, np.zeros(2), 0.0, patient.goal, seed, 1.0) for _ in "ab"]
     assert answers[0][0] is None and "inside an obstacle" in answers[0][1]
     assert answers[1] == answers[0] and len(calls) == 3
+
+
+def test_a_scenarios_methods_share_their_predictions(runner, monkeypatch):
+    """A method's run is the same with a cold store and after another method filled it; the second predicts less."""
+    import fallplan.sim.replan as replan
+
+    calls = []
+    scores = replan.handoff_scores
+    monkeypatch.setattr(replan, "handoff_scores", lambda *a, **k: calls.append(1) or scores(*a, **k))
+    monkeypatch.setattr(runner, "_predictions", {})
+    cold = runner.run(ScenarioConfig("Bed_R", "expected", seed=6))
+    computed = len(calls)
+    assert computed == cold.summary["replans"]
+    runner.run(ScenarioConfig("Bed_R", "mean_cvar", seed=6))
+    assert len(calls) < computed + cold.summary["replans"]  # at least its first replans were shared
+    warm = runner.run(ScenarioConfig("Bed_R", "expected", seed=6))
+    assert warm.summary["replans"] == cold.summary["replans"]
+    for key in cold.arrays:
+        if key != "latency_ms":
+            np.testing.assert_array_equal(warm.arrays[key], cold.arrays[key], err_msg=key)

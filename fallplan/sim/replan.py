@@ -53,6 +53,8 @@ from fallplan.room.spec import Room
 STAGES = ("intent", "sampling", "continuations", "reach", "planner", "robot_plan")
 #: An observed position this close (m) to the start pose counts as "still at the start".
 AT_START_TOLERANCE_M = 0.02
+#: Predictions a shared store keeps (:meth:`Replanner._predict`): more than one scenario's replans.
+PREDICTION_STORE = 128
 #: One FreeSpace per room object (its clearance grid takes a tenth of a second to build).
 _FREE_SPACES: dict[int, tuple[Room, FreeSpace]] = {}
 
@@ -172,6 +174,8 @@ class Replanner:
         so that both timelines have one source (default: ``GeneratorConfig()``'s)
     goal_jitter : float, optional -- radius (m) around the goal where a predicted walk ends (the
         generator's ``jitter``; default: that of ``activities`` when it is a generator configuration, else 0)
+    predictions : dict, optional -- a store that replanners built with the same arguments (all
+        but the planner and the robot) share, so that each prediction is computed once
     """
 
     def __init__(
@@ -187,6 +191,7 @@ class Replanner:
         free_space: FreeSpace | None = None,
         activities: ActivityTimeline | GeneratorConfig | dict | None = None,
         goal_jitter: float | None = None,
+        predictions: dict | None = None,
     ):
         if start not in room.goal_sets:
             raise ConfigError(f"replan: start {start!r} is not a place with a goal set in {room.name}")
@@ -194,6 +199,7 @@ class Replanner:
         if missing:
             raise ConfigError(f"replan: no {' and '.join(missing)} motion model")
         self.room, self.planner, self.robot, self.start = room, planner, robot, start
+        self.predictions = predictions
         self.config = config or ReplanConfig()
         self.fields = fields
         fall_model = fall_model or FallRiskModel(room)
@@ -290,30 +296,9 @@ class Replanner:
         latency = {"intent": state.pending_intent_s}
         probabilities = self.probabilities(state)
 
-        started = time.perf_counter()
-        observed = state.observed
-        prediction = self.sampler.sample(
-            observed[-1],
-            probabilities,
-            seed=sampling_seed,
-            heading=_heading(observed),
-            previous_xy=observed[-2] if len(observed) > 1 else None,
-            at_start=self.at_start(observed),
+        prediction, scores, latency["sampling"], latency["continuations"] = self._predict(
+            state, root, sampling_seed, continuation_seed, probabilities
         )
-        latency["sampling"] = time.perf_counter() - started
-
-        started = time.perf_counter()
-        scores = handoff_scores(
-            prediction,
-            self.fall_model,
-            self.fields["aided"],
-            self.goal_xy,
-            self.config.dt,
-            seed=continuation_seed,
-            goal_radius=self.config.goal_radius,
-            free_space=self.free_space,
-        )
-        latency["continuations"] = time.perf_counter() - started
 
         started = time.perf_counter()
         reach = self.space.reach_from(robot_pose)
@@ -356,6 +341,48 @@ class Replanner:
             probabilities, prediction, scores, executed, robot_plan, error, latency, kept, proposed, changed
         )
         return new_state, record
+
+    def _predict(self, state: ReplanState, root, sampling_seed, continuation_seed, probabilities):
+        """The prediction and its hand-off scores, with the seconds each took.
+
+        They depend on the observations and the seed alone, not on the planner or the robot: with
+        a ``predictions`` store, replanners of one configuration (e.g. one scenario's methods)
+        compute them once, and a reuse reports the seconds they took when computed.
+        """
+        key = None
+        if self.predictions is not None:
+            key = (root.generate_state(4).tobytes(), state.observed.tobytes(), state.log_posterior.tobytes())
+            if key in self.predictions:
+                return self.predictions[key]
+        started = time.perf_counter()
+        observed = state.observed
+        prediction = self.sampler.sample(
+            observed[-1],
+            probabilities,
+            seed=sampling_seed,
+            heading=_heading(observed),
+            previous_xy=observed[-2] if len(observed) > 1 else None,
+            at_start=self.at_start(observed),
+        )
+        sampling_s = time.perf_counter() - started
+
+        started = time.perf_counter()
+        scores = handoff_scores(
+            prediction,
+            self.fall_model,
+            self.fields["aided"],
+            self.goal_xy,
+            self.config.dt,
+            seed=continuation_seed,
+            goal_radius=self.config.goal_radius,
+            free_space=self.free_space,
+        )
+        answer = prediction, scores, sampling_s, time.perf_counter() - started
+        if key is not None:
+            while len(self.predictions) >= PREDICTION_STORE:
+                del self.predictions[next(iter(self.predictions))]
+            self.predictions[key] = answer
+        return answer
 
     def at_start(self, observed: np.ndarray) -> AtStart | None:
         """The patient has not left the start place when every observation so far is at its start pose.

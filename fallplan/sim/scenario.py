@@ -211,6 +211,7 @@ class ClosedLoop:
             config=config.replan,
             free_space=runner.free_space,
             activities=runner.generator.config,
+            predictions=runner.predictions_for(config),
         )
         self.replan_seeds = planner_seed.spawn(len(self.patient.t))
         self.dt = config.replan.dt
@@ -289,6 +290,7 @@ class ScenarioRunner:
         self.planning_fall_model = self.fall_model.tabulated()
         self.free_space = free_space_of(room)  # the room rule of every scenario's predictions
         self._continuations: dict = {}  # see _continue_aided
+        self._predictions: dict = {}  # see predictions_for
 
     def robot_start(self, name: str | None):
         if not self.room.robot_starts:
@@ -301,6 +303,14 @@ class ScenarioRunner:
         raise ConfigError(
             f"scenario: unknown robot start {name!r}; the room has {[s.name for s in self.room.robot_starts]}"
         )
+
+    def predictions_for(self, config: ScenarioConfig) -> dict:
+        """The prediction store of the replanners of this start and replan configuration.
+
+        A scenario's methods observe the same patient with the same seeds, so their replans
+        predict the same futures; each is computed once (:meth:`Replanner._predict`).
+        """
+        return self._predictions.setdefault((config.start, config.replan), {})
 
     def closed_loop(self, config: ScenarioConfig) -> ClosedLoop:
         return ClosedLoop(self, config)
