@@ -7,8 +7,8 @@ import pytest
 from pydrake.solvers import SnoptSolver
 
 from fallplan.errors import ConfigError, InfeasibleError, RoomSpecError
-from fallplan.fallrisk import SIT_TO_STAND, STAND_TO_SIT, WALKING, FallRiskModel
-from fallplan.patient import GeneratorConfig, PatientMotionGenerator, optimization
+from fallplan.fallrisk import SIT_TO_STAND, STAND_TO_SIT, STANDING, WALKING, FallRiskModel
+from fallplan.patient import GeneratorConfig, PatientMotionGenerator, activities, optimization
 from fallplan.patient.generator import SceneGraphClearance, timed_path
 from fallplan.room.spec import room_from_dict
 from fallplan.trajectory import densify as dense
@@ -33,7 +33,7 @@ def test_trajectory_from_bed_to_toilet(room2, bed_to_toilet, clearance_checker):
     trajectory = bed_to_toilet
     start, goal = room2.place("Bed_R").start.pose.xy, room2.place("Toilet").goal.pose.xy
     assert np.linalg.norm(trajectory.xy[0] - start) <= 0.05 + 1e-12  # jittered within the radius
-    assert np.linalg.norm(trajectory.xy[-1] - goal) <= 0.05 + 1e-12
+    assert np.linalg.norm(trajectory.xy[-1] - goal) <= 0.05 + activities.MIN_STEP_M  # jitter, then the arrival
     np.testing.assert_allclose(np.diff(trajectory.t), 0.5)
     assert trajectory.activity[0] == SIT_TO_STAND and trajectory.activity[-1] == STAND_TO_SIT
     assert (trajectory.activity == WALKING).sum() >= 6
@@ -49,6 +49,30 @@ def test_walking_part_keeps_clearance_away_from_the_ends(generator, clearance_ch
     away = (np.linalg.norm(points - start, axis=1) > 0.6) & (np.linalg.norm(points - goal, axis=1) > 0.6)
     assert away.sum() > 30
     assert clearance_checker.min_distance(points[away]).min() >= 0.1 - 2e-3
+
+
+def test_a_walking_point_has_a_step_of_the_arrival_length_beside_it(generator):
+    """No generated walking point has both adjacent steps under MIN_STEP_M; the walk ends at its last such step."""
+    for k, (start, goal) in enumerate((("Bed_R", "Toilet"), ("Main Door", "Bed_R"), ("Sink-Bath", "Bed_L"))):
+        trajectory = generator.generate(start, goal, seed=k)
+        step = np.linalg.norm(np.diff(trajectory.xy, axis=0), axis=1)
+        before, after = np.append(0.0, step), np.append(step, 0.0)
+        walking = np.flatnonzero(trajectory.activity == WALKING)
+        assert np.all((before[walking] >= activities.MIN_STEP_M) | (after[walking] >= activities.MIN_STEP_M))
+        assert before[walking[-1]] >= activities.MIN_STEP_M  # arrived by a full step
+        assert np.all(step[walking[-1] :] == 0)  # then still: turning and sitting down where it arrived
+
+
+def test_arrival_holds_creeping_steps_and_ends_at_the_last_full_step():
+    creep = np.array([[0.0, 0], [0.3, 0], [0.6, 0], [0.62, 0], [0.63, 0], [0.64, 0], [0.72, 0], [0.74, 0], [0.75, 0]])
+    walk = activities.arrive(creep)
+    # 0.62-0.64 are held at 0.6, then one step to 0.72; the last 3 cm are not walked.
+    np.testing.assert_allclose(walk[:, 0], [0.0, 0.3, 0.6, 0.6, 0.6, 0.6, 0.72])
+    np.testing.assert_array_equal(activities.walking_points(walk), [True, True, True, False, False, True, True])
+    unheld = activities.arrive(creep, hold=0.0)  # the same end; the creep stays (standing by walking_points)
+    np.testing.assert_allclose(unheld[:, 0], creep[:7, 0])
+    arrays = activities.assemble_trajectory(unheld, 0.5, 0.0, None, False, False, 2.0, 2.0, 0.8)
+    assert list(arrays["activity"][1:]) == [WALKING, WALKING, STANDING, STANDING, WALKING, WALKING, STANDING]
 
 
 def test_same_seed_same_trajectory(generator):

@@ -7,11 +7,48 @@ import numpy as np
 from fallplan.fallrisk import SIT_TO_STAND, STAND_TO_SIT, STANDING, WALKING
 from fallplan.trajectory import Trajectory, rising_samples, sitting_samples, turn_samples, wrap_angle
 
-#: A step shorter than this (m per sample, 0.1 m/s at dt = 0.5 s) does not turn the body: the
-#: patient shuffles or creeps. The direction of a step of a few millimetres is noise of the
-#: solver, and taking it as the heading gave walking turn rates up to 2 pi rad/s (12 % of the
-#: walking points of a room2 dataset above 1.25 rad/s, with steps of 5 mm at the median).
+#: The arrival step (m per sample, 0.1 m/s at dt = 0.5 s): a shorter step is not walking. One rule
+#: on both sides of the prediction, from this one constant:
+#:
+#: - headings: a step shorter than this does not turn the body (the patient shuffles or creeps;
+#:   the direction of a step of a few millimetres is noise of the solver, and taking it as the
+#:   heading gave walking turn rates up to 2 pi rad/s);
+#: - the generator (:func:`arrive`): the solver's optimum creeps the last centimetres to its
+#:   exact goal and shuffles where it waits by a support, in steps of millimetres to a few
+#:   centimetres. The walk ends at its last step of at least this length; shorter steps are held
+#:   still (the patient stands, then takes one longer step) where the limits allow it; and a
+#:   waypoint whose steps before and after are both shorter than this is standing, not walking
+#:   (:func:`walking_points`);
+#: - the sampler (:mod:`fallplan.prediction.sampler`): a sample's heading follows its mean step
+#:   and is held where that is shorter than this, and a sample finishes within this distance of
+#:   the disc where the generated walks end.
 MIN_STEP_M = 0.05
+
+
+def arrive(waypoints: np.ndarray, hold: float = MIN_STEP_M) -> np.ndarray:
+    """The walk as the patient walks it: short steps held still, ending at its last step of ``MIN_STEP_M``.
+
+    Each waypoint closer than ``hold`` (m) to the position held so far stays there (with the
+    default, every step of the result is 0 or at least ``MIN_STEP_M`` long). The walk then ends
+    where the patient has arrived: at the end of its last step of at least ``MIN_STEP_M``.
+    """
+    held = np.array(waypoints, dtype=float)
+    for k in range(1, len(held)):
+        if np.linalg.norm(held[k] - held[k - 1]) < hold:
+            held[k] = held[k - 1]
+    stepped = np.flatnonzero(np.linalg.norm(np.diff(held, axis=0), axis=1) >= MIN_STEP_M)
+    return held[: stepped[-1] + 2] if len(stepped) else held
+
+
+def walking_points(waypoints: np.ndarray) -> np.ndarray:
+    """Whether each waypoint walks: not when its steps before and after are both shorter than ``MIN_STEP_M``.
+
+    The first waypoint has no step before it and the last none after (both count as 0).
+    """
+    length = np.linalg.norm(np.diff(waypoints, axis=0), axis=1)
+    before = np.concatenate([[0.0], length])
+    after = np.concatenate([length, [0.0]])
+    return (before >= MIN_STEP_M) | (after >= MIN_STEP_M)
 
 
 def motion_headings(waypoints: np.ndarray, initial_heading: float) -> np.ndarray:
@@ -69,8 +106,9 @@ def assemble_trajectory(
             hold(start, [start_heading], STANDING)
         hold(start, _turn(start_heading, walk_headings[0], turn_rate, dt), STANDING)
     first_walking = 1 if xy else 0  # the start sample is already there
+    walks = walking_points(waypoints)
     for k in range(first_walking, len(waypoints)):
-        hold(waypoints[k], [walk_headings[k]], WALKING)
+        hold(waypoints[k], [walk_headings[k]], WALKING if walks[k] else STANDING)
     final_heading = heading[-1]
     if sit_at_goal and goal_heading is not None:
         hold(goal, _turn(final_heading, goal_heading, turn_rate, dt), STANDING)

@@ -29,8 +29,9 @@ WARM_START_ACCELERATION_FRACTION = 0.9
 #: The horizon allows for a walk at this fraction of the speed limit (detours to supports included).
 HORIZON_SPEED_FRACTION = 0.85
 #: Where the optimum stands still (near a support, before the last steps), SNOPT leaves steps of a
-#: millimetre or so in arbitrary directions; steps shorter than this (m) are held still, so that
-#: they do not show as turns, unless that moves a step onto a limit. The dense post-check checks the result.
+#: millimetre or so in arbitrary directions. The walk holds every step shorter than
+#: ``activities.MIN_STEP_M`` still (:func:`activities.arrive`); when that moves a step onto a limit,
+#: only the steps shorter than this (m) are held. The dense post-check checks the result.
 STANDING_STEP_M = 5e-3
 
 
@@ -104,11 +105,12 @@ class PatientMotionGenerator:
         start_velocity=None,
         style_rng: np.random.Generator | None = None,
     ) -> np.ndarray:
-        """Solve for walking waypoints from ``start_xy`` to ``goal_xy``; trimmed after arrival.
+        """Solve for walking waypoints from ``start_xy`` to ``goal_xy``, as the patient walks them.
 
-        With ``style_rng``, the solved path is re-timed in the configured walking style (its
-        draws come from ``style_rng``) and checked again; without it, or in the default style,
-        the waypoints are the solver's.
+        The solver's waypoints with their short steps held still, ending at the walk's last step
+        (within ``activities.MIN_STEP_M`` of ``goal_xy``; see :func:`activities.arrive`). With
+        ``style_rng``, the walk is re-timed in the configured walking style (its draws come from
+        ``style_rng``) and checked again; without it, or in the default style, it is not.
 
         Raises
         ------
@@ -146,15 +148,27 @@ class PatientMotionGenerator:
         last_away = np.flatnonzero(~arrived).max()
         waypoints = waypoints[: last_away + 2].copy()
         waypoints[-1] = goal_xy
-        held = hold_standing(waypoints, STANDING_STEP_M)
-        try:
-            self.check_walk(held, problem, start_clearance, goal_clearance)
-            waypoints = held
-        except InfeasibleError:  # holding moved a step onto a limit: the solver's own waypoints, checked
-            self.check_walk(waypoints, problem, start_clearance, goal_clearance)
+        waypoints = self._arrived(waypoints, problem, start_clearance, goal_clearance)
         if style_rng is not None and config.style.active:
             waypoints = self._restyled(waypoints, problem, start_clearance, goal_clearance, style_rng)
         return waypoints
+
+    def _arrived(self, waypoints, problem: WalkProblem, start_clearance, goal_clearance) -> np.ndarray:
+        """The solved walk as the patient walks it (:func:`activities.arrive`), checked.
+
+        When holding the short steps moves a step onto a limit (a stop harder than the
+        acceleration limit, typically), only the millimetre steps are held, else none; the other
+        short steps are then standing points by :func:`activities.walking_points`, not walking.
+        """
+        candidates = [activities.arrive(waypoints, hold) for hold in (activities.MIN_STEP_M, STANDING_STEP_M, 0.0)]
+        for k, candidate in enumerate(candidates):
+            try:
+                self.check_walk(candidate, problem, start_clearance, goal_clearance)
+                return candidate
+            except InfeasibleError:
+                if k == len(candidates) - 1:
+                    raise
+        raise AssertionError("unreachable")
 
     #: Style draws tried on one solved walk before its failure is reported.
     STYLE_ATTEMPTS = 4
@@ -373,15 +387,6 @@ class PatientMotionGenerator:
             t0=t0,
         )
         return activities.make_trajectory(arrays, "", goal, True, {"max_speed": max_speed, "support_weight": 0.0})
-
-
-def hold_standing(waypoints: np.ndarray, tolerance: float) -> np.ndarray:
-    """A copy of ``waypoints`` where each step shorter than ``tolerance`` (m) from the position held stays there."""
-    held = np.array(waypoints, dtype=float)
-    for k in range(1, len(held)):
-        if np.linalg.norm(held[k] - held[k - 1]) < tolerance:
-            held[k] = held[k - 1]
-    return held
 
 
 def timed_path(path, n_points: int, dt: float, speed: float, acceleration: float, initial_speed: float = 0.0):
