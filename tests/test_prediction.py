@@ -141,8 +141,8 @@ def test_sampler(field, goal_xy, room2):
     final = prediction.positions[:, -1]
     targets = np.array([goal_xy[prediction.goals[g]] for g in prediction.goal_index])
     assert np.median(np.linalg.norm(final - targets, axis=1)) < 0.6
-    arrived = prediction.activities[:, -1] == 3
-    assert np.all(prediction.speeds[arrived, -1] == 0)
+    arrived = prediction.activities[:, -2] == 3  # arrived before the last step: it stands (its arriving step moves)
+    assert arrived.any() and np.all(prediction.speeds[arrived, -1] == 0)
     assert sampler.free_space.violations(prediction.positions) == (0, 0)
     # The room rule may hold a sample that keeps proposing steps into an obstacle (near Bed_R: a
     # Main Door sample that strays round the end of the bathroom wall at x = 5.25); it is flagged,

@@ -17,16 +17,20 @@ step is redrawn a bounded number of times, its deviation from the stationary N(0
 slides along the boundary, then the sample waits; samples that wait for several steps are
 flagged in ``Prediction.stuck``).
 
-Goals.  With an activity timeline, a sample that comes within ``goal_radius`` of its goal
-finishes at the goal, within the generator's goal jitter (``goal_jitter``; the generated walks
-end there), if the room allows that last stretch, and stands.
+Goals.  With an activity timeline, a sample that comes within ``finish_radius`` of its goal (the
+disc where the generated walks end: the generator's goal jitter ``goal_jitter``, then its arrival
+step ``MIN_STEP_M``; see :mod:`fallplan.patient.activities`) finishes at the goal, within
+``goal_jitter``, if the room allows that last stretch, and stands. Without one, a sample stops
+within ``goal_radius``.
 
 Activities.  With an :class:`ActivityTimeline`, a sample that starts at its start place
 (``AtStart``) first rises (sitting starts: sit-to-stand for the generator's duration) and turns on
 the spot towards its first step, and a sample that reaches a sitting goal turns on the spot to the
 goal's heading and sits down, with the generator's durations and turning rate
 (:mod:`fallplan.patient.activities` uses the same counts, :func:`fallplan.trajectory.rising_samples`
-and its siblings). Headings follow the generator's convention: a walking point faces its next step.
+and its siblings). Headings follow the generator's convention: a walking point faces its next step,
+here the mean of the step (the sampled step's direction carries its noise), and keeps its heading
+where that is shorter than ``MIN_STEP_M``.
 """
 
 from __future__ import annotations
@@ -135,7 +139,7 @@ class TrajectorySampler:
     Parameters
     ----------
     field : CachedField
-    goal_positions : dict goal -> (2,) position; a sample stops within ``goal_radius`` of it
+    goal_positions : dict goal -> (2,) position; a sample stops near it (``finish_radius``)
     samples_per_goal : int (K, default 20)
     horizon : int (H steps, default 20)
     dt : float (s, default 0.5)
@@ -219,7 +223,7 @@ class TrajectorySampler:
         total = sum(probabilities[g] for g in goals)
         weights = np.repeat([probabilities[g] / total / K for g in goals], K)
         # At the start the patient has not stepped yet: the first deviation is not conditioned.
-        walk, arrived, stuck = self._walk(xy, goal_of_sample, None if at_start else previous_xy, rng)
+        walk, arrived, stuck, mean_steps = self._walk(xy, goal_of_sample, None if at_start else previous_xy, rng)
         if heading is None and previous_xy is not None:
             step = xy - np.asarray(previous_xy, float)
             heading = float(np.arctan2(step[1], step[0])) if np.linalg.norm(step) > 1e-3 else None
@@ -229,7 +233,7 @@ class TrajectorySampler:
             headings, speeds, turn_rates = step_kinematics(walk, self.dt, heading)
         else:
             positions, headings, activities = self._timeline(
-                walk, arrived, goal_of_sample, goal_names, heading, at_start
+                walk, arrived, goal_of_sample, goal_names, heading, at_start, mean_steps
             )
             steps = np.linalg.norm(np.diff(positions, axis=1), axis=2)
             speeds = np.concatenate([steps, np.zeros((len(weights), 1))], axis=1) / self.dt
@@ -252,7 +256,8 @@ class TrajectorySampler:
     # -- the walk -------------------------------------------------------------------------------
 
     def _walk(self, xy, goal_of_sample, previous_xy, rng):
-        """Walking rollouts (S, H+1, 2), whether each point has arrived, and the stuck flags."""
+        """Walking rollouts (S, H+1, 2), whether each point has arrived, the stuck flags, and the
+        mean step (S, H, 2) each point took (0 where it stood or the room refused the step)."""
         S, H = len(goal_of_sample), self.horizon
         rho = self.step_correlation
         innovation = np.sqrt(1.0 - rho**2)
@@ -260,7 +265,9 @@ class TrajectorySampler:
         positions[:, 0] = xy
         arrived = np.zeros((S, H + 1), dtype=bool)
         target = self.goal_xy[goal_of_sample]
-        arrived[:, 0] = np.linalg.norm(xy - target, axis=1) < self.goal_radius
+        finish = self.finish_radius
+        arrived[:, 0] = np.linalg.norm(xy - target, axis=1) < finish
+        mean_steps = np.zeros((S, H, 2))
         deviation = self._initial_deviation(xy, previous_xy, goal_of_sample, rng)
         waiting = np.zeros(S, dtype=int)
         stuck = np.zeros(S, dtype=bool)
@@ -283,13 +290,24 @@ class TrajectorySampler:
                 waiting = np.where(refused, waiting + 1, 0)
                 stuck |= waiting >= free.stuck_steps
                 deviation = np.where((refused | ~moving)[:, None], 0.0, (step - mean) / std)
+                moving = moving & ~refused
+            mean_steps[:, h] = np.where(moving[:, None], mean, 0.0)
             positions[:, h + 1] = positions[:, h] + step
-            arriving = ~arrived[:, h] & (np.linalg.norm(positions[:, h + 1] - target, axis=1) < self.goal_radius)
+            arriving = ~arrived[:, h] & (np.linalg.norm(positions[:, h + 1] - target, axis=1) < finish)
             if arriving.any() and self.activities is not None:
                 bounds = (previous_bound, bound) if free is not None else None
                 self._finish_at_goal(positions[:, h], positions[:, h + 1], target, arriving, bounds, rng)
             arrived[:, h + 1] = arrived[:, h] | arriving
-        return positions, arrived, stuck
+        return positions, arrived, stuck, mean_steps
+
+    @property
+    def finish_radius(self) -> float:
+        """Distance (m) from its goal at which a sample has arrived: with an activity timeline, the
+        disc where the generated walks end (their goal jitter, then the arrival step
+        ``MIN_STEP_M``), capped at ``goal_radius``; else ``goal_radius``."""
+        if self.activities is None:
+            return self.goal_radius
+        return min(self.goal_jitter + MIN_STEP_M, self.goal_radius)
 
     def _finish_at_goal(self, start, position, target, arriving, bounds, rng) -> None:
         """A sample that comes within ``goal_radius`` ends this step at the goal (within
@@ -322,10 +340,10 @@ class TrajectorySampler:
 
     # -- the activities around it -------------------------------------------------------------------
 
-    def _timeline(self, walk, arrived, goal_of_sample, goal_names, heading, at_start):
+    def _timeline(self, walk, arrived, goal_of_sample, goal_names, heading, at_start, mean_steps):
         """Positions, headings and activities (S, H+1) of the walks with their activities."""
         S, H1 = arrived.shape
-        walk_headings = _next_step_headings(walk, heading)
+        walk_headings = _next_step_headings(mean_steps, heading)
         arrival = np.where(arrived.any(axis=1), np.argmax(arrived, axis=1), H1)  # walk index of arrival
         plan = self.activities
         j = np.arange(H1)[None, :]
@@ -405,17 +423,18 @@ def _correlated_steps(mean, std, persistent, innovation, rng):
     return propose
 
 
-def _next_step_headings(positions: np.ndarray, heading: float | None) -> np.ndarray:
-    """Heading of each point: the direction of its next step; a point without one (or whose step is
-    shorter than the generator's ``MIN_STEP_M``) keeps the last."""
-    steps = np.diff(positions, axis=1)
-    direction = np.arctan2(steps[..., 1], steps[..., 0])
-    moving = np.linalg.norm(steps, axis=2) > MIN_STEP_M  # the generator's rule
+def _next_step_headings(mean_steps: np.ndarray, heading: float | None) -> np.ndarray:
+    """Heading of each point (S, H+1): the direction of the mean step it takes next (S, H, 2); a point
+    whose mean step is shorter than the generator's ``MIN_STEP_M`` (or that takes none) keeps the last.
+
+    The sampled step's own direction carries its noise; the patient faces where it is going.
+    """
+    direction = np.arctan2(mean_steps[..., 1], mean_steps[..., 0])
+    moving = np.linalg.norm(mean_steps, axis=2) > MIN_STEP_M  # the generator's rule
     S, H = moving.shape
     headings = np.empty((S, H + 1))
     first = np.where(moving.any(axis=1), direction[np.arange(S), np.argmax(moving, axis=1)], 0.0)
     previous = first if heading is None else np.full(S, heading)
-    previous = np.where(moving[:, 0], direction[:, 0], previous)
     for h in range(H):
         previous = np.where(moving[:, h], direction[:, h], previous)
         headings[:, h] = previous
