@@ -14,6 +14,7 @@ from fallplan.prediction import (
     TrajectorySampler,
 )
 from fallplan.prediction.free_space import FreeSpace
+from fallplan.trajectory import wrap_angle
 
 GOALS = ("Toilet", "Main Door")
 
@@ -213,16 +214,17 @@ def test_evaluate_prediction_command(dataset, tmp_path, capsys):
 
 
 class StraightToGoal:
-    """A step model that ignores the room: 0.35 m steps straight at the goal, 0.12 m noise per axis."""
+    """A step model that ignores the room: 0.35 m steps straight at the goal, ``noise`` (m) per axis."""
 
-    def __init__(self, goal_xy):
+    def __init__(self, goal_xy, noise=0.12):
         self.goals_ = sorted(goal_xy)
         self.goal_xy = goal_xy
+        self.noise = noise
 
     def predict_step(self, goal, xy):
         offset = self.goal_xy[goal] - xy
         distance = np.linalg.norm(offset, axis=1, keepdims=True)
-        return offset / np.maximum(distance, 1e-9) * np.minimum(0.35, distance), np.full_like(xy, 0.12)
+        return offset / np.maximum(distance, 1e-9) * np.minimum(0.35, distance), np.full_like(xy, self.noise)
 
 
 def room_futures(room, free_space, n_calls, seed=0):
@@ -393,3 +395,28 @@ def test_creeping_steps_do_not_turn_the_heading():
     rates = np.abs(arrays["turn_rate"][walking])
     assert np.count_nonzero(rates > 0.2) == 1  # the one real turn, not the creeping
     assert rates.max() == pytest.approx(np.pi / 2 / 0.5, rel=0.2)
+
+
+def test_sampled_headings_follow_the_mean_step_and_samples_finish_where_walks_end(room2):
+    """Straight mean steps with 0.03 m noise: the headings do not turn with the noise, and a sample
+    finishes in the disc where generated walks end (goal jitter + MIN_STEP_M), not 0.2 m out."""
+    from fallplan.fallrisk import WALKING
+    from fallplan.patient import GeneratorConfig
+    from fallplan.patient.activities import MIN_STEP_M
+    from fallplan.prediction.sampler import ActivityTimeline
+
+    goal_xy = {"Toilet": room2.place("Toilet").goal.pose.xy}
+    field = CachedField(StraightToGoal(goal_xy, noise=0.03), *room2.bounds, 0.05)
+    timeline = ActivityTimeline.from_generator(GeneratorConfig(), room2)
+    sampler = TrajectorySampler(field, goal_xy, 50, 20, activities=timeline, goal_jitter=0.05)
+    start = goal_xy["Toilet"] + np.array([0.0, -2.0])  # 2 m straight below the goal
+    prediction = sampler.sample(start, {"Toilet": 1.0}, seed=0)
+    walking = (prediction.activities == WALKING)[:, 1:-1]
+    step = np.diff(prediction.positions, axis=1)
+    noisy = np.abs(wrap_angle(np.diff(np.arctan2(step[..., 1], step[..., 0]), axis=1))) / 0.5
+    turning = np.abs(prediction.turn_rates[:, 1:-1])
+    # Facing the mean step, a sample turns only as far as its position turns the way to the goal.
+    assert np.mean(turning[walking] > 0.2) < 0.5 * np.mean(noisy[walking] > 0.2)
+    final = np.linalg.norm(prediction.positions[:, -1] - goal_xy["Toilet"], axis=1)
+    assert sampler.finish_radius == pytest.approx(0.05 + MIN_STEP_M)
+    assert np.all(final <= 0.05 + 1e-9)  # finished at the goal, within its jitter
