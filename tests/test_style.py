@@ -46,3 +46,29 @@ def test_a_hesitant_walk_is_slower_on_the_same_route(room2):
     assert len(hesitant) > len(default)
     np.testing.assert_allclose(hesitant.xy[-1], default.xy[-1])
     assert hesitant.path_length() == pytest.approx(default.path_length(), rel=0.05)
+
+
+@pytest.mark.parametrize(("start", "goal", "seed"), [("Bed_L", "Toilet", 100), ("Sink-Bath", "Bed_L", 103)])
+def test_a_hesitant_walk_keeps_every_limit_the_generator_checks(room2, start, goal, seed):
+    """Draws whose full-depth re-timing breaks a limit (these two did: 0.6-0.9 m/s^2 against 0.6) are
+    weakened until the walk passes; checked here independently of ``check_walk``."""
+    from fallplan.fallrisk import WALKING
+    from fallplan.room import RoomGeometry
+    from fallplan.trajectory import densify
+
+    config = GeneratorConfig(style=HESITANT)
+    trajectory = PatientMotionGenerator(room2, config, check_with_scenegraph=False).generate(start, goal, seed=seed)
+    walking = np.flatnonzero(trajectory.activity == WALKING)
+    walk = trajectory.xy[walking[0] - 1 : walking[-1] + 1]
+    steps = np.diff(walk, axis=0)
+    velocity = np.vstack([np.zeros((1, 2)), steps / config.dt])
+    assert np.linalg.norm(steps, axis=1).max() / config.dt <= trajectory.metadata["max_speed"] * (1 + 1e-4) + 1e-6
+    assert np.linalg.norm(np.diff(velocity, axis=0), axis=1).max() / config.dt <= config.max_acceleration * (1 + 1e-4)
+    long = np.linalg.norm(steps, axis=1) > 0.05
+    a, b = steps[:-1][long[:-1] & long[1:]], steps[1:][long[:-1] & long[1:]]
+    cosine = np.sum(a * b, axis=1) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1))
+    assert np.arccos(np.clip(cosine, -1, 1)).max() <= config.max_turn_rate * config.dt + 1e-3
+    points = densify(walk, 10)
+    away = (np.linalg.norm(points - walk[0], axis=1) > 0.6) & (np.linalg.norm(points - walk[-1], axis=1) > 0.6)
+    clearance = RoomGeometry(room2).min_signed_distance(points)
+    assert clearance.min() > 0 and clearance[away].min() >= config.unaided.clearance - 2e-3

@@ -170,22 +170,28 @@ class PatientMotionGenerator:
                     raise
         raise AssertionError("unreachable")
 
-    #: Style draws tried on one solved walk before its failure is reported.
+    #: Style draws tried on one solved walk at full strength.
     STYLE_ATTEMPTS = 4
 
+    #: Strengths of a style draw tried, after the full one failed, before the plan's own timing.
+    STYLE_WEAKER = (0.5, 0.25, 0.125)
+
     def _restyled(self, waypoints, problem: WalkProblem, start_clearance, goal_clearance, rng) -> np.ndarray:
+        """The walk re-timed in the configured style, checked: up to ``STYLE_ATTEMPTS`` draws at full
+        strength, then the last draw weakened (see :mod:`fallplan.patient.style`)."""
         config = self.config
+        duration = config.dt * (len(waypoints) - 1)
         for attempt in range(self.STYLE_ATTEMPTS):
-            restyled = style.restyle(
-                waypoints, config.dt, config.style, problem.max_speed, config.max_acceleration, rng
-            )
-            try:
-                self.check_walk(restyled, problem, start_clearance, goal_clearance)
-                return restyled
-            except InfeasibleError as error:
-                if attempt == self.STYLE_ATTEMPTS - 1:
-                    raise InfeasibleError(f"walking style: {self.STYLE_ATTEMPTS} draws failed; last: {error}") from None
-        raise AssertionError("unreachable")
+            draw = style.draw_style(duration, config.dt, config.style, problem.max_speed, config.max_acceleration, rng)
+            strengths = (1.0,) if attempt < self.STYLE_ATTEMPTS - 1 else (1.0, *self.STYLE_WEAKER)
+            for strength in strengths:
+                restyled = style.retime(waypoints, config.dt, config.style, draw, strength)
+                try:
+                    self.check_walk(restyled, problem, start_clearance, goal_clearance)
+                    return restyled
+                except InfeasibleError:
+                    pass
+        return waypoints  # strength 0: the plan's own timing (checked)
 
     def _warm_start_path(self, start_xy, goal_xy, clearance: float) -> np.ndarray:
         """Grid path at the mode's clearance, or at the warm-start clearance when that has none."""
