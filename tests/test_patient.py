@@ -73,6 +73,9 @@ def test_arrival_holds_creeping_steps_and_ends_at_the_last_full_step():
     np.testing.assert_allclose(unheld[:, 0], creep[:7, 0])
     arrays = activities.assemble_trajectory(unheld, 0.5, 0.0, None, False, False, 2.0, 2.0, 0.8)
     assert list(arrays["activity"][1:]) == [WALKING, WALKING, STANDING, STANDING, WALKING, WALKING, STANDING]
+    # The solver passes its goal (x = 0.9) by 3 cm, waits by a support and comes back: it arrived at the pass.
+    detour = np.array([[0.0, 0], [0.3, 0], [0.6, 0], [0.9, 0.03], [1.1, 0.2], [1.1, 0.2], [0.9, 0.0]])
+    np.testing.assert_array_equal(activities.arrive(detour), detour[:4])
 
 
 def test_same_seed_same_trajectory(generator):
