@@ -357,9 +357,10 @@ def test_calibration_on_held_out_walks(dataset, goal_xy, tmp_path):
     assert _ar1_correlation_for_sum_variance(3.0, 4) == 0.0
 
 
-def test_the_density_floor_is_learned_on_held_out_walks(dataset, room2, tmp_path):
-    """train_models with the room learns the predictive density's floor on the held-out walks; with it,
-    more positions 2 s ahead of unseen walks fall in the 90 % region than with the fixed 1e-4 m^2."""
+def test_the_density_of_a_position_is_learned_on_held_out_walks(dataset, room2, tmp_path):
+    """train_models with the room learns the predictive density's scale and floor on the held-out walks
+    (maximum likelihood); unseen walks' positions 2 s ahead are then likelier, and their 90 % coverage
+    nearer 0.9, than under the samples' own spread with the fixed 1e-4 m^2."""
     from fallplan.prediction.evaluation import constant_velocity_noise, evaluate
     from fallplan.prediction.motion_model import POSITION_FLOOR_M2
     from fallplan.prediction.training import load_models, train_models
@@ -367,18 +368,20 @@ def test_the_density_floor_is_learned_on_held_out_walks(dataset, room2, tmp_path
     goal_xy = {p.name: p.goal.pose.xy for p in room2.places if p.goal is not None}
     train_models(dataset, goal_xy, tmp_path, validation_fraction=0.5, bounds=room2.bounds, room=room2)
     _, models = load_models(tmp_path)
-    floor = models["unaided"].position_floor_m2_
-    assert floor > POSITION_FLOOR_M2
+    learned = models["unaided"].position_floor_m2_, models["unaided"].position_scale_
+    assert learned != (POSITION_FLOOR_M2, 1.0)
     field = CachedField(models["unaided"], *room2.bounds, 0.05)
-    assert field.position_floor == floor
+    assert (field.position_floor, field.position_scale) == learned
     test = dataset.trajectories(split="test")
     cv = constant_velocity_noise(dataset.trajectories(split="train"))
-    coverage = {}
-    for name, value in (("learned", floor), ("fixed", POSITION_FLOOR_M2)):
-        field.position_floor = value
-        rows = evaluate(field, test, room2.goal_sets, goal_xy, cv, free_space=room2)
-        coverage[name] = np.mean([r["coverage90_2s"] for r in rows if r["fraction"] >= 0.3])
-    assert coverage["learned"] > coverage["fixed"], coverage
+    scores = {}
+    for name, (floor, scale) in (("learned", learned), ("fixed", (POSITION_FLOOR_M2, 1.0))):
+        field.position_floor, field.position_scale = floor, scale
+        rows = [
+            r for r in evaluate(field, test, room2.goal_sets, goal_xy, cv, free_space=room2) if r["fraction"] >= 0.3
+        ]
+        scores[name] = (np.mean([r["nll_2s"] for r in rows]), abs(np.mean([r["coverage90_2s"] for r in rows]) - 0.9))
+    assert scores["learned"][0] < scores["fixed"][0] and scores["learned"][1] < scores["fixed"][1], scores
 
 
 def test_creeping_steps_do_not_turn_the_heading():

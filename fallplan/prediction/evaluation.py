@@ -14,8 +14,9 @@ next step and for the position ``LEAD_STEPS`` ahead (2 s at dt = 0.5 s), the sha
 positions inside the 50 % and 90 % regions (a calibrated model has 0.5 and 0.9) and the NLL of
 the true position, each beside the constant-velocity baseline (an isotropic Gaussian around the
 extrapolated position whose variance at each lead is fitted on the training walks). Every goal's
-Gaussian has the motion model's variance floor added (``CachedField.position_floor``, learned on
-held-out walks by :func:`calibrate_position_floor`; 1e-4 m^2 for an uncalibrated model).
+Gaussian is the motion model's density of a position: the samples' covariance times
+``CachedField.position_scale`` plus ``CachedField.position_floor`` (m^2 per axis), both learned on
+held-out walks by :func:`calibrate_position_density` (1 and 1e-4 m^2 for an uncalibrated model).
 """
 
 from __future__ import annotations
@@ -80,11 +81,15 @@ def constant_velocity_noise(trajectories, lead: int = 1) -> float:
 
 
 def goal_mixture(
-    positions: np.ndarray, goal_index: np.ndarray, weights: np.ndarray, floor: float = COVARIANCE_FLOOR_M2
+    positions: np.ndarray,
+    goal_index: np.ndarray,
+    weights: np.ndarray,
+    floor: float = COVARIANCE_FLOOR_M2,
+    scale: float = 1.0,
 ):
     """A Gaussian per goal from samples (S, 2): (weights (G,), means (G, 2), covariances (G, 2, 2)).
 
-    ``floor`` (m^2) is added to each covariance's diagonal.
+    Each covariance is the samples' times ``scale``, with ``floor`` (m^2) added to its diagonal.
     """
     goals = np.unique(goal_index)
     mixture_weights, means, covariances = [], [], []
@@ -96,7 +101,7 @@ def goal_mixture(
         covariance = (w[:, None] * centred).T @ centred * (len(w) / max(len(w) - 1, 1))
         mixture_weights.append(weights[rows].sum())
         means.append(mean)
-        covariances.append(covariance + floor * np.eye(2))
+        covariances.append(scale * covariance + floor * np.eye(2))
     mixture_weights = np.array(mixture_weights)
     return mixture_weights / mixture_weights.sum(), np.array(means), np.array(covariances)
 
@@ -208,7 +213,7 @@ def evaluate(
             velocity_step = walk[n_obs] - walk[n_obs - 1]
             cv_variances = (cv_variance, cv_variance_lead)
             scores |= _calibration_one(
-                prediction, trajectory.xy, walking[n_obs], velocity_step, cv_variances, rng, _floor_of(field)
+                prediction, trajectory.xy, walking[n_obs], velocity_step, cv_variances, rng, _density_of(field)
             )
             per_fraction[fraction].append(scores)
     rows = []
@@ -286,18 +291,22 @@ def _heading_of(step) -> float | None:
     return float(np.arctan2(step[1], step[0])) if np.linalg.norm(step) > 1e-3 else None
 
 
-def _floor_of(field) -> float:
-    return float(getattr(field, "position_floor", COVARIANCE_FLOOR_M2))
+def _density_of(field) -> tuple[float, float]:
+    """(floor, scale) of the field's density of a position."""
+    return float(getattr(field, "position_floor", COVARIANCE_FLOOR_M2)), float(getattr(field, "position_scale", 1.0))
 
 
-def _calibration_one(prediction, xy, index, velocity_step, cv_variances, rng, floor=COVARIANCE_FLOOR_M2) -> dict:
-    """Coverage of the 50 % and 90 % regions and NLL, next step and LEAD_STEPS ahead, model and baseline."""
+def _calibration_one(prediction, xy, index, velocity_step, cv_variances, rng, density=(COVARIANCE_FLOOR_M2, 1.0)):
+    """Coverage of the 50 % and 90 % regions and NLL, next step and LEAD_STEPS ahead, model and baseline.
+
+    ``density`` is the (floor, scale) of :func:`goal_mixture`.
+    """
     scores = {}
     for lead, name, cv_variance in ((1, "next", cv_variances[0]), (LEAD_STEPS, "2s", cv_variances[1])):
         truth = xy[min(index + lead, len(xy) - 1)]
         lead_in_prediction = min(lead, prediction.horizon)
         mixture = goal_mixture(
-            prediction.positions[:, lead_in_prediction], prediction.goal_index, prediction.weights, floor
+            prediction.positions[:, lead_in_prediction], prediction.goal_index, prediction.weights, *density
         )
         log_p = mixture_log_pdf(truth[None], mixture)[0]
         level50, level90 = mixture_region_levels(mixture, rng)
@@ -310,30 +319,64 @@ def _calibration_one(prediction, xy, index, velocity_step, cv_variances, rng, fl
     return scores
 
 
-#: Fractions of a walk at which :func:`calibrate_position_floor` predicts (the evaluation's from 0.3 on).
+#: Fractions of a walk at which :func:`calibrate_position_density` predicts (the evaluation's from 0.3 on).
 CALIBRATION_FRACTIONS = tuple(f for f in FRACTIONS if f >= 0.3)
+#: Bounds of the learned density: the scale of the samples' covariance, and the floor (m^2).
+POSITION_SCALE_BOUNDS = (0.25, 25.0)
+POSITION_FLOOR_BOUNDS_M2 = (COVARIANCE_FLOOR_M2, 1.0)
 
 
-def calibrate_position_floor(
+def calibrate_position_density(
     field,
     walks_by_goal: dict,
     goal_sets: dict,
     goal_positions: dict,
-    target: float = 0.9,
     free_space=None,
     activities=None,
     goal_jitter: float = 0.0,
     samples_per_goal: int = 20,
     seed: int = 0,
-) -> float | None:
-    """The smallest variance floor (m^2) under which ``target`` of held-out positions 2 s ahead lie
-    in the predictive density's ``target`` region.
+) -> tuple[float, float] | None:
+    """The (scale, floor) of the density of the position 2 s ahead that fits held-out walks best.
 
     The walks (goal -> list of Trajectory, none of them seen by the motion model) are predicted
     as :func:`evaluate` does, at ``CALIBRATION_FRACTIONS`` of each, with the intent estimated from
-    the observed steps; the floor is found by bisection on a log scale between 1e-4 and 1 m^2.
-    Returns None with fewer than 20 predicted positions.
+    the observed steps. Each goal's Gaussian is the samples' covariance times ``scale`` plus
+    ``floor`` (m^2 per axis): the scale is how much wider the patients' positions spread than the
+    samples do, the floor what the samples cannot represent (a patient standing where the samples
+    have arrived). Both maximise the mean log-likelihood of the held-out positions (a proper
+    score: no coverage target is tuned), within ``POSITION_SCALE_BOUNDS`` and
+    ``POSITION_FLOOR_BOUNDS_M2``. Returns None with fewer than 20 predicted positions.
     """
+    from scipy.optimize import minimize
+
+    cases = _held_out_cases(
+        field, walks_by_goal, goal_sets, goal_positions, free_space, activities, goal_jitter, samples_per_goal, seed
+    )
+    if len(cases) < 20:
+        return None
+    summaries = [
+        goal_mixture(positions, goal_index, weights, 0.0) + (truth,) for positions, goal_index, weights, truth in cases
+    ]
+
+    def negative_log_likelihood(x):
+        scale, floor = np.exp(x)
+        total = 0.0
+        for weights, means, covariances, truth in summaries:
+            total -= mixture_log_pdf(truth[None], (weights, means, scale * covariances + floor * np.eye(2)))[0]
+        return total / len(summaries)
+
+    bounds = [tuple(np.log(POSITION_SCALE_BOUNDS)), tuple(np.log(POSITION_FLOOR_BOUNDS_M2))]
+    start = np.array([0.0, np.log(1e-3)])
+    result = minimize(negative_log_likelihood, start, method="L-BFGS-B", bounds=bounds)
+    scale, floor = np.exp(result.x)
+    return float(scale), float(floor)
+
+
+def _held_out_cases(
+    field, walks_by_goal, goal_sets, goal_positions, free_space, activities, goal_jitter, samples_per_goal, seed
+):
+    """(positions 2 s ahead (S, 2), goal index, weights, true position) at the calibration fractions."""
     sampler = TrajectorySampler(
         field,
         goal_positions,
@@ -358,33 +401,4 @@ def calibrate_position_floor(
                 prediction = sampler.sample(walk[n_obs], estimator.as_dict(), seed=rng, previous_xy=walk[n_obs - 1])
                 truth = trajectory.xy[min(walking[n_obs] + LEAD_STEPS, len(trajectory.xy) - 1)]
                 cases.append((prediction.positions[:, LEAD_STEPS], prediction.goal_index, prediction.weights, truth))
-    if len(cases) < 20:
-        return None
-    draws = rng.standard_normal((len(cases), _MIXTURE_DRAWS, 2))
-
-    def coverage(floor: float) -> float:
-        inside = []
-        for (positions, goal_index, weights, truth), z in zip(cases, draws):
-            mixture = goal_mixture(positions, goal_index, weights, floor)
-            level = _region_level(mixture, z, target)
-            inside.append(mixture_log_pdf(truth[None], mixture)[0] >= level)
-        return float(np.mean(inside))
-
-    low, high = np.log(COVARIANCE_FLOOR_M2), 0.0
-    if coverage(np.exp(low)) >= target:
-        return float(np.exp(low))
-    for _ in range(12):
-        middle = 0.5 * (low + high)
-        low, high = (low, middle) if coverage(np.exp(middle)) >= target else (middle, high)
-    return float(np.exp(high))
-
-
-def _region_level(mixture, z: np.ndarray, mass: float) -> float:
-    """log p threshold of the highest-density region of ``mass``, from fixed standard normal draws z."""
-    weights, means, covariances = mixture
-    component = np.minimum(
-        np.searchsorted(np.cumsum(weights), np.linspace(0, 1, len(z), endpoint=False)), len(weights) - 1
-    )
-    factors = np.linalg.cholesky(covariances)
-    points = means[component] + np.einsum("pij,pj->pi", factors[component], z)
-    return float(np.quantile(mixture_log_pdf(points, mixture), 1 - mass))
+    return cases

@@ -31,6 +31,7 @@ class CachedField:
         self.goals = list(model.goals_)
         self.step_correlation = float(getattr(model, "step_correlation_", 0.0))  # for the sampler's AR(1) steps
         self.position_floor = float(getattr(model, "position_floor_m2_", POSITION_FLOOR_M2))  # the density's floor
+        self.position_scale = float(getattr(model, "position_scale_", 1.0))  # and the scale of its samples' spread
         self.lower = np.asarray(lower, dtype=float)
         self.resolution = float(resolution)
         self.shape = tuple(int(n) for n in np.ceil((np.asarray(upper) - self.lower) / resolution).astype(int) + 1)
@@ -60,6 +61,7 @@ class CachedField:
             "resolution": np.array(self.resolution),
             "step_correlation": np.array(self.step_correlation),
             "position_floor": np.array(self.position_floor),
+            "position_scale": np.array(self.position_scale),
             "mean": self.mean,
             "variance": self.variance,
             "source_sha256": np.array(source_sha256, dtype="U64"),
@@ -80,6 +82,7 @@ class CachedField:
             field.resolution = float(arrays["resolution"])
             field.step_correlation = float(arrays["step_correlation"]) if "step_correlation" in arrays else 0.0
             field.position_floor = float(arrays.get("position_floor", POSITION_FLOOR_M2))
+            field.position_scale = float(arrays.get("position_scale", 1.0))
             field.mean, field.variance = arrays["mean"].astype(float), arrays["variance"].astype(float)
             source = str(arrays["source_sha256"])
         except (OSError, ValueError, KeyError) as error:

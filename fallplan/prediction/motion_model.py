@@ -10,11 +10,12 @@ mean square is ``variance_scale_`` (the GPs' predictive variances are multiplied
 a step's predictive spread matches unseen walks), and ``step_correlation_`` is the persistence
 of a patient's deviation from the mean step that the sampler's AR(1) step noise uses, chosen so
 that the spread of the position 2 s ahead matches them too (see :meth:`MotionModel.calibrate`).
-``position_floor_m2_`` is the variance (m^2, per axis) that the predictive density of a position
-adds to the spread of the sampled futures (their Gaussian per goal), learned on the same held-out
-walks by :func:`fallplan.prediction.evaluation.calibrate_position_floor` so that the 90 % region
-of the position 2 s ahead holds 90 % of them: what the samples cannot represent (a patient who
-pauses, or creeps the last centimetres to the goal after the samples have arrived).
+The predictive density of a position is a Gaussian per goal over the sampled futures whose
+covariance is the samples' times ``position_scale_`` plus ``position_floor_m2_`` (m^2, per axis),
+both learned on the same held-out walks by maximum likelihood of their positions 2 s ahead
+(:func:`fallplan.prediction.evaluation.calibrate_position_density`): the scale is how much wider
+patients spread than the samples, the floor what the samples cannot represent (a patient who
+pauses, or stands where the samples have arrived).
 """
 
 from __future__ import annotations
@@ -72,9 +73,10 @@ class MotionModel:
     gps_ : dict goal -> (ExactGP for dx, ExactGP for dy)
     variance_scale_ : float
     step_correlation_ : float in [0, 1)
-    position_floor_m2_ : float
-        The predictive density's variance floor (see the module docstring; set by
-        :func:`fallplan.prediction.training.train_models` when it has a room to sample in).
+    position_floor_m2_, position_scale_ : float
+        The predictive density's variance floor and the scale of its samples' covariance (see the
+        module docstring; set by :func:`fallplan.prediction.training.train_models` when it has a
+        room to sample in).
     validation_walks_ : dict goal -> list of Trajectory
         The held-out walks of the last :meth:`fit` (not saved).
     """
@@ -138,7 +140,7 @@ class MotionModel:
                 for k in range(2)
             )
         self.variance_scale_, self.step_correlation_ = 1.0, 0.0
-        self.position_floor_m2_ = POSITION_FLOOR_M2
+        self.position_floor_m2_, self.position_scale_ = POSITION_FLOOR_M2, 1.0
         self.validation_walks_ = validation
         self.calibrate(validation)
         return self
@@ -231,6 +233,7 @@ class MotionModel:
             "variance_scale": self.variance_scale_,
             "step_correlation": self.step_correlation_,
             "position_floor_m2": getattr(self, "position_floor_m2_", POSITION_FLOOR_M2),
+            "position_scale": getattr(self, "position_scale_", 1.0),
             **(extra or {}),
         }
         with atomic_path(directory / f"{name}.npz") as temporary, open(temporary, "wb") as handle:
@@ -259,6 +262,7 @@ class MotionModel:
         model.variance_scale_ = float(description.get("variance_scale", 1.0))
         model.step_correlation_ = float(description.get("step_correlation", 0.0))
         model.position_floor_m2_ = float(description.get("position_floor_m2", POSITION_FLOOR_M2))
+        model.position_scale_ = float(description.get("position_scale", 1.0))
         model.goals_ = list(description["goals"])
         model.goal_xy_ = {g: np.array(v) for g, v in description["goal_xy"].items()}
         model.mean_step_ = {g: float(v) for g, v in description["mean_step"].items()}

@@ -38,8 +38,9 @@ def train_models(
     """Fit and save one MotionModel per mode present in the dataset's training split.
 
     ``validation_fraction`` of each goal's walks calibrate the models (see :class:`MotionModel`);
-    with the ``room`` too, the unaided model's ``position_floor_m2_`` is learned on them
-    (:func:`fallplan.prediction.evaluation.calibrate_position_floor`, the room rule and the
+    with the ``room`` too, the unaided model's density of a position (``position_scale_`` and
+    ``position_floor_m2_``) is learned on them
+    (:func:`fallplan.prediction.evaluation.calibrate_position_density`, the room rule and the
     dataset's generator timeline). With ``bounds`` (the room's lower and upper corners), each
     model's :class:`CachedField` at ``FIELD_RESOLUTION_M`` is saved beside it.
     """
@@ -55,7 +56,7 @@ def train_models(
             max_points=max_points, prior_mean=prior_mean, seed=seed, validation_fraction=validation_fraction
         ).fit(by_goal, goal_positions)
         if room is not None and not aided and validation_fraction > 0:
-            _calibrate_floor(model, dataset, room, goal_positions)
+            _calibrate_density(model, dataset, room, goal_positions)
         model.save(out, name)
         if bounds is not None:
             CachedField(model, *bounds, FIELD_RESOLUTION_M).save(_field_path(out, name), _model_sha256(out, name))
@@ -76,13 +77,13 @@ def train_models(
     return description
 
 
-def _calibrate_floor(model: MotionModel, dataset: Dataset, room, goal_positions: dict) -> None:
-    from fallplan.prediction.evaluation import calibrate_position_floor
+def _calibrate_density(model: MotionModel, dataset: Dataset, room, goal_positions: dict) -> None:
+    from fallplan.prediction.evaluation import calibrate_position_density
     from fallplan.prediction.free_space import FreeSpace
     from fallplan.prediction.sampler import ActivityTimeline
 
     generator = dataset.manifest.get("generator") or {}
-    floor = calibrate_position_floor(
+    density = calibrate_position_density(
         CachedField(model, *room.bounds, FIELD_RESOLUTION_M),
         model.validation_walks_,
         room.goal_sets,
@@ -92,8 +93,8 @@ def _calibrate_floor(model: MotionModel, dataset: Dataset, room, goal_positions:
         goal_jitter=float(generator.get("jitter", 0.0)),
         seed=model.seed,
     )
-    if floor is not None:
-        model.position_floor_m2_ = floor
+    if density is not None:
+        model.position_scale_, model.position_floor_m2_ = density
 
 
 def load_models(directory: str | Path) -> tuple[dict, dict[str, MotionModel]]:
