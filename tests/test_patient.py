@@ -33,7 +33,7 @@ def test_trajectory_from_bed_to_toilet(room2, bed_to_toilet, clearance_checker):
     trajectory = bed_to_toilet
     start, goal = room2.place("Bed_R").start.pose.xy, room2.place("Toilet").goal.pose.xy
     assert np.linalg.norm(trajectory.xy[0] - start) <= 0.05 + 1e-12  # jittered within the radius
-    assert np.linalg.norm(trajectory.xy[-1] - goal) <= 0.05 + activities.MIN_STEP_M  # jitter, then the arrival
+    assert np.linalg.norm(trajectory.xy[-1] - goal) <= 0.05 + activities.arrival_radius(0.05)  # jitter, arrival
     np.testing.assert_allclose(np.diff(trajectory.t), 0.5)
     assert trajectory.activity[0] == SIT_TO_STAND and trajectory.activity[-1] == STAND_TO_SIT
     assert (trajectory.activity == WALKING).sum() >= 6
@@ -76,6 +76,10 @@ def test_arrival_holds_creeping_steps_and_ends_at_the_last_full_step():
     # The solver passes its goal (x = 0.9) by 3 cm, waits by a support and comes back: it arrived at the pass.
     detour = np.array([[0.0, 0], [0.3, 0], [0.6, 0], [0.9, 0.03], [1.1, 0.2], [1.1, 0.2], [0.9, 0.0]])
     np.testing.assert_array_equal(activities.arrive(detour), detour[:4])
+    # Within the generator's arrival radius (its 5 cm jitter + MIN_STEP_M), a pass 8 cm from the goal arrives.
+    passing = np.array([[0.0, 0], [0.3, 0], [0.6, 0], [0.82, 0.0], [0.9, 0.13], [0.9, 0.13], [0.9, 0.0]])
+    np.testing.assert_array_equal(activities.arrive(passing, radius=activities.arrival_radius(0.05)), passing[:4])
+    assert len(activities.arrive(passing)) == len(passing)  # not within MIN_STEP_M before the end
 
 
 def test_same_seed_same_trajectory(generator):

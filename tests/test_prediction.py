@@ -402,7 +402,7 @@ def test_creeping_steps_do_not_turn_the_heading():
 
 def test_sampled_headings_follow_the_mean_step_and_samples_finish_where_walks_end(room2):
     """Straight mean steps with 0.03 m noise: the headings do not turn with the noise, and a sample
-    finishes in the disc where generated walks end (goal jitter + MIN_STEP_M), not 0.2 m out."""
+    stops where it first comes as close to its goal as generated walks end (goal jitter + MIN_STEP_M)."""
     from fallplan.fallrisk import WALKING
     from fallplan.patient import GeneratorConfig
     from fallplan.patient.activities import MIN_STEP_M
@@ -420,6 +420,9 @@ def test_sampled_headings_follow_the_mean_step_and_samples_finish_where_walks_en
     turning = np.abs(prediction.turn_rates[:, 1:-1])
     # Facing the mean step, a sample turns only as far as its position turns the way to the goal.
     assert np.mean(turning[walking] > 0.2) < 0.5 * np.mean(noisy[walking] > 0.2)
-    final = np.linalg.norm(prediction.positions[:, -1] - goal_xy["Toilet"], axis=1)
+    distance = np.linalg.norm(prediction.positions - goal_xy["Toilet"], axis=2)
     assert sampler.finish_radius == pytest.approx(0.05 + MIN_STEP_M)
-    assert np.all(final <= 0.05 + 1e-9)  # finished at the goal, within its jitter
+    first = np.argmax(distance < sampler.finish_radius, axis=1)
+    assert np.all(distance[np.arange(50), first] < sampler.finish_radius)  # all arrive within the horizon
+    for row, k in enumerate(first):  # and stop where they first came that close
+        assert np.all(prediction.positions[row, k:] == prediction.positions[row, k])

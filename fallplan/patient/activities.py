@@ -16,34 +16,46 @@ from fallplan.trajectory import Trajectory, rising_samples, sitting_samples, tur
 #: - the generator (:func:`arrive`): the solver's optimum creeps the last centimetres to its
 #:   exact goal and shuffles where it waits by a support, in steps of millimetres to a few
 #:   centimetres, and with time to spare before its fixed horizon it may pass the goal, wait by a
-#:   support and come back. The walk ends where the patient has first come within this distance
-#:   of the goal, at the end of its last step of at least this length; shorter steps are held
+#:   support and come back. The walk ends where the patient has first come within
+#:   :func:`arrival_radius` of the goal (the goal jitter plus this), at the end of its last step of
+#:   at least this length; shorter steps are held
 #:   still (the patient stands, then takes one longer step) where the limits allow it; and a
 #:   waypoint whose steps before and after are both shorter than this is standing, not walking
 #:   (:func:`walking_points`). The stop at the end is not acceleration-checked: where the solver
 #:   passes its goal at speed, the patient stops there;
 #: - the sampler (:mod:`fallplan.prediction.sampler`): a sample's heading follows its mean step
-#:   and is held where that is shorter than this, and a sample finishes within this distance of
-#:   the disc where the generated walks end.
+#:   and is held where that is shorter than this, and a sample stops where it has first come
+#:   within :func:`arrival_radius` of its goal.
 MIN_STEP_M = 0.05
 
 
-def arrive(waypoints: np.ndarray, hold: float = MIN_STEP_M) -> np.ndarray:
+def arrival_radius(goal_jitter: float) -> float:
+    """Distance (m) from the goal at which a walk has arrived: the goal's jitter plus ``MIN_STEP_M``.
+
+    The generated goal lies anywhere within ``goal_jitter`` of the place's goal pose; the solver
+    comes that close and then takes its time over the rest (see ``MIN_STEP_M``).
+    """
+    return float(goal_jitter) + MIN_STEP_M
+
+
+def arrive(waypoints: np.ndarray, hold: float = MIN_STEP_M, radius: float = MIN_STEP_M) -> np.ndarray:
     """The walk as the patient walks it: short steps held still, ending where it has arrived.
 
     Each waypoint closer than ``hold`` (m) to the position held so far stays there (with the
     default, every step of the result is 0 or at least ``MIN_STEP_M`` long). The patient has
-    arrived at the first waypoint within ``MIN_STEP_M`` of the goal (the last of ``waypoints``):
-    what the solver does after that (it waits by a support and comes back, or creeps the last
-    centimetres, until the fixed horizon requires the exact goal) is not walked. The walk ends
-    at the end of its last step of at least ``MIN_STEP_M`` up to there.
+    arrived at the first waypoint within ``radius`` (m, at least ``MIN_STEP_M``;
+    :func:`arrival_radius`) of the goal, the last of ``waypoints``: what the solver does after
+    that (it waits by a support and steps back, or creeps the last centimetres, until its fixed
+    horizon requires the exact goal) is not walked. The walk ends at the end of its last step of
+    at least ``MIN_STEP_M`` up to there.
     """
     held = np.array(waypoints, dtype=float)
     for k in range(1, len(held)):
         if np.linalg.norm(held[k] - held[k - 1]) < hold:
             held[k] = held[k - 1]
-    near = np.linalg.norm(held[1:] - np.asarray(waypoints[-1], dtype=float), axis=1) < MIN_STEP_M
-    held = held[: int(np.argmax(near)) + 2]  # the last waypoint is within MIN_STEP_M of the goal
+    radius = max(radius, MIN_STEP_M)  # the last waypoint is within MIN_STEP_M of the goal
+    near = np.linalg.norm(held[1:] - np.asarray(waypoints[-1], dtype=float), axis=1) < radius
+    held = held[: int(np.argmax(near)) + 2]
     stepped = np.flatnonzero(np.linalg.norm(np.diff(held, axis=0), axis=1) >= MIN_STEP_M)
     return held[: stepped[-1] + 2] if len(stepped) else held
 

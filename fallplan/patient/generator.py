@@ -107,8 +107,8 @@ class PatientMotionGenerator:
     ) -> np.ndarray:
         """Solve for walking waypoints from ``start_xy`` to ``goal_xy``, as the patient walks them.
 
-        The solver's waypoints with their short steps held still, ending at the walk's last step
-        (within ``activities.MIN_STEP_M`` of ``goal_xy``; see :func:`activities.arrive`). With
+        The solver's waypoints with their short steps held still, ending where the walk has
+        arrived (within ``activities.arrival_radius`` of ``goal_xy``; see :func:`activities.arrive`). With
         ``style_rng``, the walk is re-timed in the configured walking style (its draws come from
         ``style_rng``) and checked again; without it, or in the default style, it is not.
 
@@ -160,7 +160,9 @@ class PatientMotionGenerator:
         acceleration limit, typically), only the millimetre steps are held, else none; the other
         short steps are then standing points by :func:`activities.walking_points`, not walking.
         """
-        candidates = [activities.arrive(waypoints, hold) for hold in (activities.MIN_STEP_M, STANDING_STEP_M, 0.0)]
+        radius = activities.arrival_radius(self.config.jitter)
+        holds = (activities.MIN_STEP_M, STANDING_STEP_M, 0.0)
+        candidates = [activities.arrive(waypoints, hold, radius) for hold in holds]
         for k, candidate in enumerate(candidates):
             try:
                 self.check_walk(candidate, problem, start_clearance, goal_clearance)

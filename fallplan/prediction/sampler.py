@@ -17,11 +17,10 @@ step is redrawn a bounded number of times, its deviation from the stationary N(0
 slides along the boundary, then the sample waits; samples that wait for several steps are
 flagged in ``Prediction.stuck``).
 
-Goals.  With an activity timeline, a sample that comes within ``finish_radius`` of its goal (the
-disc where the generated walks end: the generator's goal jitter ``goal_jitter``, then its arrival
-step ``MIN_STEP_M``; see :mod:`fallplan.patient.activities`) finishes at the goal, within
-``goal_jitter``, if the room allows that last stretch, and stands. Without one, a sample stops
-within ``goal_radius``.
+Goals.  A sample stops where it first comes within ``finish_radius`` of its goal and stands. With
+an activity timeline that is the generator's :func:`fallplan.patient.activities.arrival_radius`
+(its goal jitter ``goal_jitter`` plus its arrival step ``MIN_STEP_M``: a generated walk ends
+where it first comes that close to its goal); without one, ``goal_radius``.
 
 Activities.  With an :class:`ActivityTimeline`, a sample that starts at its start place
 (``AtStart``) first rises (sitting starts: sit-to-stand for the generator's duration) and turns on
@@ -41,7 +40,7 @@ import numpy as np
 
 from fallplan.errors import ConfigError
 from fallplan.fallrisk import SIT_TO_STAND, STAND_TO_SIT, STANDING, WALKING
-from fallplan.patient.activities import MIN_STEP_M
+from fallplan.patient.activities import MIN_STEP_M, arrival_radius
 from fallplan.prediction.field import CachedField
 from fallplan.prediction.free_space import FreeSpace
 from fallplan.room.spec import Room
@@ -148,7 +147,7 @@ class TrajectorySampler:
         The room the samples obey (a Room gets a default :class:`FreeSpace`). Without it the
         samples ignore the room, which only suits tests of the motion model itself.
     activities : ActivityTimeline, optional
-        Rising, turning and sitting around the walk, samples that finish at their goal, headings
+        Rising, turning and sitting around the walk, samples that stop where the walks do, headings
         facing the next step (the generator's timeline). Without it a sample stops within
         ``goal_radius`` of its goal, every point walks or stands, and headings, speeds and turn
         rates come from the step that led to a point.
@@ -156,8 +155,8 @@ class TrajectorySampler:
         rho of the step deviations (default 0: independent steps); ``field.step_correlation`` is
         the motion model's learned one.
     goal_jitter : float
-        Radius (m) of the disc around the goal in which a sample finishes (uniformly), the
-        generator's ``jitter`` of its goal positions; 0 finishes at the goal itself.
+        The generator's ``jitter`` of its goal positions (m); with ``activities``, a sample stops
+        within ``goal_jitter + MIN_STEP_M`` of its goal, where the generated walks end.
     """
 
     def __init__(
@@ -285,7 +284,6 @@ class TrajectorySampler:
                 step = np.where(moving[:, None], mean + std * deviation, 0.0)
             else:
                 propose = _correlated_steps(mean, std, persistent, innovation, rng)
-                previous_bound = bound
                 step, refused, bound = free.advance(positions[:, h], bound, required, propose, moving)
                 waiting = np.where(refused, waiting + 1, 0)
                 stuck |= waiting >= free.stuck_steps
@@ -294,38 +292,16 @@ class TrajectorySampler:
             mean_steps[:, h] = np.where(moving[:, None], mean, 0.0)
             positions[:, h + 1] = positions[:, h] + step
             arriving = ~arrived[:, h] & (np.linalg.norm(positions[:, h + 1] - target, axis=1) < finish)
-            if arriving.any() and self.activities is not None:
-                bounds = (previous_bound, bound) if free is not None else None
-                self._finish_at_goal(positions[:, h], positions[:, h + 1], target, arriving, bounds, rng)
             arrived[:, h + 1] = arrived[:, h] | arriving
         return positions, arrived, stuck, mean_steps
 
     @property
     def finish_radius(self) -> float:
-        """Distance (m) from its goal at which a sample has arrived: with an activity timeline, the
-        disc where the generated walks end (their goal jitter, then the arrival step
-        ``MIN_STEP_M``), capped at ``goal_radius``; else ``goal_radius``."""
+        """Distance (m) from its goal at which a sample has arrived (see the module docstring),
+        capped at ``goal_radius``."""
         if self.activities is None:
             return self.goal_radius
-        return min(self.goal_jitter + MIN_STEP_M, self.goal_radius)
-
-    def _finish_at_goal(self, start, position, target, arriving, bounds, rng) -> None:
-        """A sample that comes within ``goal_radius`` ends this step at the goal (within
-        ``goal_jitter``), as a generated walk does, when the room allows the step from ``start``
-        straight there (it keeps the step's own end otherwise). ``bounds`` holds the clearance
-        bounds at ``start`` and at ``position`` (the latter updated)."""
-        rows = np.flatnonzero(arriving)
-        end = target[rows]
-        if self.goal_jitter > 0:
-            radius = self.goal_jitter * np.sqrt(rng.uniform(size=len(rows)))
-            angle = rng.uniform(0, 2 * np.pi, size=len(rows))
-            end = end + radius[:, None] * np.column_stack([np.cos(angle), np.sin(angle)])
-        if self.free_space is not None:
-            start_bound, bound = bounds
-            ok, end_bound = self.free_space.step_allowed(start[rows], end, start_bound[rows], np.zeros(len(rows)))
-            bound[rows[ok]] = end_bound[ok]
-            rows, end = rows[ok], end[ok]
-        position[rows] = end
+        return min(arrival_radius(self.goal_jitter), self.goal_radius)
 
     def _initial_deviation(self, xy, previous_xy, goal_of_sample, rng) -> np.ndarray:
         """e_0 per sample: the observed step's standardised deviation per goal, or N(0, 1) draws."""
