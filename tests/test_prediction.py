@@ -385,7 +385,8 @@ def test_the_density_of_a_position_is_learned_on_held_out_walks(dataset, room2, 
 
 
 def test_creeping_steps_do_not_turn_the_heading():
-    """Millimetre steps (solver noise while the patient all but stands) keep the heading; real steps set it."""
+    """Millimetre steps (solver noise while the patient all but stands) keep the heading; real steps set it,
+    and a patient who stands turns on the spot."""
     from fallplan.fallrisk import WALKING as WALK
     from fallplan.patient.activities import assemble_trajectory
 
@@ -395,9 +396,14 @@ def test_creeping_steps_do_not_turn_the_heading():
     turn = creep[-1] + np.column_stack([np.zeros(4), 0.3 * np.arange(1, 5)])  # then a real left turn
     arrays = assemble_trajectory(np.vstack([straight, creep, turn]), 0.5, 0.0, None, False, False, 2.0, 2.0, 0.8)
     walking = arrays["activity"] == WALK
-    rates = np.abs(arrays["turn_rate"][walking])
-    assert np.count_nonzero(rates > 0.2) == 1  # the one real turn, not the creeping
-    assert rates.max() == pytest.approx(np.pi / 2 / 0.5, rel=0.2)
+    rates = np.abs(arrays["turn_rate"])
+    # The creeping points stand (their steps are under MIN_STEP_M), and the patient turns there, on
+    # the spot at the generator's 0.8 rad/s, towards the real left turn; no walking point turns.
+    creeping = np.arange(7, 11)  # the samples of the creep after the first, whose steps are all short
+    assert not walking[creeping].any()
+    assert np.all(rates[walking] < 0.2)
+    assert rates.max() <= 0.8 + 1e-9
+    assert arrays["heading"][-1] == pytest.approx(np.pi / 2)
 
 
 def test_sampled_headings_follow_the_mean_step_and_samples_finish_where_walks_end(room2):

@@ -84,6 +84,30 @@ def motion_headings(waypoints: np.ndarray, initial_heading: float) -> np.ndarray
     return headings
 
 
+def turn_while_standing(headings: np.ndarray, walks: np.ndarray, rate: float, dt: float) -> np.ndarray:
+    """Headings where a patient who stops within the walk turns on the spot towards its next step.
+
+    In each run of standing waypoints (``walks`` False) between two walking ones, the heading turns
+    from the one before the run towards the one after it at ``rate`` rad/s, as the turns on the spot
+    at the start and the goal do; what the run is too short for is left to the first step after it.
+    """
+    headings = np.array(headings, dtype=float)
+    k = 1
+    while k < len(headings):
+        if walks[k]:
+            k += 1
+            continue
+        end = k
+        while end < len(headings) and not walks[end]:
+            end += 1
+        if end < len(headings):  # a pause, not the end of the walk
+            before, delta = headings[k - 1], float(wrap_angle(headings[end] - headings[k - 1]))
+            turned = np.minimum(rate * dt * np.arange(1, end - k + 1), abs(delta))
+            headings[k:end] = before + np.sign(delta) * turned
+        k = end
+    return headings
+
+
 def _turn(from_heading: float, to_heading: float, rate: float, dt: float) -> np.ndarray:
     """Headings of a turn on the spot at ``rate`` rad/s, excluding the starting heading."""
     delta = float(wrap_angle(to_heading - from_heading))
@@ -127,6 +151,7 @@ def assemble_trajectory(
         hold(start, _turn(start_heading, walk_headings[0], turn_rate, dt), STANDING)
     first_walking = 1 if xy else 0  # the start sample is already there
     walks = walking_points(waypoints)
+    walk_headings = turn_while_standing(walk_headings, walks, turn_rate, dt)
     for k in range(first_walking, len(waypoints)):
         hold(waypoints[k], [walk_headings[k]], WALKING if walks[k] else STANDING)
     final_heading = heading[-1]
