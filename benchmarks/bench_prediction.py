@@ -148,13 +148,14 @@ def room_rule_adversarial(room, target=10_000, seed=0):
 
 
 def walk_turn_rates(trajectory, room, generator):
-    """The walk's turn rates by the generator's current heading rule (the walk re-assembled from its waypoints).
+    """The walk's turn rates and activities by the generator's current rules (the walk re-assembled
+    from its waypoints, its pauses included).
 
     Datasets made before the heading rule ignored millimetre steps carry turn rates of up to
-    2 pi rad/s; the measure of the truth is the rule's, whatever the dataset holds.
+    2 pi rad/s; the measure of the truth is the rules', whatever the dataset holds.
     """
     walking = np.flatnonzero(trajectory.activity == WALKING)
-    waypoints = np.vstack([trajectory.xy[max(walking[0] - 1, 0)], trajectory.xy[walking]])
+    waypoints = trajectory.xy[max(walking[0] - 1, 0) : walking[-1] + 1]
     start, goal = room.place(trajectory.start), room.place(trajectory.goal)
     arrays = assemble_trajectory(
         waypoints,
@@ -169,8 +170,8 @@ def walk_turn_rates(trajectory, room, generator):
         t0=float(trajectory.t[0]),
     )
     if len(arrays["t"]) != len(trajectory.t):
-        return trajectory.turn_rate  # not a walk this generator assembled; keep its own
-    return arrays["turn_rate"]
+        return trajectory.turn_rate, trajectory.activity  # not a walk this generator assembled; keep its own
+    return arrays["turn_rate"], arrays["activity"]
 
 
 def _moving(xy: np.ndarray) -> np.ndarray:
@@ -210,8 +211,9 @@ def turn_shares(field, room, goal_xy, test, free_space, timeline, generator, hor
             continue
         index = walking[k]
         future = np.arange(index + 1, min(index + 1 + horizon, len(trajectory.t)))
-        walks = trajectory.activity[future] == WALKING
-        true_rates = np.abs(walk_turn_rates(trajectory, room, generator)[future])
+        true_rates, true_activity = walk_turn_rates(trajectory, room, generator)
+        walks = true_activity[future] == WALKING
+        true_rates = np.abs(true_rates[future])
         true_moving = _moving(trajectory.xy)[future] & walks
         priors = {g: p for g, p in room.goals_of(trajectory.start).items() if g in field.goals}
         estimator = IntentEstimator(priors)
