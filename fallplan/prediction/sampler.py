@@ -260,13 +260,13 @@ class TrajectorySampler:
         S, H = len(goal_of_sample), self.horizon
         rho = self.step_correlation
         innovation = np.sqrt(1.0 - rho**2)
-        positions = np.empty((S, H + 1, 2))
-        positions[:, 0] = xy
+        path = np.empty((H + 1, S, 2))  # step-major while walking: each step's positions are contiguous
+        path[0] = xy
         arrived = np.zeros((S, H + 1), dtype=bool)
         target = self.goal_xy[goal_of_sample]
         finish = self.finish_radius
         arrived[:, 0] = np.linalg.norm(xy - target, axis=1) < finish
-        mean_steps = np.zeros((S, H, 2))
+        mean_steps = np.empty((H, S, 2))  # step-major, as the path
         deviation = self._initial_deviation(xy, previous_xy, goal_of_sample, rng)
         waiting = np.zeros(S, dtype=int)
         stuck = np.zeros(S, dtype=bool)
@@ -275,7 +275,7 @@ class TrajectorySampler:
             bound = np.repeat(free.start_bound(xy[None]), S)
             required = free.required_clearance(bound)
         for h in range(H):
-            here = positions[:, h]
+            here = path[h]
             mean, variance = self.field.lookup(goal_of_sample, here)
             std = np.sqrt(variance)
             moving = ~arrived[:, h]
@@ -295,13 +295,13 @@ class TrajectorySampler:
                     deviation = (step - mean) / std
                     deviation[refused | ~moving] = 0.0
                 moving = moving & ~refused
-            mean_steps[:, h] = np.where(moving[:, None], mean, 0.0)
-            there = np.add(here, step, out=positions[:, h + 1])
+            np.multiply(mean, moving[:, None], out=mean_steps[h])
+            there = np.add(here, step, out=path[h + 1])
             offset = there - target
             arriving = np.sqrt(np.einsum("ij,ij->i", offset, offset)) < finish
             arriving &= ~arrived[:, h]
             np.logical_or(arrived[:, h], arriving, out=arrived[:, h + 1])
-        return positions, arrived, stuck, mean_steps
+        return np.ascontiguousarray(path.transpose(1, 0, 2)), arrived, stuck, mean_steps.transpose(1, 0, 2)
 
     @property
     def finish_radius(self) -> float:
