@@ -14,6 +14,7 @@ from fallplan.prediction import (
     TrajectorySampler,
 )
 from fallplan.prediction.free_space import FreeSpace
+from fallplan.trajectory import wrap_angle
 
 GOALS = ("Toilet", "Main Door")
 
@@ -141,8 +142,8 @@ def test_sampler(field, goal_xy, room2):
     final = prediction.positions[:, -1]
     targets = np.array([goal_xy[prediction.goals[g]] for g in prediction.goal_index])
     assert np.median(np.linalg.norm(final - targets, axis=1)) < 0.6
-    arrived = prediction.activities[:, -1] == 3
-    assert np.all(prediction.speeds[arrived, -1] == 0)
+    arrived = prediction.activities[:, -2] == 3  # arrived before the last step: it stands (its arriving step moves)
+    assert arrived.any() and np.all(prediction.speeds[arrived, -1] == 0)
     assert sampler.free_space.violations(prediction.positions) == (0, 0)
     # The room rule may hold a sample that keeps proposing steps into an obstacle (near Bed_R: a
     # Main Door sample that strays round the end of the bathroom wall at x = 5.25); it is flagged,
@@ -213,16 +214,17 @@ def test_evaluate_prediction_command(dataset, tmp_path, capsys):
 
 
 class StraightToGoal:
-    """A step model that ignores the room: 0.35 m steps straight at the goal, 0.12 m noise per axis."""
+    """A step model that ignores the room: 0.35 m steps straight at the goal, ``noise`` (m) per axis."""
 
-    def __init__(self, goal_xy):
+    def __init__(self, goal_xy, noise=0.12):
         self.goals_ = sorted(goal_xy)
         self.goal_xy = goal_xy
+        self.noise = noise
 
     def predict_step(self, goal, xy):
         offset = self.goal_xy[goal] - xy
         distance = np.linalg.norm(offset, axis=1, keepdims=True)
-        return offset / np.maximum(distance, 1e-9) * np.minimum(0.35, distance), np.full_like(xy, 0.12)
+        return offset / np.maximum(distance, 1e-9) * np.minimum(0.35, distance), np.full_like(xy, self.noise)
 
 
 def room_futures(room, free_space, n_calls, seed=0):
@@ -355,9 +357,10 @@ def test_calibration_on_held_out_walks(dataset, goal_xy, tmp_path):
     assert _ar1_correlation_for_sum_variance(3.0, 4) == 0.0
 
 
-def test_the_density_floor_is_learned_on_held_out_walks(dataset, room2, tmp_path):
-    """train_models with the room learns the predictive density's floor on the held-out walks; with it,
-    more positions 2 s ahead of unseen walks fall in the 90 % region than with the fixed 1e-4 m^2."""
+def test_the_density_of_a_position_is_learned_on_held_out_walks(dataset, room2, tmp_path):
+    """train_models with the room learns the predictive density's scale and floor on the held-out walks
+    (maximum likelihood); unseen walks' positions 2 s ahead are then likelier, and their 90 % coverage
+    nearer 0.9, than under the samples' own spread with the fixed 1e-4 m^2."""
     from fallplan.prediction.evaluation import constant_velocity_noise, evaluate
     from fallplan.prediction.motion_model import POSITION_FLOOR_M2
     from fallplan.prediction.training import load_models, train_models
@@ -365,22 +368,25 @@ def test_the_density_floor_is_learned_on_held_out_walks(dataset, room2, tmp_path
     goal_xy = {p.name: p.goal.pose.xy for p in room2.places if p.goal is not None}
     train_models(dataset, goal_xy, tmp_path, validation_fraction=0.5, bounds=room2.bounds, room=room2)
     _, models = load_models(tmp_path)
-    floor = models["unaided"].position_floor_m2_
-    assert floor > POSITION_FLOOR_M2
+    learned = models["unaided"].position_floor_m2_, models["unaided"].position_scale_
+    assert learned != (POSITION_FLOOR_M2, 1.0)
     field = CachedField(models["unaided"], *room2.bounds, 0.05)
-    assert field.position_floor == floor
+    assert (field.position_floor, field.position_scale) == learned
     test = dataset.trajectories(split="test")
     cv = constant_velocity_noise(dataset.trajectories(split="train"))
-    coverage = {}
-    for name, value in (("learned", floor), ("fixed", POSITION_FLOOR_M2)):
-        field.position_floor = value
-        rows = evaluate(field, test, room2.goal_sets, goal_xy, cv, free_space=room2)
-        coverage[name] = np.mean([r["coverage90_2s"] for r in rows if r["fraction"] >= 0.3])
-    assert coverage["learned"] > coverage["fixed"], coverage
+    scores = {}
+    for name, (floor, scale) in (("learned", learned), ("fixed", (POSITION_FLOOR_M2, 1.0))):
+        field.position_floor, field.position_scale = floor, scale
+        rows = [
+            r for r in evaluate(field, test, room2.goal_sets, goal_xy, cv, free_space=room2) if r["fraction"] >= 0.3
+        ]
+        scores[name] = (np.mean([r["nll_2s"] for r in rows]), abs(np.mean([r["coverage90_2s"] for r in rows]) - 0.9))
+    assert scores["learned"][0] < scores["fixed"][0] and scores["learned"][1] < scores["fixed"][1], scores
 
 
 def test_creeping_steps_do_not_turn_the_heading():
-    """Millimetre steps (solver noise while the patient all but stands) keep the heading; real steps set it."""
+    """Millimetre steps (solver noise while the patient all but stands) keep the heading; real steps set it,
+    and a patient who stands turns on the spot."""
     from fallplan.fallrisk import WALKING as WALK
     from fallplan.patient.activities import assemble_trajectory
 
@@ -390,9 +396,42 @@ def test_creeping_steps_do_not_turn_the_heading():
     turn = creep[-1] + np.column_stack([np.zeros(4), 0.3 * np.arange(1, 5)])  # then a real left turn
     arrays = assemble_trajectory(np.vstack([straight, creep, turn]), 0.5, 0.0, None, False, False, 2.0, 2.0, 0.8)
     walking = arrays["activity"] == WALK
-    rates = np.abs(arrays["turn_rate"][walking])
-    assert np.count_nonzero(rates > 0.2) == 1  # the one real turn, not the creeping
-    assert rates.max() == pytest.approx(np.pi / 2 / 0.5, rel=0.2)
+    rates = np.abs(arrays["turn_rate"])
+    # The creeping points stand (their steps are under MIN_STEP_M), and the patient turns there, on
+    # the spot at the generator's 0.8 rad/s, towards the real left turn; no walking point turns.
+    creeping = np.arange(7, 11)  # the samples of the creep after the first, whose steps are all short
+    assert not walking[creeping].any()
+    assert np.all(rates[walking] < 0.2)
+    assert rates.max() <= 0.8 + 1e-9
+    assert arrays["heading"][-1] == pytest.approx(np.pi / 2)
+
+
+def test_sampled_headings_follow_the_mean_step_and_samples_finish_where_walks_end(room2):
+    """Straight mean steps with 0.03 m noise: the headings do not turn with the noise, and a sample
+    stops where it first comes as close to its goal as generated walks end (goal jitter + MIN_STEP_M)."""
+    from fallplan.fallrisk import WALKING
+    from fallplan.patient import GeneratorConfig
+    from fallplan.patient.activities import MIN_STEP_M
+    from fallplan.prediction.sampler import ActivityTimeline
+
+    goal_xy = {"Toilet": room2.place("Toilet").goal.pose.xy}
+    field = CachedField(StraightToGoal(goal_xy, noise=0.03), *room2.bounds, 0.05)
+    timeline = ActivityTimeline.from_generator(GeneratorConfig(), room2)
+    sampler = TrajectorySampler(field, goal_xy, 50, 20, activities=timeline, goal_jitter=0.05)
+    start = goal_xy["Toilet"] + np.array([0.0, -2.0])  # 2 m straight below the goal
+    prediction = sampler.sample(start, {"Toilet": 1.0}, seed=0)
+    walking = (prediction.activities == WALKING)[:, 1:-1]
+    step = np.diff(prediction.positions, axis=1)
+    noisy = np.abs(wrap_angle(np.diff(np.arctan2(step[..., 1], step[..., 0]), axis=1))) / 0.5
+    turning = np.abs(prediction.turn_rates[:, 1:-1])
+    # Facing the mean step, a sample turns only as far as its position turns the way to the goal.
+    assert np.mean(turning[walking] > 0.2) < 0.5 * np.mean(noisy[walking] > 0.2)
+    distance = np.linalg.norm(prediction.positions - goal_xy["Toilet"], axis=2)
+    assert sampler.finish_radius == pytest.approx(0.05 + MIN_STEP_M)
+    first = np.argmax(distance < sampler.finish_radius, axis=1)
+    assert np.all(distance[np.arange(50), first] < sampler.finish_radius)  # all arrive within the horizon
+    for row, k in enumerate(first):  # and stop where they first came that close
+        assert np.all(prediction.positions[row, k:] == prediction.positions[row, k])
 
 
 def _reference_step_test(free_space, start, end, start_bound, required):

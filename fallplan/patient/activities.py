@@ -7,11 +7,68 @@ import numpy as np
 from fallplan.fallrisk import SIT_TO_STAND, STAND_TO_SIT, STANDING, WALKING
 from fallplan.trajectory import Trajectory, rising_samples, sitting_samples, turn_samples, wrap_angle
 
-#: A step shorter than this (m per sample, 0.1 m/s at dt = 0.5 s) does not turn the body: the
-#: patient shuffles or creeps. The direction of a step of a few millimetres is noise of the
-#: solver, and taking it as the heading gave walking turn rates up to 2 pi rad/s (12 % of the
-#: walking points of a room2 dataset above 1.25 rad/s, with steps of 5 mm at the median).
+#: The arrival step (m per sample, 0.1 m/s at dt = 0.5 s): a shorter step is not walking. One rule
+#: on both sides of the prediction, from this one constant:
+#:
+#: - headings: a step shorter than this does not turn the body (the patient shuffles or creeps;
+#:   the direction of a step of a few millimetres is noise of the solver, and taking it as the
+#:   heading gave walking turn rates up to 2 pi rad/s);
+#: - the generator (:func:`arrive`): the solver's optimum creeps the last centimetres to its
+#:   exact goal and shuffles where it waits by a support, in steps of millimetres to a few
+#:   centimetres, and with time to spare before its fixed horizon it may pass the goal, wait by a
+#:   support and come back. The walk ends where the patient has first come within
+#:   :func:`arrival_radius` of the goal (the goal jitter plus this), at the end of its last step of
+#:   at least this length; shorter steps are held
+#:   still (the patient stands, then takes one longer step) where the limits allow it; and a
+#:   waypoint whose steps before and after are both shorter than this is standing, not walking
+#:   (:func:`walking_points`). The stop at the end is not acceleration-checked: where the solver
+#:   passes its goal at speed, the patient stops there;
+#: - the sampler (:mod:`fallplan.prediction.sampler`): a sample's heading follows its mean step
+#:   and is held where that is shorter than this, and a sample stops where it has first come
+#:   within :func:`arrival_radius` of its goal.
 MIN_STEP_M = 0.05
+
+
+def arrival_radius(goal_jitter: float) -> float:
+    """Distance (m) from the goal at which a walk has arrived: the goal's jitter plus ``MIN_STEP_M``.
+
+    The generated goal lies anywhere within ``goal_jitter`` of the place's goal pose; the solver
+    comes that close and then takes its time over the rest (see ``MIN_STEP_M``).
+    """
+    return float(goal_jitter) + MIN_STEP_M
+
+
+def arrive(waypoints: np.ndarray, hold: float = MIN_STEP_M, radius: float = MIN_STEP_M) -> np.ndarray:
+    """The walk as the patient walks it: short steps held still, ending where it has arrived.
+
+    Each waypoint closer than ``hold`` (m) to the position held so far stays there (with the
+    default, every step of the result is 0 or at least ``MIN_STEP_M`` long). The patient has
+    arrived at the first waypoint within ``radius`` (m, at least ``MIN_STEP_M``;
+    :func:`arrival_radius`) of the goal, the last of ``waypoints``: what the solver does after
+    that (it waits by a support and steps back, or creeps the last centimetres, until its fixed
+    horizon requires the exact goal) is not walked. The walk ends at the end of its last step of
+    at least ``MIN_STEP_M`` up to there.
+    """
+    held = np.array(waypoints, dtype=float)
+    for k in range(1, len(held)):
+        if np.linalg.norm(held[k] - held[k - 1]) < hold:
+            held[k] = held[k - 1]
+    radius = max(radius, MIN_STEP_M)  # the last waypoint is within MIN_STEP_M of the goal
+    near = np.linalg.norm(held[1:] - np.asarray(waypoints[-1], dtype=float), axis=1) < radius
+    held = held[: int(np.argmax(near)) + 2]
+    stepped = np.flatnonzero(np.linalg.norm(np.diff(held, axis=0), axis=1) >= MIN_STEP_M)
+    return held[: stepped[-1] + 2] if len(stepped) else held
+
+
+def walking_points(waypoints: np.ndarray) -> np.ndarray:
+    """Whether each waypoint walks: not when its steps before and after are both shorter than ``MIN_STEP_M``.
+
+    The first waypoint has no step before it and the last none after (both count as 0).
+    """
+    length = np.linalg.norm(np.diff(waypoints, axis=0), axis=1)
+    before = np.concatenate([[0.0], length])
+    after = np.concatenate([length, [0.0]])
+    return (before >= MIN_STEP_M) | (after >= MIN_STEP_M)
 
 
 def motion_headings(waypoints: np.ndarray, initial_heading: float) -> np.ndarray:
@@ -24,6 +81,30 @@ def motion_headings(waypoints: np.ndarray, initial_heading: float) -> np.ndarray
         if k < len(steps) and np.linalg.norm(steps[k]) > MIN_STEP_M:
             current = float(np.arctan2(steps[k, 1], steps[k, 0]))
         headings[k] = current
+    return headings
+
+
+def turn_while_standing(headings: np.ndarray, walks: np.ndarray, rate: float, dt: float) -> np.ndarray:
+    """Headings where a patient who stops within the walk turns on the spot towards its next step.
+
+    In each run of standing waypoints (``walks`` False) between two walking ones, the heading turns
+    from the one before the run towards the one after it at ``rate`` rad/s, as the turns on the spot
+    at the start and the goal do; what the run is too short for is left to the first step after it.
+    """
+    headings = np.array(headings, dtype=float)
+    k = 1
+    while k < len(headings):
+        if walks[k]:
+            k += 1
+            continue
+        end = k
+        while end < len(headings) and not walks[end]:
+            end += 1
+        if end < len(headings):  # a pause, not the end of the walk
+            before, delta = headings[k - 1], float(wrap_angle(headings[end] - headings[k - 1]))
+            turned = np.minimum(rate * dt * np.arange(1, end - k + 1), abs(delta))
+            headings[k:end] = before + np.sign(delta) * turned
+        k = end
     return headings
 
 
@@ -69,8 +150,10 @@ def assemble_trajectory(
             hold(start, [start_heading], STANDING)
         hold(start, _turn(start_heading, walk_headings[0], turn_rate, dt), STANDING)
     first_walking = 1 if xy else 0  # the start sample is already there
+    walks = walking_points(waypoints)
+    walk_headings = turn_while_standing(walk_headings, walks, turn_rate, dt)
     for k in range(first_walking, len(waypoints)):
-        hold(waypoints[k], [walk_headings[k]], WALKING)
+        hold(waypoints[k], [walk_headings[k]], WALKING if walks[k] else STANDING)
     final_heading = heading[-1]
     if sit_at_goal and goal_heading is not None:
         hold(goal, _turn(final_heading, goal_heading, turn_rate, dt), STANDING)

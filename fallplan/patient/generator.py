@@ -29,8 +29,9 @@ WARM_START_ACCELERATION_FRACTION = 0.9
 #: The horizon allows for a walk at this fraction of the speed limit (detours to supports included).
 HORIZON_SPEED_FRACTION = 0.85
 #: Where the optimum stands still (near a support, before the last steps), SNOPT leaves steps of a
-#: millimetre or so in arbitrary directions; steps shorter than this (m) are held still, so that
-#: they do not show as turns, unless that moves a step onto a limit. The dense post-check checks the result.
+#: millimetre or so in arbitrary directions. The walk holds every step shorter than
+#: ``activities.MIN_STEP_M`` still (:func:`activities.arrive`); when that moves a step onto a limit,
+#: only the steps shorter than this (m) are held. The dense post-check checks the result.
 STANDING_STEP_M = 5e-3
 
 
@@ -104,11 +105,12 @@ class PatientMotionGenerator:
         start_velocity=None,
         style_rng: np.random.Generator | None = None,
     ) -> np.ndarray:
-        """Solve for walking waypoints from ``start_xy`` to ``goal_xy``; trimmed after arrival.
+        """Solve for walking waypoints from ``start_xy`` to ``goal_xy``, as the patient walks them.
 
-        With ``style_rng``, the solved path is re-timed in the configured walking style (its
-        draws come from ``style_rng``) and checked again; without it, or in the default style,
-        the waypoints are the solver's.
+        The solver's waypoints with their short steps held still, ending where the walk has
+        arrived (within ``activities.arrival_radius`` of ``goal_xy``; see :func:`activities.arrive`). With
+        ``style_rng``, the walk is re-timed in the configured walking style (its draws come from
+        ``style_rng``) and checked again; without it, or in the default style, it is not.
 
         Raises
         ------
@@ -146,32 +148,52 @@ class PatientMotionGenerator:
         last_away = np.flatnonzero(~arrived).max()
         waypoints = waypoints[: last_away + 2].copy()
         waypoints[-1] = goal_xy
-        held = hold_standing(waypoints, STANDING_STEP_M)
-        try:
-            self.check_walk(held, problem, start_clearance, goal_clearance)
-            waypoints = held
-        except InfeasibleError:  # holding moved a step onto a limit: the solver's own waypoints, checked
-            self.check_walk(waypoints, problem, start_clearance, goal_clearance)
+        waypoints = self._arrived(waypoints, problem, start_clearance, goal_clearance)
         if style_rng is not None and config.style.active:
             waypoints = self._restyled(waypoints, problem, start_clearance, goal_clearance, style_rng)
         return waypoints
 
-    #: Style draws tried on one solved walk before its failure is reported.
+    def _arrived(self, waypoints, problem: WalkProblem, start_clearance, goal_clearance) -> np.ndarray:
+        """The solved walk as the patient walks it (:func:`activities.arrive`), checked.
+
+        When holding the short steps moves a step onto a limit (a stop harder than the
+        acceleration limit, typically), only the millimetre steps are held, else none; the other
+        short steps are then standing points by :func:`activities.walking_points`, not walking.
+        """
+        radius = activities.arrival_radius(self.config.jitter)
+        holds = (activities.MIN_STEP_M, STANDING_STEP_M, 0.0)
+        candidates = [activities.arrive(waypoints, hold, radius) for hold in holds]
+        for k, candidate in enumerate(candidates):
+            try:
+                self.check_walk(candidate, problem, start_clearance, goal_clearance)
+                return candidate
+            except InfeasibleError:
+                if k == len(candidates) - 1:
+                    raise
+        raise AssertionError("unreachable")
+
+    #: Style draws tried on one solved walk at full strength.
     STYLE_ATTEMPTS = 4
 
+    #: Strengths of a style draw tried, after the full one failed, before the plan's own timing.
+    STYLE_WEAKER = (0.5, 0.25, 0.125)
+
     def _restyled(self, waypoints, problem: WalkProblem, start_clearance, goal_clearance, rng) -> np.ndarray:
+        """The walk re-timed in the configured style, checked: up to ``STYLE_ATTEMPTS`` draws at full
+        strength, then the last draw weakened (see :mod:`fallplan.patient.style`)."""
         config = self.config
+        duration = config.dt * (len(waypoints) - 1)
         for attempt in range(self.STYLE_ATTEMPTS):
-            restyled = style.restyle(
-                waypoints, config.dt, config.style, problem.max_speed, config.max_acceleration, rng
-            )
-            try:
-                self.check_walk(restyled, problem, start_clearance, goal_clearance)
-                return restyled
-            except InfeasibleError as error:
-                if attempt == self.STYLE_ATTEMPTS - 1:
-                    raise InfeasibleError(f"walking style: {self.STYLE_ATTEMPTS} draws failed; last: {error}") from None
-        raise AssertionError("unreachable")
+            draw = style.draw_style(duration, config.dt, config.style, problem.max_speed, config.max_acceleration, rng)
+            strengths = (1.0,) if attempt < self.STYLE_ATTEMPTS - 1 else (1.0, *self.STYLE_WEAKER)
+            for strength in strengths:
+                restyled = style.retime(waypoints, config.dt, config.style, draw, strength)
+                try:
+                    self.check_walk(restyled, problem, start_clearance, goal_clearance)
+                    return restyled
+                except InfeasibleError:
+                    pass
+        return waypoints  # strength 0: the plan's own timing (checked)
 
     def _warm_start_path(self, start_xy, goal_xy, clearance: float) -> np.ndarray:
         """Grid path at the mode's clearance, or at the warm-start clearance when that has none."""
@@ -373,15 +395,6 @@ class PatientMotionGenerator:
             t0=t0,
         )
         return activities.make_trajectory(arrays, "", goal, True, {"max_speed": max_speed, "support_weight": 0.0})
-
-
-def hold_standing(waypoints: np.ndarray, tolerance: float) -> np.ndarray:
-    """A copy of ``waypoints`` where each step shorter than ``tolerance`` (m) from the position held stays there."""
-    held = np.array(waypoints, dtype=float)
-    for k in range(1, len(held)):
-        if np.linalg.norm(held[k] - held[k - 1]) < tolerance:
-            held[k] = held[k - 1]
-    return held
 
 
 def timed_path(path, n_points: int, dt: float, speed: float, acceleration: float, initial_speed: float = 0.0):

@@ -17,16 +17,19 @@ step is redrawn a bounded number of times, its deviation from the stationary N(0
 slides along the boundary, then the sample waits; samples that wait for several steps are
 flagged in ``Prediction.stuck``).
 
-Goals.  With an activity timeline, a sample that comes within ``goal_radius`` of its goal
-finishes at the goal, within the generator's goal jitter (``goal_jitter``; the generated walks
-end there), if the room allows that last stretch, and stands.
+Goals.  A sample stops where it first comes within ``finish_radius`` of its goal and stands. With
+an activity timeline that is the generator's :func:`fallplan.patient.activities.arrival_radius`
+(its goal jitter ``goal_jitter`` plus its arrival step ``MIN_STEP_M``: a generated walk ends
+where it first comes that close to its goal); without one, ``goal_radius``.
 
 Activities.  With an :class:`ActivityTimeline`, a sample that starts at its start place
 (``AtStart``) first rises (sitting starts: sit-to-stand for the generator's duration) and turns on
 the spot towards its first step, and a sample that reaches a sitting goal turns on the spot to the
 goal's heading and sits down, with the generator's durations and turning rate
 (:mod:`fallplan.patient.activities` uses the same counts, :func:`fallplan.trajectory.rising_samples`
-and its siblings). Headings follow the generator's convention: a walking point faces its next step.
+and its siblings). Headings follow the generator's convention: a walking point faces its next step,
+here the mean of the step (the sampled step's direction carries its noise), and keeps its heading
+where that is shorter than ``MIN_STEP_M``.
 """
 
 from __future__ import annotations
@@ -37,7 +40,7 @@ import numpy as np
 
 from fallplan.errors import ConfigError
 from fallplan.fallrisk import SIT_TO_STAND, STAND_TO_SIT, STANDING, WALKING
-from fallplan.patient.activities import MIN_STEP_M
+from fallplan.patient.activities import MIN_STEP_M, arrival_radius
 from fallplan.prediction.field import CachedField
 from fallplan.prediction.free_space import FreeSpace, gaussian_steps
 from fallplan.room.spec import Room
@@ -135,7 +138,7 @@ class TrajectorySampler:
     Parameters
     ----------
     field : CachedField
-    goal_positions : dict goal -> (2,) position; a sample stops within ``goal_radius`` of it
+    goal_positions : dict goal -> (2,) position; a sample stops near it (``finish_radius``)
     samples_per_goal : int (K, default 20)
     horizon : int (H steps, default 20)
     dt : float (s, default 0.5)
@@ -144,7 +147,7 @@ class TrajectorySampler:
         The room the samples obey (a Room gets a default :class:`FreeSpace`). Without it the
         samples ignore the room, which only suits tests of the motion model itself.
     activities : ActivityTimeline, optional
-        Rising, turning and sitting around the walk, samples that finish at their goal, headings
+        Rising, turning and sitting around the walk, samples that stop where the walks do, headings
         facing the next step (the generator's timeline). Without it a sample stops within
         ``goal_radius`` of its goal, every point walks or stands, and headings, speeds and turn
         rates come from the step that led to a point.
@@ -152,8 +155,8 @@ class TrajectorySampler:
         rho of the step deviations (default 0: independent steps); ``field.step_correlation`` is
         the motion model's learned one.
     goal_jitter : float
-        Radius (m) of the disc around the goal in which a sample finishes (uniformly), the
-        generator's ``jitter`` of its goal positions; 0 finishes at the goal itself.
+        The generator's ``jitter`` of its goal positions (m); with ``activities``, a sample stops
+        within ``goal_jitter + MIN_STEP_M`` of its goal, where the generated walks end.
     """
 
     def __init__(
@@ -219,7 +222,7 @@ class TrajectorySampler:
         total = sum(probabilities[g] for g in goals)
         weights = np.repeat([probabilities[g] / total / K for g in goals], K)
         # At the start the patient has not stepped yet: the first deviation is not conditioned.
-        walk, arrived, stuck = self._walk(xy, goal_of_sample, None if at_start else previous_xy, rng)
+        walk, arrived, stuck, mean_steps = self._walk(xy, goal_of_sample, None if at_start else previous_xy, rng)
         if heading is None and previous_xy is not None:
             step = xy - np.asarray(previous_xy, float)
             heading = float(np.arctan2(step[1], step[0])) if np.linalg.norm(step) > 1e-3 else None
@@ -229,7 +232,7 @@ class TrajectorySampler:
             headings, speeds, turn_rates = step_kinematics(walk, self.dt, heading)
         else:
             positions, headings, activities = self._timeline(
-                walk, arrived, goal_of_sample, goal_names, heading, at_start
+                walk, arrived, goal_of_sample, goal_names, heading, at_start, mean_steps
             )
             steps = np.linalg.norm(np.diff(positions, axis=1), axis=2)
             speeds = np.concatenate([steps, np.zeros((len(weights), 1))], axis=1) / self.dt
@@ -252,7 +255,8 @@ class TrajectorySampler:
     # -- the walk -------------------------------------------------------------------------------
 
     def _walk(self, xy, goal_of_sample, previous_xy, rng):
-        """Walking rollouts (S, H+1, 2), whether each point has arrived, and the stuck flags."""
+        """Walking rollouts (S, H+1, 2), whether each point has arrived, the stuck flags, and the
+        mean step (S, H, 2) each point took (0 where it stood or the room refused the step)."""
         S, H = len(goal_of_sample), self.horizon
         rho = self.step_correlation
         innovation = np.sqrt(1.0 - rho**2)
@@ -260,7 +264,9 @@ class TrajectorySampler:
         path[0] = xy
         arrived = np.zeros((S, H + 1), dtype=bool)
         target = self.goal_xy[goal_of_sample]
-        arrived[:, 0] = np.linalg.norm(xy - target, axis=1) < self.goal_radius
+        finish = self.finish_radius
+        arrived[:, 0] = np.linalg.norm(xy - target, axis=1) < finish
+        mean_steps = np.empty((H, S, 2))  # step-major, as the path
         deviation = self._initial_deviation(xy, previous_xy, goal_of_sample, rng)
         waiting = np.zeros(S, dtype=int)
         stuck = np.zeros(S, dtype=bool)
@@ -268,7 +274,6 @@ class TrajectorySampler:
         if free is not None:
             bound = np.repeat(free.start_bound(xy[None]), S)
             required = free.required_clearance(bound)
-        finishing = self.activities is not None
         for h in range(H):
             here = path[h]
             mean, variance = self.field.lookup(goal_of_sample, here)
@@ -282,7 +287,6 @@ class TrajectorySampler:
                 propose = (
                     _correlated_steps(mean, std, persistent, innovation, rng) if rho else gaussian_steps(mean, std, rng)
                 )
-                previous_bound = bound
                 step, refused, bound = free.advance(here, bound, required, propose, moving)
                 waiting += 1
                 waiting *= refused
@@ -290,33 +294,22 @@ class TrajectorySampler:
                 if rho:  # the deviations carry over only with a correlation
                     deviation = (step - mean) / std
                     deviation[refused | ~moving] = 0.0
+                moving = moving & ~refused
+            np.multiply(mean, moving[:, None], out=mean_steps[h])
             there = np.add(here, step, out=path[h + 1])
             offset = there - target
-            arriving = np.sqrt(np.einsum("ij,ij->i", offset, offset)) < self.goal_radius
-            arriving &= moving
-            if finishing and arriving.any():
-                bounds = (previous_bound, bound) if free is not None else None
-                self._finish_at_goal(here, there, target, arriving, bounds, rng)
+            arriving = np.sqrt(np.einsum("ij,ij->i", offset, offset)) < finish
+            arriving &= ~arrived[:, h]
             np.logical_or(arrived[:, h], arriving, out=arrived[:, h + 1])
-        return np.ascontiguousarray(path.transpose(1, 0, 2)), arrived, stuck
+        return np.ascontiguousarray(path.transpose(1, 0, 2)), arrived, stuck, mean_steps.transpose(1, 0, 2)
 
-    def _finish_at_goal(self, start, position, target, arriving, bounds, rng) -> None:
-        """A sample that comes within ``goal_radius`` ends this step at the goal (within
-        ``goal_jitter``), as a generated walk does, when the room allows the step from ``start``
-        straight there (it keeps the step's own end otherwise). ``bounds`` holds the clearance
-        bounds at ``start`` and at ``position`` (the latter updated)."""
-        rows = np.flatnonzero(arriving)
-        end = target[rows]
-        if self.goal_jitter > 0:
-            radius = self.goal_jitter * np.sqrt(rng.uniform(size=len(rows)))
-            angle = rng.uniform(0, 2 * np.pi, size=len(rows))
-            end = end + radius[:, None] * np.column_stack([np.cos(angle), np.sin(angle)])
-        if self.free_space is not None:
-            start_bound, bound = bounds
-            ok, end_bound = self.free_space.step_allowed(start[rows], end, start_bound[rows], np.zeros(len(rows)))
-            bound[rows[ok]] = end_bound[ok]
-            rows, end = rows[ok], end[ok]
-        position[rows] = end
+    @property
+    def finish_radius(self) -> float:
+        """Distance (m) from its goal at which a sample has arrived (see the module docstring),
+        capped at ``goal_radius``."""
+        if self.activities is None:
+            return self.goal_radius
+        return min(arrival_radius(self.goal_jitter), self.goal_radius)
 
     def _initial_deviation(self, xy, previous_xy, goal_of_sample, rng) -> np.ndarray:
         """e_0 per sample: the observed step's standardised deviation per goal, or N(0, 1) draws."""
@@ -331,10 +324,10 @@ class TrajectorySampler:
 
     # -- the activities around it -------------------------------------------------------------------
 
-    def _timeline(self, walk, arrived, goal_of_sample, goal_names, heading, at_start):
+    def _timeline(self, walk, arrived, goal_of_sample, goal_names, heading, at_start, mean_steps):
         """Positions, headings and activities (S, H+1) of the walks with their activities."""
         S, H1 = arrived.shape
-        walk_headings = _next_step_headings(walk, heading)
+        walk_headings = _next_step_headings(mean_steps, heading)
         arrival = np.where(arrived.any(axis=1), np.argmax(arrived, axis=1), H1)  # walk index of arrival
         plan = self.activities
         j = np.arange(H1)[None, :]
@@ -414,12 +407,14 @@ def _correlated_steps(mean, std, persistent, innovation, rng):
     return propose
 
 
-def _next_step_headings(positions: np.ndarray, heading: float | None) -> np.ndarray:
-    """Heading of each point: the direction of its next step; a point without one (or whose step is
-    shorter than the generator's ``MIN_STEP_M``) keeps the last."""
-    steps = np.diff(positions, axis=1)
-    direction = np.arctan2(steps[..., 1], steps[..., 0])
-    moving = np.linalg.norm(steps, axis=2) > MIN_STEP_M  # the generator's rule
+def _next_step_headings(mean_steps: np.ndarray, heading: float | None) -> np.ndarray:
+    """Heading of each point (S, H+1): the direction of the mean step it takes next (S, H, 2); a point
+    whose mean step is shorter than the generator's ``MIN_STEP_M`` (or that takes none) keeps the last.
+
+    The sampled step's own direction carries its noise; the patient faces where it is going.
+    """
+    direction = np.arctan2(mean_steps[..., 1], mean_steps[..., 0])
+    moving = np.linalg.norm(mean_steps, axis=2) > MIN_STEP_M  # the generator's rule
     S, H = moving.shape
     first = np.where(moving.any(axis=1), direction[np.arange(S), np.argmax(moving, axis=1)], 0.0)
     initial = first if heading is None else np.full(S, heading)
