@@ -72,3 +72,16 @@ def test_a_hesitant_walk_keeps_every_limit_the_generator_checks(room2, start, go
     away = (np.linalg.norm(points - walk[0], axis=1) > 0.6) & (np.linalg.norm(points - walk[-1], axis=1) > 0.6)
     clearance = RoomGeometry(room2).min_signed_distance(points)
     assert clearance.min() > 0 and clearance[away].min() >= config.unaided.clearance - 2e-3
+
+
+def test_a_retiming_on_the_vertices_turns_the_plans_corners_where_the_plan_does():
+    from fallplan.patient.style import draw_style, retime
+
+    corner = np.array([[0.0, 0.0], [0.3, 0.0], [0.6, 0.0], [0.6, 0.3], [0.6, 0.6]])  # a right angle at (0.6, 0)
+    style = WalkingStyle(speed_variation=0.4)
+    draw = draw_style(2.0, 0.5, style, 0.6, 0.6, np.random.default_rng(3))
+    plain, on_vertices = retime(corner, 0.5, style, draw), retime(corner, 0.5, style, draw, on_vertices=True)
+    assert len(plain) == len(on_vertices) > len(corner)
+    assert not np.any(np.all(plain == corner[2], axis=1))  # the chords cut the corner
+    for vertex in corner:
+        assert np.any(np.all(on_vertices == vertex, axis=1))

@@ -180,20 +180,32 @@ class PatientMotionGenerator:
 
     def _restyled(self, waypoints, problem: WalkProblem, start_clearance, goal_clearance, rng) -> np.ndarray:
         """The walk re-timed in the configured style, checked: up to ``STYLE_ATTEMPTS`` draws at full
-        strength, then the last draw weakened (see :mod:`fallplan.patient.style`)."""
+        strength, then the last draw weakened, each as drawn and on the plan's vertices (see
+        :mod:`fallplan.patient.style`).
+
+        Raises
+        ------
+        InfeasibleError
+            No draw passes the checks (a re-timing's chords cut the corners of a plan that takes
+            them at its exact clearance, typically); the walk is reported, not kept in the
+            optimiser's own timing.
+        """
         config = self.config
         duration = config.dt * (len(waypoints) - 1)
         for attempt in range(self.STYLE_ATTEMPTS):
             draw = style.draw_style(duration, config.dt, config.style, problem.max_speed, config.max_acceleration, rng)
             strengths = (1.0,) if attempt < self.STYLE_ATTEMPTS - 1 else (1.0, *self.STYLE_WEAKER)
-            for strength in strengths:
-                restyled = style.retime(waypoints, config.dt, config.style, draw, strength)
+            for strength, on_vertices in ((s, v) for s in strengths for v in (False, True)):
+                restyled = style.retime(waypoints, config.dt, config.style, draw, strength, on_vertices)
                 try:
                     self.check_walk(restyled, problem, start_clearance, goal_clearance)
                     return restyled
-                except InfeasibleError:
-                    pass
-        return waypoints  # strength 0: the plan's own timing (checked)
+                except InfeasibleError as error:
+                    last = error
+        raise InfeasibleError(
+            f"walking style: {self.STYLE_ATTEMPTS} draws failed, the last down to strength "
+            f"{self.STYLE_WEAKER[-1]:g}; last: {last}"
+        )
 
     def _warm_start_path(self, start_xy, goal_xy, clearance: float) -> np.ndarray:
         """Grid path at the mode's clearance, or at the warm-start clearance when that has none."""

@@ -16,9 +16,12 @@ the acceleration limit.
 The warp's acceleration adds to the plan's (x'' = m^2 p'' + m' p'), so where the plan itself
 accelerates or brakes at its limit a full-depth warp can exceed it; a bend cut by a chord can
 also come closer to furniture than the plan. The generator therefore checks a restyled walk
-again (limits and clearance) like any other walk, and where a draw fails, it weakens that draw:
-the rate 1 - s (1 - m(t)) at strength s = 1/2, 1/4, 1/8 and finally 0 (the plan's own timing,
-which passed), taking the strongest that passes (:func:`retime`'s ``strength``).
+again (limits and clearance) like any other walk, and where its draws fail, it weakens the last:
+the rate 1 - s (1 - m(t)) at strength s = 1/2, 1/4, 1/8, taking the strongest that passes
+(:func:`retime`'s ``strength``); a walk that none passes is reported as infeasible. Most
+failures are of clearance: a re-timing moves the samples off the plan's vertices, and their chords
+cut the corners the plan takes at its exact clearance by a centimetre or two; so each draw is
+also tried with the sample nearest to each vertex moved onto it (``on_vertices``).
 """
 
 from __future__ import annotations
@@ -78,10 +81,20 @@ def draw_style(
     return StyleDraw(phase, pause_starts, ramp)
 
 
-def retime(waypoints: np.ndarray, dt: float, style: WalkingStyle, draw: StyleDraw, strength: float = 1.0) -> np.ndarray:
+def retime(
+    waypoints: np.ndarray,
+    dt: float,
+    style: WalkingStyle,
+    draw: StyleDraw,
+    strength: float = 1.0,
+    on_vertices: bool = False,
+) -> np.ndarray:
     """The walking ``waypoints`` (planned at step ``dt``) re-timed by one draw of ``style``.
 
-    The progress rate is 1 - ``strength`` (1 - m(t)); strength 0 gives the waypoints back.
+    The progress rate is 1 - ``strength`` (1 - m(t)); strength 0 gives the waypoints back. With
+    ``on_vertices``, the re-timed sample nearest to each planned waypoint (in planned time) is
+    moved onto it, so that the walk turns the plan's corners where the plan does instead of
+    cutting them with a chord.
     """
     waypoints = np.asarray(waypoints, dtype=float)
     planned_duration = dt * (len(waypoints) - 1)
@@ -98,6 +111,9 @@ def retime(waypoints: np.ndarray, dt: float, style: WalkingStyle, draw: StyleDra
     planned_time = planned_time[: last + 1]
     planned_time[-1] = planned_duration
     knots = dt * np.arange(len(waypoints))
+    if on_vertices and len(planned_time) > 2:
+        nearest = np.abs(planned_time[None, 1:-1] - knots[1:-1, None]).argmin(axis=1) + 1
+        planned_time[nearest] = knots[1:-1]
     restyled = np.column_stack([np.interp(planned_time, knots, waypoints[:, k]) for k in range(2)])
     restyled[0], restyled[-1] = waypoints[0], waypoints[-1]
     return restyled
