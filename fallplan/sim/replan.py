@@ -53,8 +53,9 @@ from fallplan.room.spec import Room
 STAGES = ("intent", "sampling", "continuations", "reach", "planner", "robot_plan")
 #: An observed position this close (m) to the start pose counts as "still at the start".
 AT_START_TOLERANCE_M = 0.02
-#: Predictions a shared store keeps (:meth:`Replanner._predict`): more than one scenario's replans.
-PREDICTION_STORE = 128
+#: Predictions a shared store keeps (:meth:`Replanner._predict`): one scenario's replans (a walk of up to 32 s), about
+#: 1 MB each with 100 samples.
+PREDICTION_STORE = 64
 #: One FreeSpace per room object (its clearance grid takes a tenth of a second to build).
 _FREE_SPACES: dict[int, tuple[Room, FreeSpace]] = {}
 
