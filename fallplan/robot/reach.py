@@ -24,6 +24,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from fallplan.errors import ConfigError
+from fallplan.memo import remembered
 from fallplan.room.geometry import RoomGeometry
 from fallplan.room.spec import Room
 from fallplan.trajectory import wrap_angle
@@ -163,11 +164,12 @@ class ConfigurationSpace:
         """
         key = (pose_array(start_pose).tobytes(), float(max_speed), float(max_acceleration))
         cache = self.__dict__.setdefault("_reach_cache", {})
-        if key not in cache:
-            if len(cache) >= REACH_CACHE_SIZE:
-                cache.pop(next(iter(cache)))
-            cache[key] = RobotReach(self.geometry.room, start_pose, max_speed, max_acceleration, space=self)
-        return cache[key]
+        return remembered(
+            cache,
+            key,
+            lambda: RobotReach(self.geometry.room, start_pose, max_speed, max_acceleration, space=self),
+            REACH_CACHE_SIZE,
+        )
 
     def cell_of(self, points) -> np.ndarray:
         """Flat cell index nearest to each point (P, 2), and whether the point lies on the lattice's extent."""

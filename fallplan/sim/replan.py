@@ -34,6 +34,7 @@ from scipy.special import logsumexp
 
 from fallplan.errors import ConfigError, InfeasibleError
 from fallplan.fallrisk import FallRiskModel, TabulatedFallRisk
+from fallplan.memo import remembered
 from fallplan.patient.config import GeneratorConfig
 from fallplan.planning.handoff import handoff_scores
 from fallplan.planning.objective import HandoffScores
@@ -350,11 +351,17 @@ class Replanner:
         a ``predictions`` store, replanners of one configuration (e.g. one scenario's methods)
         compute them once, and a reuse reports the seconds they took when computed.
         """
-        key = None
-        if self.predictions is not None:
-            key = (root.generate_state(4).tobytes(), state.observed.tobytes(), state.log_posterior.tobytes())
-            if key in self.predictions:
-                return self.predictions[key]
+        if self.predictions is None:
+            return self._compute_prediction(state, sampling_seed, continuation_seed, probabilities)
+        key = (root.generate_state(4).tobytes(), state.observed.tobytes(), state.log_posterior.tobytes())
+        return remembered(
+            self.predictions,
+            key,
+            lambda: self._compute_prediction(state, sampling_seed, continuation_seed, probabilities),
+            PREDICTION_STORE,
+        )
+
+    def _compute_prediction(self, state: ReplanState, sampling_seed, continuation_seed, probabilities):
         started = time.perf_counter()
         observed = state.observed
         prediction = self.sampler.sample(
@@ -378,12 +385,7 @@ class Replanner:
             goal_radius=self.config.goal_radius,
             free_space=self.free_space,
         )
-        answer = prediction, scores, sampling_s, time.perf_counter() - started
-        if key is not None:
-            while len(self.predictions) >= PREDICTION_STORE:
-                del self.predictions[next(iter(self.predictions))]
-            self.predictions[key] = answer
-        return answer
+        return prediction, scores, sampling_s, time.perf_counter() - started
 
     def at_start(self, observed: np.ndarray) -> AtStart | None:
         """The patient has not left the start place when every observation so far is at its start pose.

@@ -29,6 +29,7 @@ from fallplan import risk
 from fallplan.errors import ConfigError, InfeasibleError
 from fallplan.fallrisk import FallRiskModel
 from fallplan.io import atomic_path, read_npz, read_yaml
+from fallplan.memo import remembered
 from fallplan.planning.cem import PRESETS
 from fallplan.planning.handoff_rule import line_of_sight_for, takes_walker, walker_placed
 from fallplan.planning.objective import ObjectiveConfig
@@ -357,15 +358,14 @@ class ScenarioRunner:
         seed = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
         xy, velocity = np.asarray(xy, dtype=float), np.asarray(velocity, dtype=float)
         key = (xy.tobytes(), velocity.tobytes(), float(heading), goal, seed.generate_state(4).tobytes(), float(t0))
-        if key not in self._continuations:
+
+        def solve():
             try:
-                answer = self.generator.continue_aided(xy, velocity, heading, goal, seed=seed, t0=float(t0)), None
+                return self.generator.continue_aided(xy, velocity, heading, goal, seed=seed, t0=float(t0)), None
             except InfeasibleError as failure:
-                answer = None, str(failure)
-            while len(self._continuations) >= CONTINUATION_CACHE:
-                del self._continuations[next(iter(self._continuations))]
-            self._continuations[key] = answer
-        return self._continuations[key]
+                return None, str(failure)
+
+        return remembered(self._continuations, key, solve, CONTINUATION_CACHE)
 
     def summary(self, config, patient, state: LoopState, failure, scores, log, dt) -> dict:
         latency = log.latency_ms()
