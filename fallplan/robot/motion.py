@@ -372,16 +372,10 @@ class RobotMotionPlanner:
         return guess
 
     def min_distance(self, base_pose) -> float:
-        """Smallest signed distance (m) between the robot-plus-walker and the room at a base pose."""
+        """Smallest signed distance (m) between the robot-plus-walker and the room at a base pose, capped at 1 m."""
         q = np.zeros(self.nq)
         q[self.base_index] = base_pose
-        return self._min_distance_at(q)
-
-    def _min_distance_at(self, q) -> float:
-        self.scene.plant.SetPositions(self.plant_context, q)
-        query = self.scene.scene_graph.get_query_output_port().Eval(self._scene_graph_context)
-        pairs = query.ComputeSignedDistancePairwiseClosestPoints(max_distance=1.0)
-        return min((p.distance for p in pairs), default=np.inf)
+        return self._clearance_at(q, 1.0)
 
     def _near_intervals(self, q) -> set[int]:
         """Intervals whose knots or middle come within ``probe_distance`` of the room (where solutions cut corners)."""
