@@ -95,7 +95,10 @@ def test_bad_study_configs_exit_2(tmp_path, capsys, change, match):
 def test_the_shipped_design_study_reads_every_room(tmp_path, monkeypatch):
     pytest.importorskip("zxingcpp", reason="blueprints need zxing-cpp (pip install 'fallplan[herd]')")
     if not HERD_DIR.is_dir():
-        pytest.skip(f"the design study's blueprints are not at {HERD_DIR}, where experiments/designs.yaml reads them")
+        pytest.skip(
+            f"the design study's blueprints are not at {HERD_DIR}, where experiments/designs.yaml reads them "
+            "(put the project's shared folder beside the checkout, as ../shared)"
+        )
     study = load_study(DESIGNS)
     monkeypatch.chdir(tmp_path)
     configs = experiments_of(study, "out")  # relative to the working directory, like --out
