@@ -161,16 +161,14 @@ class PatientMotionGenerator:
         short steps are then standing points by :func:`activities.walking_points`, not walking.
         """
         radius = activities.arrival_radius(self.config.jitter)
-        holds = (activities.MIN_STEP_M, STANDING_STEP_M, 0.0)
-        candidates = [activities.arrive(waypoints, hold, radius) for hold in holds]
-        for k, candidate in enumerate(candidates):
+        for hold in (activities.MIN_STEP_M, STANDING_STEP_M, 0.0):
+            candidate = activities.arrive(waypoints, hold, radius)
             try:
                 self.check_walk(candidate, problem, start_clearance, goal_clearance)
                 return candidate
-            except InfeasibleError:
-                if k == len(candidates) - 1:
-                    raise
-        raise AssertionError("unreachable")
+            except InfeasibleError as error:
+                failure = error
+        raise failure
 
     #: Style draws tried on one solved walk at full strength.
     STYLE_ATTEMPTS = 4
