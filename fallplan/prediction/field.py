@@ -95,8 +95,18 @@ class CachedField:
 
     def lookup(self, goal_index, xy) -> tuple[np.ndarray, np.ndarray]:
         """Bilinear mean (N, 2) and variance (N, 2) at positions xy (N, 2) for goal indices (N,)."""
+        return self.interpolate(self.corner_rows(goal_index), xy)
+
+    def corner_rows(self, goal_index) -> np.ndarray:
+        """(4, N) rows of the table at the corners of cell 0 of each goal index (N,): what
+        :meth:`interpolate` needs, computed once for rollouts that keep their goals."""
+        _, corners, _, _, goal_stride = self._table()
+        return corners + np.asarray(goal_index).reshape(-1) * goal_stride
+
+    def interpolate(self, corner_rows: np.ndarray, xy) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`lookup` at positions xy (N, 2) of the goals whose :meth:`corner_rows` are given."""
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-        table, corners, last, strides, goal_stride = self._table()
+        table, _, last, strides, _ = self._table()
         u = xy * (1.0 / self.resolution)
         origin, last = repeated_rows(self.__dict__, len(u), self.lower * (1.0 / self.resolution), last)
         u -= origin
@@ -104,18 +114,14 @@ class CachedField:
         np.minimum(u, last, out=u)
         i0 = np.floor(u)  # the cells' corners (u >= 0)
         cell = (i0 @ strides).astype(np.intp)
-        cell += np.asarray(goal_index) * goal_stride
         # The four corners of every cell, mean and variance together, in one gather; corner-major
         # (4, N, 4), and the weights (4, N), so that every operation runs along the N points.
-        values = np.take(table, corners + cell, axis=0)
-        f = u - i0
-        fx, fy = f[:, 0], f[:, 1]
-        gx, gy = 1.0 - fx, 1.0 - fy
-        weights = np.empty((4, len(u)))
-        np.multiply(gx, gy, out=weights[0])
-        np.multiply(fx, gy, out=weights[1])
-        np.multiply(gx, fy, out=weights[2])
-        np.multiply(fx, fy, out=weights[3])
+        values = np.take(table, corner_rows + cell, axis=0)
+        # (1 - f, f) per axis, then the products (1 - fx)(1 - fy), fx (1 - fy), (1 - fx) fy, fx fy.
+        sides = np.empty((2, len(u), 2))
+        np.subtract(u, i0, out=sides[1])
+        np.subtract(1.0, sides[1], out=sides[0])
+        weights = (sides[None, :, :, 0] * sides[:, None, :, 1]).reshape(4, len(u))
         value = np.einsum("cn,cnk->nk", weights, values)
         return value[:, :2], value[:, 2:]
 

@@ -61,12 +61,25 @@ def repeated_rows(cache: dict, n: int, *vectors) -> tuple[np.ndarray, ...]:
 def gaussian_steps(mean: np.ndarray, std: np.ndarray, rng: np.random.Generator):
     """A ``propose`` for :meth:`FreeSpace.advance`: steps N(mean, std^2) per row, fresh draws each call."""
 
-    def propose(rows):
+    def propose(rows=None, count=1):
         if rows is None:
-            return mean + std * rng.standard_normal(mean.shape)
-        return mean[rows] + std[rows] * rng.standard_normal((len(rows), 2))
+            step = rng.standard_normal(mean.shape)
+            step *= std
+            step += mean
+            return step
+        step = rng.standard_normal((len(rows), count, 2))
+        step *= std[rows][:, None]
+        step += mean[rows][:, None]
+        return step
 
     return propose
+
+
+def _row_norm(vectors: np.ndarray) -> np.ndarray:
+    """Length of each row (N, 2): sqrt(x * x + y * y), as ``einsum`` sums it, without its call overhead."""
+    square = vectors * vectors
+    total = square[:, 0] + square[:, 1]
+    return np.sqrt(total, out=total)
 
 
 def _polygon_signed_distance(polygon: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -203,14 +216,14 @@ class FreeSpace:
     def _step_test(self, start, end, start_bound, required, node):
         """:meth:`step_allowed` with the ends' flat grid nodes ``node`` (N,) given."""
         delta = end - start
-        length = np.sqrt(np.einsum("ij,ij->i", delta, delta))
+        length = _row_norm(delta)
         end_bound = self._bounds[node]
         # The clearance asked for is met at the nearest grid node (to within the grid's error);
         # that the step never touches an obstacle is exact.
         allowed = self._reach[node] >= required
         # One piece first (the two end discs); only steps it cannot clear get more checkpoints.
-        finer = start_bound + end_bound
-        finer = (finer <= length) & allowed
+        finer = start_bound + end_bound <= length
+        finer &= allowed
         count = np.count_nonzero(finer)
         if count == 0:
             return allowed, end_bound
@@ -223,11 +236,9 @@ class FreeSpace:
             allowed[finer] = self._pieces_free(
                 start[finer], delta[finer], length[finer] / pieces, start_bound[finer], end_bound[finer], pieces
             )
-        else:
-            free = self._pieces_free(start, delta, length / pieces, start_bound, end_bound, pieces)
-            free |= ~finer
-            allowed &= free
-        return allowed, end_bound
+            return allowed, end_bound
+        free = self._pieces_free(start, delta, length / pieces, start_bound, end_bound, pieces)
+        return np.where(finer, free, allowed), end_bound
 
     def _pieces_free(self, start, delta, piece, start_bound, end_bound, pieces) -> np.ndarray:
         """The disc test of steps (N, 2) split into ``pieces`` pieces of length ``piece`` (N,)."""
@@ -240,7 +251,8 @@ class FreeSpace:
         bounds[1:-1] = self._positive[self._flat_node(checkpoints)]
         bounds[-1] = end_bound
         sums = bounds[:-1] + bounds[1:]
-        return (sums > piece).all(axis=0)
+        # Every pair's sum exceeds the piece: the smallest does (no sum is NaN: no bound is +inf).
+        return np.minimum.reduce(sums, axis=0) > piece
 
     def required_clearance(self, start_bound) -> np.ndarray:
         """The clearance each sample keeps: ``clearance``, or less where it starts closer."""
@@ -253,8 +265,9 @@ class FreeSpace:
         ----------
         position : (N, 2) current positions; ``position_bound`` (N,) their clearance lower bounds
         required : (N,) clearance each end must keep
-        propose : callable(rows) -> (len(rows), 2) independent draws of the steps of those rows
-            (``rows`` may repeat a row: each occurrence is a fresh draw); ``rows`` None means all
+        propose : callable(rows=None, count=1): ``propose()`` draws the steps (N, 2) of all rows,
+            ``propose(rows, count)`` ``count`` further independent draws (len(rows), count, 2) of
+            each of those rows
         moving : (N,) bool, the samples that move this step (others take a zero step); None: all
 
         Returns
@@ -263,9 +276,9 @@ class FreeSpace:
         refused : (N,) bool, moving samples whose step was refused
         bound : (N,) clearance lower bounds after the step
         """
-        proposal = propose(None)
+        proposal = propose()
         if moving is not None and not moving.all():
-            proposal[~moving] = 0.0
+            np.multiply(proposal, moving[:, None], out=proposal)
         else:
             moving = None
         # The nodes of the positions (for the slide's normal) and of the ends, in one lookup.
@@ -276,34 +289,45 @@ class FreeSpace:
         ok, bound = self._step_test(position, end, position_bound, required, nodes[1])
         if moving is not None:
             ok |= ~moving
-        refused = ~ok
-        if not refused.any():
+        refused = np.logical_not(ok, out=ok)
+        rows = np.flatnonzero(refused)
+        if not len(rows):
             return proposal, refused, bound
         # The redraws and the slide of the first draw of every refused sample, in one test; each
         # sample takes the first allowed of them, in that order.
-        rows = np.flatnonzero(refused)
         tries = self.redraws + 1
         candidates = np.empty((len(rows), tries, 2))
         if self.redraws:
-            candidates[:, :-1] = propose(rows.repeat(self.redraws)).reshape(len(rows), self.redraws, 2)
+            candidates[:, :-1] = propose(rows, self.redraws)
         first = proposal[rows]
         normal = self._normals[nodes[0, rows]]
-        into = np.einsum("ij,ij->i", first, normal)
+        into = first * normal
+        into = into[:, 0] + into[:, 1]
         np.minimum(into, 0.0, out=into)
         np.multiply(into[:, None], normal, out=normal)
         np.subtract(first, normal, out=candidates[:, -1])
         repeated = rows.repeat(tries)
-        origin = position[repeated]
         flat = candidates.reshape(-1, 2)
-        end = origin + flat
+        end = position[repeated]
+        origin = end.copy()
+        end += flat
         ok, end_bound = self._step_test(origin, end, position_bound[repeated], required[repeated], self._flat_node(end))
         pick = ok.reshape(len(rows), tries).argmax(axis=1)
-        pick += np.arange(0, len(ok), tries)
+        pick += self._pick_offsets(tries, len(rows))
         accepted = ok[pick]
-        proposal[rows] = np.where(accepted[:, None], flat[pick], 0.0)
+        chosen = flat[pick]
+        chosen *= accepted[:, None]
+        proposal[rows] = chosen
         bound[rows] = np.where(accepted, end_bound[pick], position_bound[rows])
         refused[rows] = ~accepted
         return proposal, refused, bound
+
+    def _pick_offsets(self, tries: int, n: int) -> np.ndarray:
+        """0, tries, 2 tries, ... (n of them): the first try of each of n rows in a flat list."""
+        offsets = self.__dict__.get("_offsets")
+        if offsets is None or offsets[0] != tries or len(offsets[1]) < n:
+            offsets = self._offsets = (tries, np.arange(0, tries * max(n, 256), tries))
+        return offsets[1][:n]
 
     def violations(self, positions) -> tuple[int, int]:
         """Exact check of sampled paths (S, T, 2), counted per sample.

@@ -11,6 +11,23 @@ from scipy.special import logsumexp
 from fallplan.errors import ConfigError
 
 
+def _log_sum_exp(values: np.ndarray) -> float:
+    """``scipy.special.logsumexp`` of a 1-D array, bit for bit, at a tenth of its cost on a few goals.
+
+    The same steps as scipy's: the largest terms are taken out of the sum and added back by
+    ``log1p`` (any other order rounds differently); non-finite input goes to scipy itself.
+    """
+    top = values.max()
+    if not np.isfinite(top) or not np.isfinite(values).all():
+        return logsumexp(values)
+    at_top = values == top
+    count = np.float64(np.count_nonzero(at_top))
+    rest = np.sum(np.exp(np.where(at_top, -np.inf, values) - top))
+    if rest != 0:
+        rest = rest / count
+    return np.log1p(rest) + np.log(count) + top
+
+
 class IntentEstimator:
     """Posterior over goals from observed steps.
 
@@ -40,7 +57,7 @@ class IntentEstimator:
 
     @property
     def probabilities(self) -> np.ndarray:
-        return np.exp(self.log_posterior - logsumexp(self.log_posterior))
+        return np.exp(self.log_posterior - _log_sum_exp(self.log_posterior))
 
     def update(self, previous_xy, current_xy, step_mean: np.ndarray, step_variance: np.ndarray) -> np.ndarray:
         """One observed step; ``step_mean`` and ``step_variance`` are (G, 2) per goal at previous_xy."""
@@ -51,7 +68,7 @@ class IntentEstimator:
         residual = (current_xy - previous_xy)[None] - np.asarray(step_mean)
         log_likelihood = -0.5 * np.sum(residual**2 / variance + np.log(2 * np.pi * variance), axis=1)
         log_posterior = log_likelihood + (1 - self.forgetting) * self.log_posterior
-        self.log_posterior = log_posterior - logsumexp(log_posterior)
+        self.log_posterior = log_posterior - _log_sum_exp(log_posterior)
         return self.probabilities
 
     def update_from_field(self, field, previous_xy, current_xy) -> np.ndarray:

@@ -42,7 +42,7 @@ from fallplan.errors import ConfigError
 from fallplan.fallrisk import SIT_TO_STAND, STAND_TO_SIT, STANDING, WALKING
 from fallplan.patient.activities import MIN_STEP_M, arrival_radius
 from fallplan.prediction.field import CachedField
-from fallplan.prediction.free_space import FreeSpace, gaussian_steps
+from fallplan.prediction.free_space import FreeSpace, _row_norm, gaussian_steps
 from fallplan.room.spec import Room
 from fallplan.trajectory import rising_samples, sitting_samples, turn_samples, wrap_angle
 
@@ -255,30 +255,32 @@ class TrajectorySampler:
     # -- the walk -------------------------------------------------------------------------------
 
     def _walk(self, xy, goal_of_sample, previous_xy, rng):
-        """Walking rollouts (S, H+1, 2), whether each point has arrived, the stuck flags, and the
-        mean step (S, H, 2) each point took (0 where it stood or the room refused the step)."""
+        """Walking rollouts (S, H+1, 2), whether each point has arrived, the stuck flags, and with an
+        activity timeline the mean step (S, H, 2) each point took (0 where it stood or the room
+        refused the step; None without a timeline, which does not use it)."""
         S, H = len(goal_of_sample), self.horizon
         rho = self.step_correlation
         innovation = np.sqrt(1.0 - rho**2)
-        path = np.empty((H + 1, S, 2))  # step-major while walking: each step's positions are contiguous
+        # Step-major while walking: each step's positions and flags are contiguous.
+        path = np.empty((H + 1, S, 2))
         path[0] = xy
-        arrived = np.zeros((S, H + 1), dtype=bool)
+        arrived = np.zeros((H + 1, S), dtype=bool)
         target = self.goal_xy[goal_of_sample]
         finish = self.finish_radius
-        arrived[:, 0] = np.linalg.norm(xy - target, axis=1) < finish
-        mean_steps = np.empty((H, S, 2))  # step-major, as the path
+        arrived[0] = np.linalg.norm(xy - target, axis=1) < finish
+        mean_steps = None if self.activities is None else np.empty((H, S, 2))
         deviation = self._initial_deviation(xy, previous_xy, goal_of_sample, rng)
-        waiting = np.zeros(S, dtype=int)
-        stuck = np.zeros(S, dtype=bool)
         free = self.free_space
         if free is not None:
+            refusals = np.zeros((H, S), dtype=bool)
             bound = np.repeat(free.start_bound(xy[None]), S)
             required = free.required_clearance(bound)
+        corners = self.field.corner_rows(goal_of_sample)
         for h in range(H):
             here = path[h]
-            mean, variance = self.field.lookup(goal_of_sample, here)
+            mean, variance = self.field.interpolate(corners, here)
             std = np.sqrt(variance)
-            moving = ~arrived[:, h]
+            moving = ~arrived[h]
             persistent = rho * deviation if rho else 0.0
             if free is None:
                 deviation = persistent + innovation * rng.standard_normal((S, 2))
@@ -288,20 +290,24 @@ class TrajectorySampler:
                     _correlated_steps(mean, std, persistent, innovation, rng) if rho else gaussian_steps(mean, std, rng)
                 )
                 step, refused, bound = free.advance(here, bound, required, propose, moving)
-                waiting += 1
-                waiting *= refused
-                stuck |= waiting >= free.stuck_steps
+                refusals[h] = refused
                 if rho:  # the deviations carry over only with a correlation
                     deviation = (step - mean) / std
                     deviation[refused | ~moving] = 0.0
-                moving = moving & ~refused
-            np.multiply(mean, moving[:, None], out=mean_steps[h])
+                if mean_steps is not None:
+                    moving &= ~refused
+            if mean_steps is not None:
+                np.multiply(mean, moving[:, None], out=mean_steps[h])
             there = np.add(here, step, out=path[h + 1])
-            offset = there - target
-            arriving = np.sqrt(np.einsum("ij,ij->i", offset, offset)) < finish
-            arriving &= ~arrived[:, h]
-            np.logical_or(arrived[:, h], arriving, out=arrived[:, h + 1])
-        return np.ascontiguousarray(path.transpose(1, 0, 2)), arrived, stuck, mean_steps.transpose(1, 0, 2)
+            np.logical_or(arrived[h], _row_norm(there - target) < finish, out=arrived[h + 1])
+        stuck = np.zeros(S, dtype=bool) if free is None else _held_for(refusals, free.stuck_steps)
+        walk = np.ascontiguousarray(path.transpose(1, 0, 2))
+        return (
+            walk,
+            np.ascontiguousarray(arrived.T),
+            stuck,
+            None if mean_steps is None else mean_steps.transpose(1, 0, 2),
+        )
 
     @property
     def finish_radius(self) -> float:
@@ -399,12 +405,31 @@ def _correlated_steps(mean, std, persistent, innovation, rng):
     refused step do not keep the persistent part.
     """
 
-    def propose(rows):
+    def propose(rows=None, count=1):
         if rows is None:
-            return mean + std * (persistent + innovation * rng.standard_normal(mean.shape))
-        return mean[rows] + std[rows] * rng.standard_normal((len(rows), 2))
+            step = rng.standard_normal(mean.shape)
+            step *= innovation
+            step += persistent
+            step *= std
+            step += mean
+            return step
+        step = rng.standard_normal((len(rows), count, 2))
+        step *= std[rows][:, None]
+        step += mean[rows][:, None]
+        return step
 
     return propose
+
+
+def _held_for(refused: np.ndarray, steps: int) -> np.ndarray:
+    """(S,) whether each sample was refused (H, S) at ``steps`` consecutive steps or more."""
+    H = len(refused)
+    if steps > H:
+        return np.zeros(refused.shape[1], dtype=bool)
+    run = refused[steps - 1 :].copy()  # the windows that end at step steps - 1, ..., H - 1
+    for back in range(1, steps):
+        run &= refused[steps - 1 - back : H - back]
+    return run.any(axis=0)
 
 
 def _next_step_headings(mean_steps: np.ndarray, heading: float | None) -> np.ndarray:
