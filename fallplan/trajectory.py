@@ -14,7 +14,18 @@ import numpy as np
 
 def wrap_angle(angle):
     """Wrap angles to (-pi, pi]."""
-    return -((-np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi)
+    shifted = -np.asarray(angle) + np.pi
+    if shifted.size <= 64:
+        return -(shifted % (2 * np.pi) - np.pi)
+    # The remainder returns a value in [0, 2 pi) as it is (and -0 as +0, which the rest maps
+    # alike): only the others need it, and it is slow.
+    outside = shifted < 0
+    outside |= shifted >= 2 * np.pi
+    outside |= np.isnan(shifted)
+    if outside.any():
+        shifted[outside] %= 2 * np.pi
+    shifted -= np.pi
+    return np.negative(shifted, out=shifted)
 
 
 def rising_samples(sit_to_stand_duration: float, dt: float) -> int:

@@ -16,7 +16,7 @@ from fallplan.errors import ConfigError
 from fallplan.fallrisk import STANDING, WALKING, FallRiskModel
 from fallplan.planning.objective import HandoffScores
 from fallplan.prediction.field import CachedField
-from fallplan.prediction.free_space import FreeSpace, gaussian_steps
+from fallplan.prediction.free_space import FreeSpace, _row_norm, gaussian_steps
 from fallplan.prediction.sampler import Prediction
 from fallplan.trajectory import wrap_angle
 
@@ -81,7 +81,7 @@ def _scores_along(prediction: Prediction, rollouts, fall_model: FallRiskModel, d
             heading[rows] = direction
             turn = np.zeros(len(rows))
         else:
-            moved = np.sqrt(np.einsum("ij,ij->i", delta, delta)) > 1e-3
+            moved = _row_norm(delta) > 1e-3
             previous = heading[rows]
             current = np.where(moved, direction, previous)
             turn = wrap_angle(current - previous) / dt
@@ -138,7 +138,8 @@ def _roll_out(prediction, aided_field, goal_positions, rng, goal_radius, free_sp
     rollouts = _Rollouts(arrived)
     need = H1 - 1 - np.tile(np.arange(H1), S)  # the steps each rollout is needed for
     rows = np.flatnonzero(~arrived & (need >= 1))
-    here, goal, target = start[rows], field_goal[rows], target[rows]
+    here, target = start[rows], target[rows]
+    corners = aided_field.corner_rows(field_goal[rows])
     if free_space is not None:
         bound = free_space.lower_bound(start)
         bound[::H1] = free_space.start_bound(prediction.positions[:, 0])
@@ -147,7 +148,7 @@ def _roll_out(prediction, aided_field, goal_positions, rng, goal_radius, free_sp
     for step in range(1, H1):
         if not len(rows):
             break
-        mean, variance = aided_field.lookup(goal, here)
+        mean, variance = aided_field.interpolate(corners, here)
         std = np.sqrt(variance)
         if free_space is None:
             move = mean + std * rng.standard_normal(mean.shape)
@@ -155,11 +156,11 @@ def _roll_out(prediction, aided_field, goal_positions, rng, goal_radius, free_sp
             move, _, bound = free_space.advance(here, bound, required, gaussian_steps(mean, std, rng))
         there = here + move
         offset = there - target
-        arriving = np.sqrt(np.einsum("ij,ij->i", offset, offset)) < goal_radius
+        arriving = _row_norm(offset) < goal_radius
         rollouts.steps.append((step, rows, here, there, arriving))
         keep = ~arriving & (need[rows] > step)
         if not keep.all():
-            rows, there, goal, target = rows[keep], there[keep], goal[keep], target[keep]
+            rows, there, corners, target = rows[keep], there[keep], corners[:, keep], target[keep]
             if free_space is not None:
                 bound, required = bound[keep], required[keep]
         here = there

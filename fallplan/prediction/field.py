@@ -12,7 +12,7 @@ import numpy as np
 
 from fallplan.errors import FallplanError
 from fallplan.io import atomic_path
-from fallplan.prediction.free_space import repeated_rows
+from fallplan.prediction.free_space import RepeatedRows
 
 #: The predictive density's variance floor of an uncalibrated model (m^2), as in motion_model.
 POSITION_FLOOR_M2 = 1e-4
@@ -106,12 +106,14 @@ class CachedField:
     def interpolate(self, corner_rows: np.ndarray, xy) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`lookup` at positions xy (N, 2) of the goals whose :meth:`corner_rows` are given."""
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-        table, _, last, strides, _ = self._table()
+        table, _, rows, strides, _ = self._table()
         u = xy * (1.0 / self.resolution)
-        origin, last = repeated_rows(self.__dict__, len(u), self.lower * (1.0 / self.resolution), last)
-        u -= origin
+        if len(u) > rows.capacity:
+            rows.grow(len(u))
+        origin, last = rows.rows
+        u -= origin[: len(u)]
         np.maximum(u, 0.0, out=u)
-        np.minimum(u, last, out=u)
+        np.minimum(u, last[: len(u)], out=u)
         i0 = np.floor(u)  # the cells' corners (u >= 0)
         cell = (i0 @ strides).astype(np.intp)
         # The four corners of every cell, mean and variance together, in one gather; corner-major
@@ -126,15 +128,16 @@ class CachedField:
         return value[:, :2], value[:, 2:]
 
     def _table(self):
-        """Mean and variance side by side, (G * nx * ny, 4), the corner offsets, the last cell and the
-        strides of a cell and of a goal (built once)."""
+        """Mean and variance side by side, (G * nx * ny, 4), the corner offsets, the grid's origin and
+        last cell in rows, and the strides of a cell and of a goal (built once)."""
         cached = self.__dict__.get("_lookup")
         if cached is None:
             table = np.concatenate([self.mean, self.variance], axis=-1).reshape(-1, 4)
             nx, ny = self.shape
             corners = np.array([[0], [ny], [1], [ny + 1]], dtype=np.intp)
             last = np.array(self.shape, dtype=float) - 1.000001
-            cached = self._lookup = (table, corners, last, np.array([ny, 1], dtype=float), nx * ny)
+            rows = RepeatedRows(self.lower * (1.0 / self.resolution), last)
+            cached = self._lookup = (table, corners, rows, np.array([ny, 1], dtype=float), nx * ny)
         return cached
 
     def error_against(self, model, points, goal_index) -> tuple[float, float]:

@@ -48,14 +48,18 @@ _SMALL_BATCH = 256
 _FRACTIONS = {n: (np.arange(1, n) / n)[:, None, None] for n in range(2, _MAX_CHECKPOINTS + 1)}
 
 
-def repeated_rows(cache: dict, n: int, *vectors) -> tuple[np.ndarray, ...]:
-    """(2,) vectors repeated in n rows, kept in ``cache`` (grown as needed): adding a (2,) vector to
+class RepeatedRows:
+    """(2,) vectors repeated in rows, as many as asked (grown as needed): adding a (2,) vector to
     (n, 2) rows broadcasts along the length-2 axis, which numpy does several times slower."""
-    rows = cache.get("_vector_rows")
-    if rows is None or len(rows[0]) < n:
-        size = max(n, 256, 2 * len(rows[0]) if rows is not None else 0)
-        rows = cache["_vector_rows"] = tuple(np.tile(v, (size, 1)) for v in vectors)
-    return tuple(r[:n] for r in rows)
+
+    def __init__(self, *vectors, rows: int = 256):
+        self.vectors = [np.asarray(v, dtype=float) for v in vectors]
+        self.rows = [np.tile(v, (rows, 1)) for v in self.vectors]
+        self.capacity = rows
+
+    def grow(self, n: int) -> None:
+        self.capacity = max(n, 2 * self.capacity)
+        self.rows = [np.tile(v, (self.capacity, 1)) for v in self.vectors]
 
 
 def gaussian_steps(mean: np.ndarray, std: np.ndarray, rng: np.random.Generator):
@@ -76,9 +80,10 @@ def gaussian_steps(mean: np.ndarray, std: np.ndarray, rng: np.random.Generator):
 
 
 def _row_norm(vectors: np.ndarray) -> np.ndarray:
-    """Length of each row (N, 2): sqrt(x * x + y * y), as ``einsum`` sums it, without its call overhead."""
+    """Length of each vector (..., 2): sqrt(x * x + y * y), as ``einsum`` and ``np.linalg.norm`` sum
+    it, without their overhead."""
     square = vectors * vectors
-    total = square[:, 0] + square[:, 1]
+    total = square[..., 0] + square[..., 1]
     return np.sqrt(total, out=total)
 
 
@@ -145,12 +150,14 @@ class FreeSpace:
         # that "b + r / sqrt(2) >= required and b > 0" is "reach >= required" for any finite required.
         self._reach = np.where(self._bounds > 0, self._bounds + self.error_bound, -np.inf)
         self._positive = np.where(self._bounds > 0, self._bounds, -np.inf)
+        self._bound_and_reach = np.column_stack([self._bounds, self._reach])  # both in one gather
         self._normals = np.pad(normals, ((1, 1), (1, 1), (0, 0))).reshape(-1, 2)
         self._padded_shape = np.array(self.shape) + 2
         self._scale = 1.0 / resolution
         self._offset = 1.5 - self.lower * self._scale  # +1 for the border, +0.5 to round by truncation
         self._last_cell = self._padded_shape - 1.0
         self._strides = np.array([self._padded_shape[1], 1], dtype=float)
+        self._cell_rows = RepeatedRows(self._offset, self._last_cell)
 
     def exact_clearance(self, points) -> np.ndarray:
         """c(p): distance to the nearest obstacle or the floor's edge, negative inside or off the floor."""
@@ -179,10 +186,13 @@ class FreeSpace:
     def _flat_node(self, points: np.ndarray) -> np.ndarray:
         """Index into the flat tables of the node nearest each point (..., 2)."""
         cell = points.reshape(-1, 2) * self._scale
-        offset, last = repeated_rows(self.__dict__, len(cell), self._offset, self._last_cell)
-        cell += offset
+        rows = self._cell_rows
+        if len(cell) > rows.capacity:
+            rows.grow(len(cell))
+        offset, last = rows.rows
+        cell += offset[: len(cell)]
         np.maximum(cell, 0.0, out=cell)
-        np.minimum(cell, last, out=cell)
+        np.minimum(cell, last[: len(cell)], out=cell)
         # Row-major flat index of the (non-negative) cells, exact in floating point, then to integers.
         np.floor(cell, out=cell)
         return (cell @ self._strides).astype(np.intp).reshape(points.shape[:-1])
@@ -217,10 +227,10 @@ class FreeSpace:
         """:meth:`step_allowed` with the ends' flat grid nodes ``node`` (N,) given."""
         delta = end - start
         length = _row_norm(delta)
-        end_bound = self._bounds[node]
+        end_bound, reach = self._bound_and_reach[node].T
         # The clearance asked for is met at the nearest grid node (to within the grid's error);
         # that the step never touches an obstacle is exact.
-        allowed = self._reach[node] >= required
+        allowed = reach >= required
         # One piece first (the two end discs); only steps it cannot clear get more checkpoints.
         finer = start_bound + end_bound <= length
         finer &= allowed
@@ -248,7 +258,7 @@ class FreeSpace:
         bounds = np.empty((pieces + 1, len(start)))
         bounds[0] = start_bound
         # A checkpoint with b <= 0 fails whatever its neighbour's b is: -inf in this table.
-        bounds[1:-1] = self._positive[self._flat_node(checkpoints)]
+        np.take(self._positive, self._flat_node(checkpoints), out=bounds[1:-1])
         bounds[-1] = end_bound
         sums = bounds[:-1] + bounds[1:]
         # Every pair's sum exceeds the piece: the smallest does (no sum is NaN: no bound is +inf).
@@ -264,7 +274,7 @@ class FreeSpace:
         Parameters
         ----------
         position : (N, 2) current positions; ``position_bound`` (N,) their clearance lower bounds
-        required : (N,) clearance each end must keep
+        required : (N,) clearance each end must keep, or one for all
         propose : callable(rows=None, count=1): ``propose()`` draws the steps (N, 2) of all rows,
             ``propose(rows, count)`` ``count`` further independent draws (len(rows), count, 2) of
             each of those rows
@@ -308,13 +318,19 @@ class FreeSpace:
         np.subtract(first, normal, out=candidates[:, -1])
         repeated = rows.repeat(tries)
         flat = candidates.reshape(-1, 2)
-        end = position[repeated]
-        origin = end.copy()
-        end += flat
-        ok, end_bound = self._step_test(origin, end, position_bound[repeated], required[repeated], self._flat_node(end))
+        origin = position[repeated]
+        end = origin + flat
+        if np.ndim(required):
+            required = required[repeated]
+        ok, end_bound = self._step_test(origin, end, position_bound[repeated], required, self._flat_node(end))
         pick = ok.reshape(len(rows), tries).argmax(axis=1)
         pick += self._pick_offsets(tries, len(rows))
         accepted = ok[pick]
+        if accepted.all():  # the usual case: every refused sample has an allowed try
+            proposal[rows] = flat[pick]
+            bound[rows] = end_bound[pick]
+            refused[rows] = False
+            return proposal, refused, bound
         chosen = flat[pick]
         chosen *= accepted[:, None]
         proposal[rows] = chosen

@@ -234,7 +234,7 @@ class TrajectorySampler:
             positions, headings, activities = self._timeline(
                 walk, arrived, goal_of_sample, goal_names, heading, at_start, mean_steps
             )
-            steps = np.linalg.norm(np.diff(positions, axis=1), axis=2)
+            steps = _row_norm(np.diff(positions, axis=1))
             speeds = np.concatenate([steps, np.zeros((len(weights), 1))], axis=1) / self.dt
             turn_rates = np.concatenate(
                 [np.zeros((len(weights), 1)), wrap_angle(np.diff(headings, axis=1)) / self.dt], axis=1
@@ -274,7 +274,7 @@ class TrajectorySampler:
         if free is not None:
             refusals = np.zeros((H, S), dtype=bool)
             bound = np.repeat(free.start_bound(xy[None]), S)
-            required = free.required_clearance(bound)
+            required = free.required_clearance(bound[0])  # the same for all: they start at xy
         corners = self.field.corner_rows(goal_of_sample)
         for h in range(H):
             here = path[h]
@@ -451,16 +451,18 @@ def _next_step_headings(mean_steps: np.ndarray, heading: float | None) -> np.nda
 
 def _hold_last(values: np.ndarray, valid: np.ndarray, initial: np.ndarray) -> np.ndarray:
     """(S, H): at each step the value of the latest valid step so far, ``initial`` (S,) before any."""
-    index = np.where(valid, np.arange(valid.shape[1]), -1)
-    np.maximum.accumulate(index, axis=1, out=index)
-    held = np.take_along_axis(values, np.maximum(index, 0), axis=1)
-    return np.where(index >= 0, held, initial[:, None])
+    S, H = valid.shape
+    # Step-major (H, S), so that the running maximum runs along the samples.
+    index = np.where(valid.T, np.arange(H)[:, None], -1)
+    np.maximum.accumulate(index, axis=0, out=index)
+    held = values.ravel()[np.maximum(index, 0) + np.arange(0, S * H, H)]
+    return np.where(index >= 0, held, initial).T
 
 
 def step_kinematics(positions: np.ndarray, dt: float, heading: float | None):
     """Heading, speed and turn rate of each sample point from the step that led to it."""
     steps = np.diff(positions, axis=1)
-    length = np.linalg.norm(steps, axis=2)
+    length = _row_norm(steps)
     direction = np.arctan2(steps[..., 1], steps[..., 0])
     S, H = length.shape
     headings = np.empty((S, H + 1))
