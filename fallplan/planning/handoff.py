@@ -159,7 +159,7 @@ def _roll_out(prediction, aided_field, goal_positions, rng, goal_radius, free_sp
         arriving = _row_norm(offset) < goal_radius
         rollouts.steps.append((step, rows, here, there, arriving))
         keep = ~arriving & (need[rows] > step)
-        if not keep.all():
+        if np.count_nonzero(keep) < len(keep):
             rows, there, corners, target = rows[keep], there[keep], corners[:, keep], target[keep]
             if free_space is not None:
                 bound, required = bound[keep], required[keep]

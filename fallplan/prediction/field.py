@@ -117,22 +117,23 @@ class CachedField:
         i0 = np.floor(u)  # the cells' corners (u >= 0)
         cell = (i0 @ strides).astype(np.intp)
         # The four corners of every cell, mean and variance together, in one gather; corner-major
-        # (4, N, 4), and the weights (4, N), so that every operation runs along the N points.
+        # (4, N, 2, 2), and the weights (4, N), so that every operation runs along the N points.
         values = np.take(table, corner_rows + cell, axis=0)
         # (1 - f, f) per axis, then the products (1 - fx)(1 - fy), fx (1 - fy), (1 - fx) fy, fx fy.
         sides = np.empty((2, len(u), 2))
         np.subtract(u, i0, out=sides[1])
         np.subtract(1.0, sides[1], out=sides[0])
         weights = (sides[None, :, :, 0] * sides[:, None, :, 1]).reshape(4, len(u))
-        value = np.einsum("cn,cnk->nk", weights, values)
-        return value[:, :2], value[:, 2:]
+        # (quantity, N, axis): the mean and the variance come out contiguous.
+        value = np.einsum("cn,cnqk->qnk", weights, values)
+        return value[0], value[1]
 
     def _table(self):
-        """Mean and variance side by side, (G * nx * ny, 4), the corner offsets, the grid's origin and
+        """Mean and variance side by side, (G * nx * ny, 2, 2), the corner offsets, the grid's origin and
         last cell in rows, and the strides of a cell and of a goal (built once)."""
         cached = self.__dict__.get("_lookup")
         if cached is None:
-            table = np.concatenate([self.mean, self.variance], axis=-1).reshape(-1, 4)
+            table = np.concatenate([self.mean, self.variance], axis=-1).reshape(-1, 2, 2)
             nx, ny = self.shape
             corners = np.array([[0], [ny], [1], [ny + 1]], dtype=np.intp)
             last = np.array(self.shape, dtype=float) - 1.000001

@@ -72,11 +72,29 @@ def gaussian_steps(mean: np.ndarray, std: np.ndarray, rng: np.random.Generator):
             step += mean
             return step
         step = rng.standard_normal((len(rows), count, 2))
-        step *= std[rows][:, None]
-        step += mean[rows][:, None]
+        step *= _gather_rows(std, rows)[:, None]
+        step += _gather_rows(mean, rows)[:, None]
         return step
 
     return propose
+
+
+def _as_pairs(rows: np.ndarray) -> np.ndarray:
+    """A C-contiguous (N, 2) float array as (N,) complex numbers (a view): numpy gathers and
+    scatters a 1-D array several times faster than the rows of a 2-D one."""
+    return rows.view(np.complex128).reshape(-1)
+
+
+def _as_rows(pairs: np.ndarray) -> np.ndarray:
+    """The (N, 2) float view of (N,) complex numbers."""
+    return pairs.view(np.float64).reshape(-1, 2)
+
+
+def _gather_rows(rows: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """``rows[index]`` of an (N, 2) float array, by way of :func:`_as_pairs` where it is C-contiguous."""
+    if not rows.flags.c_contiguous:
+        return rows[index]
+    return _as_rows(_as_pairs(rows)[index])
 
 
 def _row_norm(vectors: np.ndarray) -> np.ndarray:
@@ -150,8 +168,8 @@ class FreeSpace:
         # that "b + r / sqrt(2) >= required and b > 0" is "reach >= required" for any finite required.
         self._reach = np.where(self._bounds > 0, self._bounds + self.error_bound, -np.inf)
         self._positive = np.where(self._bounds > 0, self._bounds, -np.inf)
-        self._bound_and_reach = np.column_stack([self._bounds, self._reach])  # both in one gather
         self._normals = np.pad(normals, ((1, 1), (1, 1), (0, 0))).reshape(-1, 2)
+        self._normal_pairs = _as_pairs(self._normals)
         self._padded_shape = np.array(self.shape) + 2
         self._scale = 1.0 / resolution
         self._offset = 1.5 - self.lower * self._scale  # +1 for the border, +0.5 to round by truncation
@@ -227,10 +245,11 @@ class FreeSpace:
         """:meth:`step_allowed` with the ends' flat grid nodes ``node`` (N,) given."""
         delta = end - start
         length = _row_norm(delta)
-        end_bound, reach = self._bound_and_reach[node].T
+        # (Indexing a 1-D table with a 1-D index is numpy's fastest gather: several times np.take's.)
+        end_bound = self._bounds[node]
         # The clearance asked for is met at the nearest grid node (to within the grid's error);
         # that the step never touches an obstacle is exact.
-        allowed = reach >= required
+        allowed = self._reach[node] >= required
         # One piece first (the two end discs); only steps it cannot clear get more checkpoints.
         finer = start_bound + end_bound <= length
         finer &= allowed
@@ -242,7 +261,7 @@ class FreeSpace:
         longest = np.maximum.reduce(length, where=finer, initial=0.0)
         pieces = int(min(max(math.ceil(longest / _CHECKPOINT_SPACING_M), 2), _MAX_CHECKPOINTS))
         if len(length) > _SMALL_BATCH and 4 * count < len(length):
-            finer = np.flatnonzero(finer)
+            finer = finer.nonzero()[0]
             allowed[finer] = self._pieces_free(
                 start[finer], delta[finer], length[finer] / pieces, start_bound[finer], end_bound[finer], pieces
             )
@@ -258,7 +277,7 @@ class FreeSpace:
         bounds = np.empty((pieces + 1, len(start)))
         bounds[0] = start_bound
         # A checkpoint with b <= 0 fails whatever its neighbour's b is: -inf in this table.
-        np.take(self._positive, self._flat_node(checkpoints), out=bounds[1:-1])
+        bounds[1:-1] = self._positive[self._flat_node(checkpoints)]
         bounds[-1] = end_bound
         sums = bounds[:-1] + bounds[1:]
         # Every pair's sum exceeds the piece: the smallest does (no sum is NaN: no bound is +inf).
@@ -287,7 +306,7 @@ class FreeSpace:
         bound : (N,) clearance lower bounds after the step
         """
         proposal = propose()
-        if moving is not None and not moving.all():
+        if moving is not None and np.count_nonzero(moving) < len(moving):
             np.multiply(proposal, moving[:, None], out=proposal)
         else:
             moving = None
@@ -300,7 +319,7 @@ class FreeSpace:
         if moving is not None:
             ok |= ~moving
         refused = np.logical_not(ok, out=ok)
-        rows = np.flatnonzero(refused)
+        rows = refused.nonzero()[0]
         if not len(rows):
             return proposal, refused, bound
         # The redraws and the slide of the first draw of every refused sample, in one test; each
@@ -309,8 +328,8 @@ class FreeSpace:
         candidates = np.empty((len(rows), tries, 2))
         if self.redraws:
             candidates[:, :-1] = propose(rows, self.redraws)
-        first = proposal[rows]
-        normal = self._normals[nodes[0, rows]]
+        first = _gather_rows(proposal, rows)
+        normal = _as_rows(self._normal_pairs[nodes[0, rows]])
         into = first * normal
         into = into[:, 0] + into[:, 1]
         np.minimum(into, 0.0, out=into)
@@ -318,16 +337,16 @@ class FreeSpace:
         np.subtract(first, normal, out=candidates[:, -1])
         repeated = rows.repeat(tries)
         flat = candidates.reshape(-1, 2)
-        origin = position[repeated]
+        origin = _gather_rows(position, repeated)
         end = origin + flat
-        if np.ndim(required):
+        if getattr(required, "ndim", 0):
             required = required[repeated]
         ok, end_bound = self._step_test(origin, end, position_bound[repeated], required, self._flat_node(end))
         pick = ok.reshape(len(rows), tries).argmax(axis=1)
         pick += self._pick_offsets(tries, len(rows))
         accepted = ok[pick]
-        if accepted.all():  # the usual case: every refused sample has an allowed try
-            proposal[rows] = flat[pick]
+        if np.count_nonzero(accepted) == len(accepted):  # the usual case: every refused sample has an allowed try
+            _as_pairs(proposal)[rows] = _as_pairs(flat)[pick]
             bound[rows] = end_bound[pick]
             refused[rows] = False
             return proposal, refused, bound

@@ -42,7 +42,7 @@ from fallplan.errors import ConfigError
 from fallplan.fallrisk import SIT_TO_STAND, STAND_TO_SIT, STANDING, WALKING
 from fallplan.patient.activities import MIN_STEP_M, arrival_radius
 from fallplan.prediction.field import CachedField
-from fallplan.prediction.free_space import FreeSpace, _row_norm, gaussian_steps
+from fallplan.prediction.free_space import FreeSpace, _gather_rows, _row_norm, gaussian_steps
 from fallplan.room.spec import Room
 from fallplan.trajectory import rising_samples, sitting_samples, turn_samples, wrap_angle
 
@@ -279,7 +279,7 @@ class TrajectorySampler:
         for h in range(H):
             here = path[h]
             mean, variance = self.field.interpolate(corners, here)
-            std = np.sqrt(variance)
+            std = np.sqrt(variance, out=variance)
             moving = ~arrived[h]
             persistent = rho * deviation if rho else 0.0
             if free is None:
@@ -414,8 +414,8 @@ def _correlated_steps(mean, std, persistent, innovation, rng):
             step += mean
             return step
         step = rng.standard_normal((len(rows), count, 2))
-        step *= std[rows][:, None]
-        step += mean[rows][:, None]
+        step *= _gather_rows(std, rows)[:, None]
+        step += _gather_rows(mean, rows)[:, None]
         return step
 
     return propose
