@@ -334,6 +334,14 @@ def main():
             f" 0.05 m in {field_time:.2f} s; variance scale {model.variance_scale_:.3f}, step correlation"
             f" {model.step_correlation_:.3f} (held-out walks)"
         )
+        scales = getattr(model, "variance_scales_", np.ones(1))
+        if len(scales) > 1:
+            pairs = ", ".join(f"{s:.2f} at {d:.2f} m" for d, s in zip(model.variance_distances_, scales))
+            print(f"  variance scales by distance from the goal: {pairs}")
+        print(
+            f"  density of a position: samples' covariance x {field.position_scale:.3f}"
+            f" + {field.position_floor:.5f} m^2"
+        )
         print(
             f"  field vs exact GP on {n} free points: mean error {error * 1000:.2f} mm = {100 * relative:.2f} % of the "
             f"median step ({np.median(steps):.3f} m); variance error {100 * variance_error:.2f} % relative"

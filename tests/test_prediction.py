@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import yaml
 
 from fallplan import room_path
 from fallplan.errors import ConfigError, FallplanError
@@ -349,12 +350,63 @@ def test_calibration_on_held_out_walks(dataset, goal_xy, tmp_path):
     model.save(tmp_path, "m")
     loaded = MotionModel.load(tmp_path, "m")
     assert (loaded.variance_scale_, loaded.step_correlation_) == (model.variance_scale_, model.step_correlation_)
+    # the step spread is scaled by the distance from the goal, the same after a reload
+    goal = GOALS[0]
+    assert len(model.variance_scales_) == 4 and np.all(np.diff(model.variance_distances_) > 0)
+    points = goal_xy[goal] + np.array([[0.1, 0.0], [3.0, 0.0]])
+    _, raw = model._predict_uncalibrated(goal, points)
+    _, std = model.predict_step(goal, points)
+    expected = np.interp(
+        np.linalg.norm(points - goal_xy[goal], axis=1), model.variance_distances_, model.variance_scales_
+    )
+    np.testing.assert_allclose(std / raw, np.sqrt(expected)[:, None] * np.ones((1, 2)))
+    np.testing.assert_array_equal(loaded.predict_step(goal, points)[1], std)
+    # a model saved before the distance groups: one scale everywhere
+    description = yaml.safe_load((tmp_path / "m.yaml").read_text())
+    del description["variance_distances"], description["variance_scales"]
+    (tmp_path / "m.yaml").write_text(yaml.safe_dump(description))
+    older = MotionModel.load(tmp_path, "m")
+    np.testing.assert_allclose(older.predict_step(goal, points)[1], raw * np.sqrt(model.variance_scale_))
     field = CachedField(loaded, [4.0, 3.0], [5.0, 4.0], 0.1)
     assert field.step_correlation == model.step_correlation_
     # the AR(1) rho whose 4-step sums have a given variance: 4 + 2 (3 rho + 2 rho^2 + rho^3)
     rho = 0.6
     assert _ar1_correlation_for_sum_variance(4 + 2 * (3 * rho + 2 * rho**2 + rho**3), 4) == pytest.approx(rho)
     assert _ar1_correlation_for_sum_variance(3.0, 4) == 0.0
+
+
+def test_variance_scales_follow_the_residuals_by_distance_from_the_goal():
+    """Residuals half as wide within a metre of the goal as beyond it: each of the four equal
+    groups by distance gets its own mean square of z, at its median distance."""
+    from fallplan.prediction.motion_model import _scales_by_distance
+
+    rng = np.random.default_rng(0)
+    distances = rng.uniform(0.0, 4.0, 8000)
+    variance = np.where(distances < 1.0, 0.25, 1.0)
+    squares = (rng.standard_normal((8000, 2)) * np.sqrt(variance)[:, None]) ** 2
+    centres, scales = _scales_by_distance(distances, squares)
+    np.testing.assert_allclose(centres, [0.5, 1.5, 2.5, 3.5], atol=0.1)
+    np.testing.assert_allclose(scales, [0.25, 1.0, 1.0, 1.0], rtol=0.1)
+
+
+def test_samples_standing_at_their_goal_keep_a_density_of_their_own():
+    """15 samples stand at the goal, 5 are still on their way: split by standing, the density is
+    higher at the goal and lower between them than one Gaussian over all 20."""
+    from fallplan.prediction.evaluation import goal_mixture, mixture_log_pdf
+
+    rng = np.random.default_rng(0)
+    goal = np.array([1.0, 0.0])
+    standing = goal + 0.02 * rng.standard_normal((15, 2))
+    walking = np.column_stack([np.linspace(0.0, 0.5, 5), 0.05 * rng.standard_normal(5)])
+    positions, goal_index, weights = np.vstack([standing, walking]), np.zeros(20, dtype=int), np.full(20, 0.05)
+    arrived = np.arange(20) < 15
+    split = goal_mixture(positions, goal_index, weights, 1e-4, 1.0, arrived=arrived)
+    joint = goal_mixture(positions, goal_index, weights, 1e-4, 1.0)
+    np.testing.assert_allclose(split[0], [0.25, 0.75])  # walking, then standing
+    np.testing.assert_allclose(split[1][1], standing.mean(axis=0))
+    at_goal, between = goal[None], np.array([[0.75, 0.0]])
+    assert mixture_log_pdf(at_goal, split)[0] > mixture_log_pdf(at_goal, joint)[0]
+    assert mixture_log_pdf(between, split)[0] < mixture_log_pdf(between, joint)[0]
 
 
 def test_the_density_of_a_position_is_learned_on_held_out_walks(dataset, room2, tmp_path):

@@ -7,7 +7,9 @@ baseline extrapolates the last observed step (its intent guess is the goal best 
 its step noise is fitted on the training split).
 
 Calibration: the sampled futures at a lead time, summarised as a Gaussian per goal (the goal's
-samples' mean and covariance, weighted by the goal's probability), give a predictive density p.
+samples' mean and covariance, weighted by the goal's probability; the goal's samples that have
+arrived by then and those still walking make one each, see :func:`goal_mixture`),
+give a predictive density p.
 Its q-region is the highest-density region of mass q; the true position lies in it when
 p(true) exceeds the (1 - q) quantile of p over draws from the mixture. The columns give, for the
 next step and for the position ``LEAD_STEPS`` ahead (2 s at dt = 0.5 s), the share of true
@@ -86,15 +88,19 @@ def goal_mixture(
     weights: np.ndarray,
     floor: float = COVARIANCE_FLOOR_M2,
     scale: float = 1.0,
+    arrived: np.ndarray | None = None,
 ):
     """A Gaussian per goal from samples (S, 2): (weights (G,), means (G, 2), covariances (G, 2, 2)).
 
     Each covariance is the samples' times ``scale``, with ``floor`` (m^2) added to its diagonal.
+    With ``arrived`` (S,; :func:`standing_at`), the samples that stand at their goal and those
+    still walking make one Gaussian each per goal (weighted by their share): a few samples still
+    on their way do not spread the density of the many that stand at the goal over the whole approach.
     """
-    goals = np.unique(goal_index)
+    groups = goal_index if arrived is None else 2 * np.asarray(goal_index) + np.asarray(arrived, dtype=int)
     mixture_weights, means, covariances = [], [], []
-    for g in goals:
-        rows = goal_index == g
+    for g in np.unique(groups):
+        rows = groups == g
         w = weights[rows] / weights[rows].sum()
         mean = w @ positions[rows]
         centred = positions[rows] - mean
@@ -104,6 +110,12 @@ def goal_mixture(
         covariances.append(scale * covariance + floor * np.eye(2))
     mixture_weights = np.array(mixture_weights)
     return mixture_weights / mixture_weights.sum(), np.array(means), np.array(covariances)
+
+
+def standing_at(prediction, lead: int) -> np.ndarray:
+    """Whether each sample (S,) is not walking at step ``lead``: it stands or sits where it has
+    arrived (or has not set off yet), still, at one place."""
+    return prediction.activities[:, lead] != WALKING
 
 
 def mixture_log_pdf(points: np.ndarray, mixture) -> np.ndarray:
@@ -306,7 +318,11 @@ def _calibration_one(prediction, xy, index, velocity_step, cv_variances, rng, de
         truth = xy[min(index + lead, len(xy) - 1)]
         lead_in_prediction = min(lead, prediction.horizon)
         mixture = goal_mixture(
-            prediction.positions[:, lead_in_prediction], prediction.goal_index, prediction.weights, *density
+            prediction.positions[:, lead_in_prediction],
+            prediction.goal_index,
+            prediction.weights,
+            *density,
+            arrived=standing_at(prediction, lead_in_prediction),
         )
         log_p = mixture_log_pdf(truth[None], mixture)[0]
         level50, level90 = mixture_region_levels(mixture, rng)
@@ -356,7 +372,8 @@ def calibrate_position_density(
     if len(cases) < 20:
         return None
     summaries = [
-        goal_mixture(positions, goal_index, weights, 0.0) + (truth,) for positions, goal_index, weights, truth in cases
+        goal_mixture(positions, goal_index, weights, 0.0, arrived=arrived) + (truth,)
+        for positions, goal_index, weights, arrived, truth in cases
     ]
 
     def negative_log_likelihood(x):
@@ -400,5 +417,8 @@ def _held_out_cases(
             for _, n_obs in _observed_fractions(field, estimator, walk, CALIBRATION_FRACTIONS):
                 prediction = sampler.sample(walk[n_obs], estimator.as_dict(), seed=rng, previous_xy=walk[n_obs - 1])
                 truth = trajectory.xy[min(walking[n_obs] + LEAD_STEPS, len(trajectory.xy) - 1)]
-                cases.append((prediction.positions[:, LEAD_STEPS], prediction.goal_index, prediction.weights, truth))
+                arrived = standing_at(prediction, LEAD_STEPS)
+                cases.append(
+                    (prediction.positions[:, LEAD_STEPS], prediction.goal_index, prediction.weights, arrived, truth)
+                )
     return cases

@@ -6,8 +6,13 @@ the GP to the residual of a step of the training data's mean length towards the 
 
 Calibration on held-out walks: ``fit`` keeps ``validation_fraction`` of each goal's walks out of
 the GPs and, on them, measures the standardised step residuals z = (step - mu) / sigma. Their
-mean square is ``variance_scale_`` (the GPs' predictive variances are multiplied by it, so that
-a step's predictive spread matches unseen walks), and ``step_correlation_`` is the persistence
+mean square is ``variance_scale_``; the GPs' predictive variances are multiplied by the mean
+square of the z of the held-out steps taken at a similar distance from the goal
+(``variance_scales_`` at ``variance_distances_``, see :meth:`MotionModel.calibrate`), so that a
+step's predictive spread matches unseen walks along the whole walk: the GPs' noise is one
+number per goal, while the steps of the last metre, where the patient slows down into the goal,
+deviate from the mean with about half the variance of those in the open room (paper5: scales
+0.92 at 0.17 m from the goal to 1.78 at 2.5 m). ``step_correlation_`` is the persistence
 of a patient's deviation from the mean step that the sampler's AR(1) step noise uses, chosen so
 that the spread of the position 2 s ahead matches them too (see :meth:`MotionModel.calibrate`).
 The predictive density of a position is a Gaussian per goal over the sampled futures whose
@@ -36,18 +41,23 @@ PRIOR_MEANS = ("zero", "goal_directed")
 POSITION_FLOOR_M2 = 1e-4
 #: Consecutive waypoints lie ~0.3 m apart along a path; shorter length scales only memorise them.
 LENGTHSCALE_BOUNDS_M = (0.25, 20.0)
+#: The held-out steps are split into this many groups of equal size by their distance from the
+#: goal; each group's mean square of z is the variance scale at its median distance.
+VARIANCE_DISTANCE_GROUPS = 4
 
 
 def walking_transitions(trajectories) -> tuple[np.ndarray, np.ndarray]:
     """Inputs zeta_t (n, 2) and steps zeta_{t+1} - zeta_t (n, 2) of the walking samples."""
-    inputs, steps = [], []
-    for trajectory in trajectories:
-        walking = np.flatnonzero(trajectory.activity[:-1] == WALKING)
-        inputs.append(trajectory.xy[walking])
-        steps.append(trajectory.xy[walking + 1] - trajectory.xy[walking])
-    if not inputs:
+    pairs = [walk_steps(trajectory) for trajectory in trajectories]
+    if not pairs:
         return np.zeros((0, 2)), np.zeros((0, 2))
-    return np.vstack(inputs), np.vstack(steps)
+    return np.vstack([p[0] for p in pairs]), np.vstack([p[1] for p in pairs])
+
+
+def walk_steps(trajectory) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (n, 2) of a trajectory's walking points and the steps taken from them (n, 2)."""
+    walking = np.flatnonzero(trajectory.activity[:-1] == WALKING)
+    return trajectory.xy[walking], trajectory.xy[walking + 1] - trajectory.xy[walking]
 
 
 class MotionModel:
@@ -72,6 +82,10 @@ class MotionModel:
     goals_ : list of goal names
     gps_ : dict goal -> (ExactGP for dx, ExactGP for dy)
     variance_scale_ : float
+        Mean square of the held-out z.
+    variance_distances_, variance_scales_ : ndarray (VARIANCE_DISTANCE_GROUPS,)
+        Distances from the goal (m, increasing) and the variance scale there (linear between them,
+        constant beyond); ``variance_scale_`` everywhere for models saved without them.
     step_correlation_ : float in [0, 1)
     position_floor_m2_, position_scale_ : float
         The predictive density's variance floor and the scale of its samples' covariance (see the
@@ -140,6 +154,7 @@ class MotionModel:
                 for k in range(2)
             )
         self.variance_scale_, self.step_correlation_ = 1.0, 0.0
+        self.variance_distances_, self.variance_scales_ = np.zeros(1), np.ones(1)
         self.position_floor_m2_, self.position_scale_ = POSITION_FLOOR_M2, 1.0
         self.validation_walks_ = validation
         self.calibrate(validation)
@@ -150,35 +165,50 @@ class MotionModel:
     CALIBRATION_LEAD = 4
 
     def calibrate(self, trajectories_by_goal: dict) -> MotionModel:
-        """Set ``variance_scale_`` and ``step_correlation_`` from walks the GPs have not seen.
+        """Set the variance scales and ``step_correlation_`` from walks the GPs have not seen.
 
-        ``variance_scale_`` is the mean square of the standardised residuals z. ``step_correlation_``
-        is the rho of an AR(1) process whose sum over ``CALIBRATION_LEAD`` consecutive steps has
-        the variance that the sums of the held-out z have (so the predicted spread of the position
-        that far ahead matches unseen walks; a lag-1 estimate misses that a patient's deviation,
-        such as walking faster than most, lasts longer than one AR(1) decay). Leaves both as they
-        are when the walks have fewer than 20 such windows.
+        ``variance_scale_`` is the mean square of the standardised residuals z, and
+        ``variance_scales_`` the same of each of ``VARIANCE_DISTANCE_GROUPS`` equal groups of
+        steps by their distance from the goal, at the groups' median distances
+        (``variance_distances_``). ``step_correlation_`` is the rho of an AR(1) process whose sum
+        over ``CALIBRATION_LEAD`` consecutive steps has the variance that the sums of the held-out
+        z, standardised by those scales, have (so the predicted spread of the position that far
+        ahead matches unseen walks; a lag-1 estimate misses that a patient's deviation, such as
+        walking faster than most, lasts longer than one AR(1) decay). Leaves all as they are when
+        the walks have fewer than 20 such windows.
         """
         lead = self.CALIBRATION_LEAD
-        squares, sums = [], []
+        residuals, distances = [], []
         for goal, walks in trajectories_by_goal.items():
             for walk in walks:
-                walking = np.flatnonzero(walk.activity[:-1] == WALKING)
-                if len(walking) < lead:
+                xy, steps = walk_steps(walk)
+                if len(xy) < lead:
                     continue
-                steps = walk.xy[walking + 1] - walk.xy[walking]
-                mean, std = self._predict_uncalibrated(goal, walk.xy[walking])
-                z = (steps - mean) / std
-                squares.append(z**2)
-                window = np.ones(lead)
-                for k in range(2):
-                    sums.append(np.convolve(z[:, k], window, mode="valid"))
-        if sum(len(w) for w in sums) < 20:
+                mean, std = self._predict_uncalibrated(goal, xy)
+                residuals.append((steps - mean) / std)
+                distances.append(self._goal_distance(goal, xy))
+        if sum(len(z) - lead + 1 for z in residuals) * 2 < 20:
             return self
-        self.variance_scale_ = float(np.mean(np.concatenate(squares)))
-        target = float(np.mean(np.concatenate(sums) ** 2)) / self.variance_scale_
-        self.step_correlation_ = _ar1_correlation_for_sum_variance(target, lead)
+        squares, all_distances = np.concatenate(residuals) ** 2, np.concatenate(distances)
+        self.variance_scale_ = float(np.mean(squares))
+        self.variance_distances_, self.variance_scales_ = _scales_by_distance(all_distances, squares)
+        window = np.ones(lead)
+        sums = []
+        for z, distance in zip(residuals, distances):
+            z = z / np.sqrt(self._variance_scale_at(distance))[:, None]
+            sums.extend(np.convolve(z[:, k], window, mode="valid") for k in range(2))
+        self.step_correlation_ = _ar1_correlation_for_sum_variance(float(np.mean(np.concatenate(sums) ** 2)), lead)
         return self
+
+    def _goal_distance(self, goal: str, xy: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(np.asarray(xy, dtype=float).reshape(-1, 2) - self.goal_xy_[goal], axis=1)
+
+    def _variance_scale_at(self, distance: np.ndarray) -> np.ndarray:
+        """The variance scale (N,) at distances (N,) from the goal (see ``variance_scales_``)."""
+        scales = getattr(self, "variance_scales_", None)
+        if scales is None or len(scales) < 2:
+            return np.full(len(distance), float(getattr(self, "variance_scale_", 1.0)))
+        return np.interp(distance, self.variance_distances_, scales)
 
     def _prior(self, goal: str, xy: np.ndarray) -> np.ndarray:
         if self.prior_mean == "zero":
@@ -191,10 +221,11 @@ class MotionModel:
     def predict_step(self, goal: str, xy: np.ndarray, include_noise: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """Mean (N, 2) and standard deviation (N, 2) of the next step from positions xy (N, 2).
 
-        The standard deviation is the GPs' times sqrt(``variance_scale_``).
+        The standard deviation is the GPs' times the square root of the variance scale at the
+        position's distance from the goal (see ``variance_scales_``).
         """
         mean, std = self._predict_uncalibrated(goal, xy, include_noise)
-        return mean, std * np.sqrt(getattr(self, "variance_scale_", 1.0))
+        return mean, std * np.sqrt(self._variance_scale_at(self._goal_distance(goal, xy)))[:, None]
 
     def _predict_uncalibrated(self, goal: str, xy, include_noise: bool = True):
         self._check_goal(goal)
@@ -231,6 +262,8 @@ class MotionModel:
             "seed": self.seed,
             "validation_fraction": self.validation_fraction,
             "variance_scale": self.variance_scale_,
+            "variance_distances": np.asarray(getattr(self, "variance_distances_", np.zeros(1))).tolist(),
+            "variance_scales": np.asarray(getattr(self, "variance_scales_", np.ones(1))).tolist(),
             "step_correlation": self.step_correlation_,
             "position_floor_m2": getattr(self, "position_floor_m2_", POSITION_FLOOR_M2),
             "position_scale": getattr(self, "position_scale_", 1.0),
@@ -260,6 +293,14 @@ class MotionModel:
             description.get("validation_fraction", 0.0),
         )
         model.variance_scale_ = float(description.get("variance_scale", 1.0))
+        # model folders from before the distance groups: one scale everywhere
+        model.variance_distances_ = np.array(description.get("variance_distances", [0.0]), dtype=float)
+        model.variance_scales_ = np.array(description.get("variance_scales", [model.variance_scale_]), dtype=float)
+        if model.variance_distances_.shape != model.variance_scales_.shape:
+            raise ConfigError(
+                f"variance_distances and variance_scales differ in length ({len(model.variance_distances_)}"
+                f" and {len(model.variance_scales_)})"
+            )
         model.step_correlation_ = float(description.get("step_correlation", 0.0))
         model.position_floor_m2_ = float(description.get("position_floor_m2", POSITION_FLOOR_M2))
         model.position_scale_ = float(description.get("position_scale", 1.0))
@@ -276,6 +317,18 @@ class MotionModel:
                 gps.append(gp.fit(data[f"g{i}_{k}_X"], data[f"g{i}_{k}_y"]))
             model.gps_[goal] = tuple(gps)
         return model
+
+
+def _scales_by_distance(distances: np.ndarray, squares: np.ndarray, groups: int = VARIANCE_DISTANCE_GROUPS):
+    """(median distance, mean square of z) of ``groups`` equal groups of steps by distance from the goal.
+
+    ``squares`` (N, 2) are the steps' z**2 per axis, ``distances`` (N,) their distances.
+    """
+    order = np.argsort(distances, kind="stable")
+    parts = np.array_split(order, min(groups, len(order)))
+    centres = np.array([np.median(distances[part]) for part in parts])
+    scales = np.array([np.mean(squares[part]) for part in parts])
+    return centres, scales
 
 
 def _ar1_correlation_for_sum_variance(variance: float, lead: int, largest: float = 0.95) -> float:
