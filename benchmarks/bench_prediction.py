@@ -11,9 +11,9 @@ the training split of a dataset folder, or loads it from ``--models``, and measu
   rule; and 10,000 futures of a step model that ignores the room (straight at every goal, 0.35 m
   steps, 0.12 m noise) on room2 and on the second shipped room;
 - turning: from points a third of the way along the held-out walks, the share of walking points
-  above 0.2 and 0.4 rad/s in the walks (over the prediction horizon) and in the predicted samples,
-  per start, with its decomposition (the fraction of walking points that move, the shares among
-  those, the shares of the true goal's samples);
+  above 0.2 and 0.4 rad/s in the walks (over the prediction horizon) and in the predicted samples
+  of the same start and goal, per start, beside every goal's samples and a decomposition (the
+  fraction of walking points that move, the shares among those);
 - the evaluation table (intent, ADE/FDE, NLL, coverage of the 50 % and 90 % regions of the next
   step and of the position 2 s ahead, NLL 2 s ahead) on the held-out split, beside the
   constant-velocity baseline, and the same on ``--other`` (all its walks: a style not trained on).
@@ -189,10 +189,16 @@ def _share(rates, weights, threshold):
 def turn_shares(field, room, goal_xy, test, free_space, timeline, generator, horizon=20):
     """Per start: shares of walking points above 0.2 and 0.4 rad/s, walks vs predictions.
 
+    The issue's measure compares the walks with the predicted samples of the same start and goal
+    (``pred_goal``: the samples of the walk's true goal); ``pred`` counts every goal's samples by
+    the intent's weights (samples of a goal the walk does not take turn where it does not). Each
+    walk counts by its number of walking points on both sides: its predicted shares are weighted
+    by that number, as its own points are (before, every walk's prediction counted once, however
+    few points the walk had left).
+
     Beside them, the decomposition of a difference: the fraction of walking points that move
     (both adjacent steps longer than ``MIN_STEP_M``; the others keep their heading, turn rate 0,
-    by the heading rule), the shares among those moving points, and the predicted shares when
-    only the samples of the walk's true goal count.
+    by the heading rule) and the shares among those moving points.
     """
     sampler = TrajectorySampler(
         field,
@@ -234,13 +240,13 @@ def turn_shares(field, room, goal_xy, test, free_space, timeline, generator, hor
         entry["rows"].append(
             (walks.sum(), true_moving.sum(), (weights * walking_points).sum(), (weights * moving).sum())
         )
-        for key, mask in (
-            ("pred", walking_points),
-            ("pred_moving", moving),
-            ("pred_goal", walking_points & true_goal[:, None]),
+        for key, mask, count in (
+            ("pred", walking_points, walks.sum()),
+            ("pred_moving", moving, true_moving.sum()),
+            ("pred_goal", walking_points & true_goal[:, None], walks.sum()),
         ):
             w = weights[mask]
-            entry.setdefault(key, []).append((rates[mask], w / max(w.sum(), 1e-12)))
+            entry.setdefault(key, []).append((rates[mask], w * count / max(w.sum(), 1e-12)))
     rows = []
     for start, entry in sorted(by_start.items()):
         walks, walks_moving = np.concatenate(entry["walks"]), np.concatenate(entry["walks_moving"])
@@ -367,20 +373,21 @@ def main():
             "  turn rates, walking points from a third of the way along the held-out walks (% above 0.2 / 0.4 rad/s):"
         )
         print(
-            "  (beside them: the fraction of walking points that move, both adjacent steps > MIN_STEP_M, walks /"
-            " predicted; the shares among those moving points; the predicted shares of the true goal's samples)"
+            "  (pred: the samples of the walk's goal, the issue's measure; beside them: every goal's samples by the"
+            " intent; the fraction of walking points that move, both adjacent steps > MIN_STEP_M, walks / predicted;"
+            " the shares among those moving points, every goal's samples)"
         )
-        header = ("start", "walks", "walk>0.2", "walk>0.4", "pred>0.2", "pred>0.4", "moving", "mov.walk", "mov.pred")
+        header = ("start", "walks", "walk>0.2", "walk>0.4", "pred>0.2", "pred>0.4", "all goals", "moving", "mov.walk")
         print(f"  {header[0]:>14} {header[1]:>5} " + " ".join(f"{h:>9}" for h in header[2:6]), end="")
-        print(" " + " ".join(f"{h:>11}" for h in header[6:]) + f" {'true goal':>11}")
+        print(" " + " ".join(f"{h:>11}" for h in header[6:]) + f" {'mov.pred':>11}")
         for r in turn_shares(field, room, goal_xy, test, free_space, timeline, generator):
             pairs = (
+                f"{r['pred>0.2']:.1f}/{r['pred>0.4']:.1f}",
                 f"{r['walk_moving_fraction']:.2f}/{r['pred_moving_fraction']:.2f}",
                 f"{r['walk_moving>0.2']:.1f}/{r['walk_moving>0.4']:.1f}",
                 f"{r['pred_moving>0.2']:.1f}/{r['pred_moving>0.4']:.1f}",
-                f"{r['pred_goal>0.2']:.1f}/{r['pred_goal>0.4']:.1f}",
             )
-            shares = " ".join(f"{r[k]:>9.1f}" for k in ("walk>0.2", "walk>0.4", "pred>0.2", "pred>0.4"))
+            shares = " ".join(f"{r[k]:>9.1f}" for k in ("walk>0.2", "walk>0.4", "pred_goal>0.2", "pred_goal>0.4"))
             print(f"  {r['start']:>14} {r['walks']:>5} {shares} " + " ".join(f"{p:>11}" for p in pairs))
         settings = {"free_space": free_space, "cv_variance_lead": cv[1], "activities": timeline}
         settings["goal_jitter"] = generator.jitter
