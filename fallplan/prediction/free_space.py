@@ -258,8 +258,8 @@ class FreeSpace:
             return allowed, end_bound
         # All steps split at the spacing the longest of those steps needs (a step the end discs
         # clear keeps that verdict); only those steps when they are a few of many.
-        longest = np.maximum.reduce(length, where=finer, initial=0.0)
-        pieces = int(min(max(math.ceil(longest / _CHECKPOINT_SPACING_M), 2), _MAX_CHECKPOINTS))
+        longest = float(np.maximum.reduce(length, where=finer, initial=0.0))
+        pieces = min(max(math.ceil(longest / _CHECKPOINT_SPACING_M), 2), _MAX_CHECKPOINTS)
         if len(length) > _SMALL_BATCH and 4 * count < len(length):
             finer = finer.nonzero()[0]
             allowed[finer] = self._pieces_free(
