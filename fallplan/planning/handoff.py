@@ -16,7 +16,7 @@ from fallplan.errors import ConfigError
 from fallplan.fallrisk import STANDING, WALKING, FallRiskModel
 from fallplan.planning.objective import HandoffScores
 from fallplan.prediction.field import CachedField
-from fallplan.prediction.free_space import FreeSpace, _row_norm, gaussian_steps
+from fallplan.prediction.free_space import FreeSpace, _gather_rows, _row_norm, gaussian_steps
 from fallplan.prediction.sampler import Prediction
 from fallplan.trajectory import wrap_angle
 
@@ -160,7 +160,13 @@ def _roll_out(prediction, aided_field, goal_positions, rng, goal_radius, free_sp
         rollouts.steps.append((step, rows, here, there, arriving))
         keep = ~arriving & (need[rows] > step)
         if np.count_nonzero(keep) < len(keep):
-            rows, there, corners, target = rows[keep], there[keep], corners[:, keep], target[keep]
+            keep = keep.nonzero()[0]
+            rows, there, corners, target = (
+                rows[keep],
+                _gather_rows(there, keep),
+                corners[:, keep],
+                _gather_rows(target, keep),
+            )
             if free_space is not None:
                 bound, required = bound[keep], required[keep]
         here = there
