@@ -177,3 +177,27 @@ def test_grouped_handoff_search_equals_the_per_candidate_one(room2, monkeypatch)
             blocked += int(np.sum(slow != handoff_steps(scores, candidates, replace(rule, line_of_sight=False))))
         np.testing.assert_array_equal(fast, slow)
     assert grouped > 10 and surely > 100 and blocked > 10  # the cases exercise groups, sure sight and walls
+
+
+@pytest.mark.parametrize("memo_rows", [1024, 5])
+def test_remembered_tails_equal_the_tails_of_a_fresh_replan(memo_rows, monkeypatch):
+    """A replan's tails are remembered across CEM's populations: each batch costs bit for bit what it costs alone."""
+    from fallplan.planning import objective
+
+    monkeypatch.setattr(objective, "TAIL_MEMO_ROWS", memo_rows)
+    rng = np.random.default_rng(5)
+    S, H1 = 25, 9
+    positions = np.cumsum(rng.normal(0, 0.3, (S, H1, 2)), axis=1)
+    arrays = (0.5 * np.arange(H1), rng.dirichlet(np.ones(S)), rng.gamma(2.0, 2.0, (S, H1)))
+    aided = 0.8 * arrays[2][:, None, :] + rng.normal(0, 0.3, (S, H1, H1))
+    shared = HandoffScores(positions, *arrays, aided)
+    config = ObjectiveConfig(handoff=OPEN)
+    centre, spread = np.zeros(3), np.array([1.5, 1.5, 1.5])
+    for _ in range(8):  # a population that gathers, as CEM's does
+        candidates = centre + spread * rng.normal(size=(40, 3))
+        candidates[:, 2] = np.abs(candidates[:, 2]) + 0.5
+        remembered = evaluate_candidates(shared, candidates, config)
+        fresh = evaluate_candidates(HandoffScores(positions, *arrays, aided), candidates, config)
+        np.testing.assert_array_equal(remembered, fresh)
+        centre, spread = candidates[np.argmin(remembered)], 0.4 * spread
+    assert len(shared.__dict__["_tails"]) > (5 if memo_rows > 5 else 0)

@@ -334,19 +334,52 @@ def _fall_term(
         rows = scores.aided[:, :, first:][np.arange(S)[None, :], np.minimum(handoff, H1 - 1)]
         costs = np.where(after, rows, scores.unaided[None, :, first:])
         return shared + _metric(np.swapaxes(costs, 1, 2), weights, config).sum(axis=1)
-    shared = float(risk.cvar(scores.unaided[:, :first].T, config.alpha, weights).sum()) if first > 0 else 0.0
-    # A candidate's tail depends on its hand-off steps alone, and candidates that share them are
-    # common (CEM's samples crowd into one basin): the tail is computed once per distinct row.
-    distinct, inverse = _distinct_rows(handoff)
-    after = np.arange(first, H1)[None, None, :] >= distinct[:, :, None]  # (M, S, J)
-    tail = shared + _tail_means(scores, distinct, after, first, weights, config.alpha).sum(axis=1)[inverse]
+    # A candidate's tail depends on its hand-off steps alone (and on the first step any candidate
+    # of the batch hands off at, where the sum is split), and candidates that share them are
+    # common (CEM's samples crowd into one basin, and stay there from iteration to iteration):
+    # the tail is computed once per distinct row and replan.
+    distinct, inverse, keys = _distinct_rows(handoff)
+    tail = _row_tails(scores, distinct, keys, first, weights, config.alpha)[inverse]
     return tail if config.metric == "cvar" else totals @ weights + config.beta * tail
 
 
-def _distinct_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The distinct rows (M, ...) in order of first appearance, and each row's index among them."""
+#: Tails kept per replan's HandoffScores (a CEM run meets about 200 distinct hand-off rows; a row is ~1 kB).
+TAIL_MEMO_ROWS = 1024
+
+
+def _row_tails(scores: HandoffScores, rows: np.ndarray, keys: list, first: int, weights, alpha: float) -> np.ndarray:
+    """sum_j CVaR_alpha of each distinct hand-off row (M, S) at every step, split at ``first``; remembered per replan.
+
+    A row's tail is the same number whichever batch it comes in: every operation on it is
+    elementwise or reduces that row alone.
+    """
+    memo = scores.__dict__.setdefault("_tails", {})
+    missing = [m for m, key in enumerate(keys) if (alpha, first, key) not in memo]
+    if missing:
+        H1 = scores.unaided.shape[1]
+        if (alpha, first) not in memo:
+            before = risk.cvar(scores.unaided[:, :first].T, alpha, weights).sum() if first > 0 else 0.0
+            memo[alpha, first] = float(before)
+        new = rows[missing]
+        after = np.arange(first, H1)[None, None, :] >= new[:, :, None]  # (M, S, J)
+        values = memo[alpha, first] + _tail_means(scores, new, after, first, weights, alpha).sum(axis=1)
+        if len(memo) + len(missing) > TAIL_MEMO_ROWS:
+            return _tails_without_memo(memo, keys, missing, values, alpha, first)
+        for m, value in zip(missing, values):
+            memo[alpha, first, keys[m]] = value
+    return np.array([memo[alpha, first, key] for key in keys])
+
+
+def _tails_without_memo(memo: dict, keys: list, missing: list, values: np.ndarray, alpha: float, first: int):
+    """The tails of :func:`_row_tails` when the memo is full: the new ones are not kept."""
+    computed = dict(zip(missing, values))
+    return np.array([computed[m] if m in computed else memo[alpha, first, key] for m, key in enumerate(keys)])
+
+
+def _distinct_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, list]:
+    """The distinct rows (M, ...) in order of first appearance, each row's index among them, and their bytes."""
     if len(rows) and np.all(rows == rows[0]):  # the common case once CEM's population has gathered
-        return rows[:1], np.zeros(len(rows), dtype=np.intp)
+        return rows[:1], np.zeros(len(rows), dtype=np.intp), [rows[0].tobytes()]
     first_of, inverse, firsts = {}, np.empty(len(rows), dtype=np.intp), []
     for n, row in enumerate(rows):
         key = row.tobytes()
@@ -354,7 +387,7 @@ def _distinct_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             first_of[key] = len(firsts)
             firsts.append(n)
         inverse[n] = first_of[key]
-    return rows[firsts], inverse
+    return rows[firsts], inverse, list(first_of)
 
 
 def _tail_means(scores: HandoffScores, handoff, after, first: int, weights, alpha: float) -> np.ndarray:
