@@ -238,3 +238,43 @@ def test_jobs_keep_a_scenarios_methods_together_and_the_costliest_first(small_co
     assert sorted(t[5] for g in groups for t in g) == sorted(t[5] for t in tasks)  # every task once
     assert [[t[4].method for t in g] for g in groups] == [["deterministic", "expected", "mean_cvar"], ["none"]] * 2
     assert [g[0][4].seed for g in groups] == [config.scenario_seed(0, 0)] * 2 + [config.scenario_seed(0, 1)] * 2
+
+
+def test_bootstrap_intervals_are_those_of_one_resample_at_a_time():
+    """The batched bootstrap draws the same patients and gives the same numbers, bit for bit, as a plain loop."""
+    from fallplan import risk
+    from fallplan.sim import experiment
+
+    def plain_bootstrap(scores, statistic, rng):
+        values = []
+        for _ in range(experiment.BOOTSTRAP_RESAMPLES):
+            pick = rng.integers(len(scores), size=len(scores))
+            values.append(statistic(np.concatenate([scores[k] for k in pick])))
+        return (float(statistic(np.concatenate(scores))), *map(float, np.percentile(values, [2.5, 97.5])))
+
+    def plain_paired(groups_a, groups_b, statistic, rng):
+        def pooled(groups, picks):
+            return np.concatenate([groups[g][k] for g, pick in enumerate(picks) for k in pick])
+
+        everyone = [np.arange(len(group)) for group in groups_a]
+        value = statistic(pooled(groups_a, everyone)) - statistic(pooled(groups_b, everyone))
+        draws = []
+        for _ in range(experiment.BOOTSTRAP_RESAMPLES):
+            picks = [rng.integers(len(group), size=len(group)) for group in groups_a]
+            draws.append(statistic(pooled(groups_a, picks)) - statistic(pooled(groups_b, picks)))
+        return (float(value), *map(float, np.percentile(draws, [2.5, 97.5])))
+
+    data = np.random.default_rng(4)
+
+    def patients(n):  # walks of different lengths; rounded scores, so that ties happen
+        return [data.gamma(2.0, 2.0, data.integers(3, 40)).round(1) for _ in range(n)]
+
+    cvar_30 = experiment.STATISTICS["cvar_30"]
+    for statistic in (np.mean, experiment.STATISTICS["mean"], cvar_30, lambda z: float(risk.cvar(z, 0.1))):
+        scores = patients(7)
+        expected = plain_bootstrap(scores, statistic, np.random.default_rng(1))
+        assert experiment._bootstrap(scores, statistic, np.random.default_rng(1)) == expected
+        for sizes in ((6, 6, 6), (5, 8)):
+            groups_a, groups_b = [patients(n) for n in sizes], [patients(n) for n in sizes]
+            expected = plain_paired(groups_a, groups_b, statistic, np.random.default_rng(2))
+            assert experiment.paired_difference(groups_a, groups_b, statistic, np.random.default_rng(2)) == expected

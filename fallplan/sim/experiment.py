@@ -545,12 +545,9 @@ def _collect(config: ExperimentConfig, out: Path):
 def _bootstrap(per_scenario_scores: list[np.ndarray], statistic, rng) -> tuple[float, float, float]:
     """Statistic of the pooled scores and its 95 % interval, resampling whole scenarios (patients)."""
     pooled = np.concatenate(per_scenario_scores)
-    values = []
     n = len(per_scenario_scores)
-    for _ in range(BOOTSTRAP_RESAMPLES):
-        pick = rng.integers(n, size=n)
-        values.append(statistic(np.concatenate([per_scenario_scores[k] for k in pick])))
-    low, high = np.percentile(values, [2.5, 97.5])
+    picks = rng.integers(n, size=(BOOTSTRAP_RESAMPLES, n))  # the same draws as one call per resample
+    low, high = np.percentile(_resampled(per_scenario_scores, picks, statistic), [2.5, 97.5])
     return float(statistic(pooled)), float(low), float(high)
 
 
@@ -558,7 +555,59 @@ def _cvar_30(z) -> float:
     return float(risk.cvar(z, 0.3))
 
 
-STATISTICS = {"mean": lambda z: float(np.mean(z)), "cvar_30": _cvar_30}
+def _mean(z) -> float:
+    return float(np.mean(z))
+
+
+STATISTICS = {"mean": _mean, "cvar_30": _cvar_30}
+
+
+def _resampled(scores: list[np.ndarray], picks: np.ndarray, statistic) -> np.ndarray:
+    """``statistic`` of ``np.concatenate([scores[i] for i in row])`` for each row of ``picks`` (R, m), bit for bit.
+
+    The mean and CVaR 30 % are computed for all rows at once: each row's pooled scores are
+    gathered by one index, and the CVaR's descending order comes from one sort of all scores
+    (a row's sorted scores are the sorted scores of its patients, repeated as often as drawn).
+    """
+    if statistic in (np.mean, _mean):
+        flat = np.concatenate(scores)
+        lengths = np.array([len(z) for z in scores])
+        starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+        sizes = lengths[picks].ravel()
+        ends = np.cumsum(sizes)
+        index = np.arange(ends[-1]) - np.repeat(ends - sizes - starts[picks].ravel(), sizes)
+        sizes = lengths[picks].sum(axis=1)
+        return _row_sums(flat[index], sizes) / sizes  # np.mean: the pairwise sum over the count
+    if statistic is _cvar_30 and all(np.all(np.isfinite(z)) for z in scores):
+        return _resampled_cvar(scores, picks, 0.3)
+    return np.array([statistic(np.concatenate([scores[i] for i in row])) for row in picks])
+
+
+def _resampled_cvar(scores: list[np.ndarray], picks: np.ndarray, alpha: float) -> np.ndarray:
+    """:func:`risk.cvar` (equal weights) of each row's pooled scores, as :func:`_resampled` describes."""
+    owner = np.repeat(np.arange(len(scores)), [len(z) for z in scores])
+    order = np.argsort(-np.concatenate(scores), kind="stable")
+    descending, owner = np.concatenate(scores)[order], owner[order]
+    rows = len(picks)
+    counts = np.bincount((np.arange(rows)[:, None] * len(scores) + picks).ravel(), minlength=rows * len(scores))
+    repeats = counts.reshape(rows, len(scores))[:, owner]
+    pooled = np.repeat(np.tile(descending, rows), repeats.ravel())  # each row's scores, largest first
+    sizes = repeats.sum(axis=1)
+    taken = {int(n): _tail_weights(int(n), alpha) for n in np.unique(sizes)}
+    weighted = pooled * np.concatenate([taken[int(n)] for n in sizes])
+    return _row_sums(weighted, sizes) / alpha
+
+
+def _tail_weights(n: int, alpha: float) -> np.ndarray:
+    """The weight that :func:`risk.cvar` gives each of ``n`` equally weighted scores, largest first."""
+    weights = np.full(n, 1.0 / n)
+    return np.clip(alpha - (np.cumsum(weights) - weights), 0.0, weights)
+
+
+def _row_sums(values: np.ndarray, sizes: np.ndarray) -> np.ndarray:
+    """The sum (numpy's pairwise one, as ``np.sum`` of the run alone) of each consecutive run of ``sizes`` entries."""
+    ends, add = np.cumsum(sizes).tolist(), np.add.reduce
+    return np.array([add(values[end - size : end]) for end, size in zip(ends, sizes.tolist())])
 
 
 def paired_difference(groups_a: list[list], groups_b: list[list], statistic, rng) -> tuple[float, float, float]:
@@ -567,16 +616,21 @@ def paired_difference(groups_a: list[list], groups_b: list[list], statistic, rng
     ``groups_a[g][i]`` and ``groups_b[g][i]`` are the scores of patient i of group g (a start)
     under two methods; each resample draws the same patients for both, within every group.
     """
-
-    def pooled(groups, picks):
-        return np.concatenate([groups[g][k] for g, pick in enumerate(picks) for k in pick])
-
-    everyone = [np.arange(len(group)) for group in groups_a]
-    value = statistic(pooled(groups_a, everyone)) - statistic(pooled(groups_b, everyone))
-    draws = []
-    for _ in range(BOOTSTRAP_RESAMPLES):
-        picks = [rng.integers(len(group), size=len(group)) for group in groups_a]
-        draws.append(statistic(pooled(groups_a, picks)) - statistic(pooled(groups_b, picks)))
+    sizes = [len(group) for group in groups_a]
+    offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(int)
+    if len(set(sizes)) == 1:  # the same draws as one call per group and resample
+        picks = rng.integers(sizes[0], size=(BOOTSTRAP_RESAMPLES, len(sizes), sizes[0]))
+        picks = (picks + offsets[None, :, None]).reshape(BOOTSTRAP_RESAMPLES, -1)
+    else:
+        picks = np.array(
+            [
+                np.concatenate([offset + rng.integers(size, size=size) for size, offset in zip(sizes, offsets)])
+                for _ in range(BOOTSTRAP_RESAMPLES)
+            ]
+        )
+    a, b = [z for group in groups_a for z in group], [z for group in groups_b for z in group]
+    value = statistic(np.concatenate(a)) - statistic(np.concatenate(b))
+    draws = _resampled(a, picks, statistic) - _resampled(b, picks, statistic)
     low, high = np.percentile(draws, [2.5, 97.5])
     return float(value), float(low), float(high)
 
