@@ -166,9 +166,8 @@ def test_grouped_handoff_search_equals_the_per_candidate_one(room2, monkeypatch)
         possible, group = objective._possible_steps(scores, candidates[:, :2], candidates[:, 2], rule.reach_m)
         grouped += len(possible) < len(candidates)
         at_handle = sight.clearance_at(candidates[:, :2])
-        sure = objective._surely_in_sight(
-            scores, possible, group, candidates[:, :2], scores.clearances(sight), at_handle
-        )
+        steps, disc = np.argmax(possible, axis=2), objective._disc(candidates[:, :2])
+        sure = objective._surely_in_sight(scores, steps, group, disc, scores.clearances(sight), at_handle)
         surely += int(sure.sum())
         with monkeypatch.context() as patch:
             patch.setattr(objective, "GROUP_KEY_BITS", -1)

@@ -53,7 +53,7 @@ def handoff_scores(
     scores = HandoffScores(
         prediction.positions, prediction.times, prediction.weights, unaided, aided, prediction.goal_index
     )
-    scores.ranks, scores.prefix_sums, scores.flat_positions  # noqa: B018 - what every candidate's evaluation reuses, computed once here
+    scores.ranks, scores.totals, scores.flat_positions  # noqa: B018 - what every candidate's evaluation reuses, computed once here
     return scores
 
 

@@ -95,6 +95,12 @@ class HandoffScores:
         return unaided_before, aided_from
 
     @cached_property
+    def totals(self) -> np.ndarray:
+        """totals[k, i] = unaided_before[k, i] + aided_from[k, i]: sample k's sum when handed off at step i."""
+        unaided_before, aided_from = self.prefix_sums
+        return unaided_before + aided_from
+
+    @cached_property
     def ranks(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Every score a sample can have at each step j (unaided, or aided from a hand-off i <= j), ranked.
 
@@ -177,10 +183,12 @@ def handoff_steps(
     start = candidates[:, 2] if rule.wait_for_t_i or placed_from is None else np.asarray(placed_from, dtype=float)
     # Candidates that agree on every point's distance test and on the first step the time rule
     # allows have the same `possible` steps: each such group is searched once.
-    possible, group = _possible_steps(scores, xy, start, rule.reach_m)
-    first = np.argmax(possible, axis=2)
-    found = np.take_along_axis(possible, first[..., None], 2)[..., 0]
-    first, found = first[group], found[group]
+    disc = _disc(xy)
+    possible, group = _possible_steps(scores, xy, start, rule.reach_m, disc)
+    steps = np.argmax(possible, axis=2)  # (G, S) each group's first possible step
+    G, S = steps.shape
+    found = possible.reshape(G * S, H1)[np.arange(G * S), steps.ravel()].reshape(G, S)
+    first, found = steps[group], found[group]
     if rule.line_of_sight:
         # Check walls only at each pair's earliest step within reach; where a wall is in the way,
         # drop that step and look at the next one.
@@ -188,7 +196,7 @@ def handoff_steps(
         at_handle = sight.clearance_at(xy) if sight is not None else None
         pending = found
         if sight is not None:
-            pending = found & ~_surely_in_sight(scores, possible, group, xy, at_patient, at_handle)
+            pending = found & ~_surely_in_sight(scores, steps, group, disc, at_patient, at_handle)
         n, k = np.nonzero(pending)
         rows = None  # the possible steps of the pairs still searching, (pairs, H+1)
         while len(n):
@@ -207,38 +215,46 @@ def handoff_steps(
     return np.where(found, first, H1)
 
 
-def _surely_in_sight(scores: HandoffScores, possible, group, xy, at_patient, at_handle) -> np.ndarray:
-    """(N, S) pairs whose first possible step every candidate of the population sees by the clearance discs.
+def _disc(xy: np.ndarray) -> tuple[np.ndarray, float]:
+    """The population's centre and the largest distance of a candidate from it (a disc holding them all)."""
+    centre = xy.mean(axis=0)
+    offset = xy - centre
+    return centre, float(np.sqrt(np.max(np.einsum("ij,ij->i", offset, offset))))
+
+
+def _surely_in_sight(scores: HandoffScores, steps, group, disc, at_patient, at_handle) -> np.ndarray:
+    """(N, S) pairs whose first possible step (``steps``, (G, S) per group) every candidate sees by the clearance discs.
 
     :meth:`LineOfSight.clear` accepts a segment at once when its length is at most the patient's
     clearance plus the handle's; a segment from a point within ``spread`` of the population's
-    centre is at most that much longer than the one from the centre, so a step that passes with
-    this allowance and the smallest handle clearance passes for every candidate.
+    centre (``disc``) is at most that much longer than the one from the centre, so a step that
+    passes with this allowance (and a margin for rounding) and the smallest handle clearance
+    passes for every candidate.
     """
-    S = possible.shape[1]
-    centre = xy.mean(axis=0)
-    spread = float(np.max(np.linalg.norm(xy - centre, axis=1)))
+    centre, spread = disc
+    S = steps.shape[1]
     if spread > SIGHT_GROUP_SPREAD_M:
-        return np.zeros((len(xy), S), dtype=bool)
-    i = np.argmax(possible, axis=2)  # (G, S) each group's first possible step
-    patient = at_patient[np.arange(S)[None, :], i]
-    length = np.linalg.norm(scores.positions[np.arange(S)[None, :], i] - centre, axis=2)
+        return np.zeros((len(group), S), dtype=bool)
+    sample = np.arange(S)[None, :]
+    patient = at_patient[sample, steps]
+    offset = scores.positions[sample, steps] - centre
+    length = np.sqrt(np.einsum("gsi,gsi->gs", offset, offset))
     sure = (patient > 0) & (length + spread + SURE_MARGIN_M <= patient + max(float(np.min(at_handle)), 0.0))
     return sure[group]
 
 
-def _possible_steps(scores: HandoffScores, xy: np.ndarray, start: np.ndarray, reach: float):
+def _possible_steps(scores: HandoffScores, xy: np.ndarray, start: np.ndarray, reach: float, disc=None):
     """(G, S, H+1) steps within reach and not before ``start`` for G groups of candidates, and each candidate's group.
 
     A step is possible for a candidate when its predicted point is within ``reach`` of the
     candidate and its time is at least the candidate's ``start`` (less 1e-9 s). Candidates that
     give every point the same distance test and whose ``start`` leaves the same first step form
-    one group; the distance tests are those of :func:`_within_reach`.
+    one group; the distance tests are those of :func:`_within_reach` (``disc``: :func:`_disc` of ``xy``).
     """
     S, H1 = scores.unaided.shape
     points, norms = scores.flat_positions
     times = scores.times
-    shared, undecided, bits = _within_reach(xy, points, norms, reach)
+    shared, undecided, bits = _within_reach(xy, points, norms, reach, disc or _disc(xy))
     if shared is None or len(undecided) > GROUP_KEY_BITS or not np.all(np.diff(times) > 0):
         allowed = times[None, :] >= start[:, None] - 1e-9
         if shared is not None:
@@ -259,7 +275,7 @@ def _scatter(shared: np.ndarray, undecided: np.ndarray, bits: np.ndarray) -> np.
     return rows
 
 
-def _within_reach(xy: np.ndarray, points: np.ndarray, norms: np.ndarray, reach: float):
+def _within_reach(xy: np.ndarray, points: np.ndarray, norms: np.ndarray, reach: float, disc):
     """Whether each point is within ``reach`` of each candidate, as (shared (P,), undecided (U,), bits (N, U)).
 
     Squared distances by one matrix product, |p|^2 - 2 p.c + |c|^2 <= r^2, for the points that
@@ -267,11 +283,13 @@ def _within_reach(xy: np.ndarray, points: np.ndarray, norms: np.ndarray, reach: 
     points are farther than the reach from all of them, or nearer than it to all. ``shared`` is
     the test of the decided points, the same for every candidate; ``bits`` that of the
     ``undecided`` ones. When most points are undecided, ``shared`` and ``undecided`` are None and
-    ``bits`` is the (N, P) test of every point.
+    ``bits`` is the (N, P) test of every point. ``disc`` is :func:`_disc` of ``xy``; the distances
+    from its centre only sort the points, with a margin far above their rounding.
     """
-    centre = xy.mean(axis=0)
-    spread = float(np.max(np.linalg.norm(xy - centre, axis=1))) + SURE_MARGIN_M
-    distance = np.linalg.norm(points - centre, axis=1)
+    centre, spread = disc
+    spread += SURE_MARGIN_M
+    offset = points - centre
+    distance = np.sqrt(np.einsum("ij,ij->i", offset, offset))
     undecided = np.flatnonzero(np.abs(distance - reach) <= spread)
     limit = reach**2 - np.sum(xy**2, axis=1)[:, None]
     if len(undecided) > UNDECIDED_SHARE * len(points):
@@ -319,9 +337,8 @@ def _fall_term(
     S, H1 = scores.unaided.shape
     handoff = handoff_steps(scores, candidates, config.handoff, sight, placed_from)  # (N, S)
     weights = scores.weights / scores.weights.sum()
-    unaided_before, aided_from = scores.prefix_sums
     # Each sample's total over the horizon: unaided up to its hand-off, aided from it.
-    totals = unaided_before[np.arange(S)[None, :], handoff] + aided_from[np.arange(S)[None, :], handoff]
+    totals = scores.totals[np.arange(S)[None, :], handoff]
     if not config.per_step:
         return _metric(totals, weights, config)
     if config.metric == "expected":
