@@ -263,7 +263,12 @@ class FreeSpace:
         if len(length) > _SMALL_BATCH and 4 * count < len(length):
             finer = finer.nonzero()[0]
             allowed[finer] = self._pieces_free(
-                start[finer], delta[finer], length[finer] / pieces, start_bound[finer], end_bound[finer], pieces
+                _gather_rows(start, finer),
+                _gather_rows(delta, finer),
+                length[finer] / pieces,
+                start_bound[finer],
+                end_bound[finer],
+                pieces,
             )
             return allowed, end_bound
         free = self._pieces_free(start, delta, length / pieces, start_bound, end_bound, pieces)
@@ -274,12 +279,13 @@ class FreeSpace:
         # Checkpoint-major (pieces - 1, N, 2), so that every operation runs along the N steps.
         checkpoints = _FRACTIONS[pieces] * delta
         checkpoints += start
-        bounds = np.empty((pieces + 1, len(start)))
-        bounds[0] = start_bound
         # A checkpoint with b <= 0 fails whatever its neighbour's b is: -inf in this table.
-        bounds[1:-1] = self._positive[self._flat_node(checkpoints)]
-        bounds[-1] = end_bound
-        sums = bounds[:-1] + bounds[1:]
+        inner = self._positive[self._flat_node(checkpoints)]
+        # The sums of consecutive bounds, start, inner checkpoints, end.
+        sums = np.empty((pieces, len(start)))
+        np.add(start_bound, inner[0], out=sums[0])
+        np.add(inner[:-1], inner[1:], out=sums[1:-1])
+        np.add(inner[-1], end_bound, out=sums[-1])
         # Every pair's sum exceeds the piece: the smallest does (no sum is NaN: no bound is +inf).
         return np.minimum.reduce(sums, axis=0) > piece
 

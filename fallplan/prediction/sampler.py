@@ -293,7 +293,7 @@ class TrajectorySampler:
                 refusals[h] = refused
                 if rho:  # the deviations carry over only with a correlation
                     deviation = (step - mean) / std
-                    deviation[refused | ~moving] = 0.0
+                    np.copyto(deviation, 0.0, where=(refused | ~moving)[:, None])
                 if mean_steps is not None:
                     moving &= ~refused
             if mean_steps is not None:
