@@ -312,6 +312,8 @@ class FreeSpace:
         bound : (N,) clearance lower bounds after the step
         """
         proposal = propose()
+        if not proposal.flags.c_contiguous:
+            proposal = np.ascontiguousarray(proposal)
         if moving is not None and np.count_nonzero(moving) < len(moving):
             np.multiply(proposal, moving[:, None], out=proposal)
         else:
