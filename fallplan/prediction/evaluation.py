@@ -8,7 +8,7 @@ its step noise is fitted on the training split).
 
 Calibration: the sampled futures at a lead time, summarised as a Gaussian per goal (the goal's
 samples' mean and covariance, weighted by the goal's probability; the goal's samples that have
-arrived by then and those still walking make one each, see :func:`goal_mixture`),
+arrived by then, those that pause and those still walking make one each, see :func:`goal_mixture`),
 give a predictive density p.
 Its q-region is the highest-density region of mass q; the true position lies in it when
 p(true) exceeds the (1 - q) quantile of p over draws from the mixture. The columns give, for the
@@ -88,16 +88,17 @@ def goal_mixture(
     weights: np.ndarray,
     floor: float = COVARIANCE_FLOOR_M2,
     scale: float = 1.0,
-    arrived: np.ndarray | None = None,
+    state: np.ndarray | None = None,
 ):
     """A Gaussian per goal from samples (S, 2): (weights (G,), means (G, 2), covariances (G, 2, 2)).
 
     Each covariance is the samples' times ``scale``, with ``floor`` (m^2) added to its diagonal.
-    With ``arrived`` (S,; :func:`standing_at`), the samples that stand at their goal and those
-    still walking make one Gaussian each per goal (weighted by their share): a few samples still
-    on their way do not spread the density of the many that stand at the goal over the whole approach.
+    With ``state`` (S,; :func:`walk_state`), the samples still walking, those that pause on the
+    way and those that stand where they have arrived make one Gaussian each per goal (weighted by
+    their share): a few samples still on their way do not spread the density of the many that
+    stand at the goal over the whole approach.
     """
-    groups = goal_index if arrived is None else 2 * np.asarray(goal_index) + np.asarray(arrived, dtype=int)
+    groups = goal_index if state is None else len(WALK_STATES) * np.asarray(goal_index) + np.asarray(state)
     mixture_weights, means, covariances = [], [], []
     for g in np.unique(groups):
         rows = groups == g
@@ -112,10 +113,16 @@ def goal_mixture(
     return mixture_weights / mixture_weights.sum(), np.array(means), np.array(covariances)
 
 
-def standing_at(prediction, lead: int) -> np.ndarray:
-    """Whether each sample (S,) is not walking at step ``lead``: it stands or sits where it has
-    arrived (or has not set off yet), still, at one place."""
-    return prediction.activities[:, lead] != WALKING
+#: What a sample does at a step, for :func:`goal_mixture`: walks, stands on the way (it walks
+#: again later within the horizon: a pause, or the start), or stands where its walk has ended.
+WALK_STATES = ("walking", "standing on the way", "finished")
+
+
+def walk_state(prediction, lead: int) -> np.ndarray:
+    """Each sample's index (S,) into ``WALK_STATES`` at step ``lead``."""
+    standing = prediction.activities[:, lead] != WALKING
+    walks_later = np.any(prediction.activities[:, lead + 1 :] == WALKING, axis=1)
+    return np.where(standing, np.where(walks_later, 1, 2), 0)
 
 
 def mixture_log_pdf(points: np.ndarray, mixture) -> np.ndarray:
@@ -322,7 +329,7 @@ def _calibration_one(prediction, xy, index, velocity_step, cv_variances, rng, de
             prediction.goal_index,
             prediction.weights,
             *density,
-            arrived=standing_at(prediction, lead_in_prediction),
+            state=walk_state(prediction, lead_in_prediction),
         )
         log_p = mixture_log_pdf(truth[None], mixture)[0]
         level50, level90 = mixture_region_levels(mixture, rng)
@@ -352,6 +359,7 @@ def calibrate_position_density(
     goal_jitter: float = 0.0,
     samples_per_goal: int = 20,
     seed: int = 0,
+    horizon: int = 20,
 ) -> tuple[float, float] | None:
     """The (scale, floor) of the density of the position 2 s ahead that fits held-out walks best.
 
@@ -362,18 +370,29 @@ def calibrate_position_density(
     samples do, the floor what the samples cannot represent (a patient standing where the samples
     have arrived). Both maximise the mean log-likelihood of the held-out positions (a proper
     score: no coverage target is tuned), within ``POSITION_SCALE_BOUNDS`` and
-    ``POSITION_FLOOR_BOUNDS_M2``. Returns None with fewer than 20 predicted positions.
+    ``POSITION_FLOOR_BOUNDS_M2``. The samples run ``horizon`` steps, as :func:`evaluate`'s do, so
+    that a pause is told from an arrival (:func:`walk_state`) alike. Returns None with fewer than
+    20 predicted positions.
     """
     from scipy.optimize import minimize
 
     cases = _held_out_cases(
-        field, walks_by_goal, goal_sets, goal_positions, free_space, activities, goal_jitter, samples_per_goal, seed
+        field,
+        walks_by_goal,
+        goal_sets,
+        goal_positions,
+        free_space,
+        activities,
+        goal_jitter,
+        samples_per_goal,
+        seed,
+        max(horizon, LEAD_STEPS),
     )
     if len(cases) < 20:
         return None
     summaries = [
-        goal_mixture(positions, goal_index, weights, 0.0, arrived=arrived) + (truth,)
-        for positions, goal_index, weights, arrived, truth in cases
+        goal_mixture(positions, goal_index, weights, 0.0, state=state) + (truth,)
+        for positions, goal_index, weights, state, truth in cases
     ]
 
     def negative_log_likelihood(x):
@@ -391,14 +410,23 @@ def calibrate_position_density(
 
 
 def _held_out_cases(
-    field, walks_by_goal, goal_sets, goal_positions, free_space, activities, goal_jitter, samples_per_goal, seed
+    field,
+    walks_by_goal,
+    goal_sets,
+    goal_positions,
+    free_space,
+    activities,
+    goal_jitter,
+    samples_per_goal,
+    seed,
+    horizon,
 ):
     """(positions 2 s ahead (S, 2), goal index, weights, true position) at the calibration fractions."""
     sampler = TrajectorySampler(
         field,
         goal_positions,
         samples_per_goal,
-        LEAD_STEPS,
+        horizon,
         free_space=free_space,
         activities=activities,
         goal_jitter=goal_jitter,
@@ -417,8 +445,8 @@ def _held_out_cases(
             for _, n_obs in _observed_fractions(field, estimator, walk, CALIBRATION_FRACTIONS):
                 prediction = sampler.sample(walk[n_obs], estimator.as_dict(), seed=rng, previous_xy=walk[n_obs - 1])
                 truth = trajectory.xy[min(walking[n_obs] + LEAD_STEPS, len(trajectory.xy) - 1)]
-                arrived = standing_at(prediction, LEAD_STEPS)
+                state = walk_state(prediction, LEAD_STEPS)
                 cases.append(
-                    (prediction.positions[:, LEAD_STEPS], prediction.goal_index, prediction.weights, arrived, truth)
+                    (prediction.positions[:, LEAD_STEPS], prediction.goal_index, prediction.weights, state, truth)
                 )
     return cases

@@ -13,6 +13,7 @@ import numpy as np
 from fallplan.errors import FallplanError
 from fallplan.io import atomic_path
 from fallplan.prediction.free_space import repeated_rows
+from fallplan.prediction.pauses import PauseModel
 
 #: The predictive density's variance floor of an uncalibrated model (m^2), as in motion_model.
 POSITION_FLOOR_M2 = 1e-4
@@ -33,6 +34,7 @@ class CachedField:
         self.step_correlation = float(getattr(model, "step_correlation_", 0.0))  # for the sampler's AR(1) steps
         self.position_floor = float(getattr(model, "position_floor_m2_", POSITION_FLOOR_M2))  # the density's floor
         self.position_scale = float(getattr(model, "position_scale_", 1.0))  # and the scale of its samples' spread
+        self.pauses = getattr(model, "pauses_", None)  # where the sampler's walks pause
         self.lower = np.asarray(lower, dtype=float)
         self.resolution = float(resolution)
         self.shape = tuple(int(n) for n in np.ceil((np.asarray(upper) - self.lower) / resolution).astype(int) + 1)
@@ -66,6 +68,7 @@ class CachedField:
             "mean": self.mean,
             "variance": self.variance,
             "source_sha256": np.array(source_sha256, dtype="U64"),
+            **(self.pauses.to_arrays() if getattr(self, "pauses", None) is not None else {}),
         }
         with atomic_path(Path(path), suffix=".npz") as temporary, open(temporary, "wb") as handle:
             np.savez(handle, **arrays)
@@ -86,6 +89,7 @@ class CachedField:
             field.position_scale = float(arrays.get("position_scale", 1.0))
             field.mean, field.variance = arrays["mean"].astype(float), arrays["variance"].astype(float)
             source = str(arrays["source_sha256"])
+            field.pauses = PauseModel.from_arrays(arrays, field.goals)
         except (OSError, ValueError, KeyError) as error:
             raise FallplanError(f"{path}: not a cached field ({error})") from None
         field.shape = tuple(int(n) for n in field.mean.shape[1:3])

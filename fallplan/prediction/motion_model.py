@@ -20,7 +20,9 @@ covariance is the samples' times ``position_scale_`` plus ``position_floor_m2_``
 both learned on the same held-out walks by maximum likelihood of their positions 2 s ahead
 (:func:`fallplan.prediction.evaluation.calibrate_position_density`): the scale is how much wider
 patients spread than the samples, the floor what the samples cannot represent (a patient who
-pauses, or stands where the samples have arrived).
+pauses, or stands where the samples have arrived). ``pauses_`` is where the training walks stop
+mid-walk (:class:`fallplan.prediction.pauses.PauseModel`, on the walks the GPs learn from), which
+the sampler replays.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ from fallplan.errors import ConfigError, FallplanError
 from fallplan.fallrisk import WALKING
 from fallplan.io import atomic_path, read_npz, read_yaml, reading
 from fallplan.prediction.gp import ExactGP
+from fallplan.prediction.pauses import PauseModel
 
 PRIOR_MEANS = ("zero", "goal_directed")
 #: The predictive density's variance floor (m^2 per axis) of an uncalibrated model.
@@ -91,6 +94,8 @@ class MotionModel:
         The predictive density's variance floor and the scale of its samples' covariance (see the
         module docstring; set by :func:`fallplan.prediction.training.train_models` when it has a
         room to sample in).
+    pauses_ : PauseModel or None
+        Where and for how long the training walks (those the GPs learn from) pause mid-walk.
     validation_walks_ : dict goal -> list of Trajectory
         The held-out walks of the last :meth:`fit` (not saved).
     """
@@ -128,13 +133,14 @@ class MotionModel:
         self.gps_, self.mean_step_ = {}, {}
         rng = np.random.default_rng(self.seed)
         split_rng = np.random.default_rng(np.random.SeedSequence(self.seed).spawn(1)[0])
-        validation = {}
+        validation, training = {}, {}
         for goal in self.goals_:
             walks = list(trajectories_by_goal[goal])
             held = int(np.floor(self.validation_fraction * len(walks))) if len(walks) >= 5 else 0
             out = set(split_rng.choice(len(walks), held, replace=False).tolist()) if held else set()
             validation[goal] = [w for k, w in enumerate(walks) if k in out]
-            X, Y = walking_transitions([w for k, w in enumerate(walks) if k not in out])
+            training[goal] = [w for k, w in enumerate(walks) if k not in out]
+            X, Y = walking_transitions(training[goal])
             if len(X) < 5:
                 raise FallplanError(f"goal {goal!r}: only {len(X)} walking steps to learn from")
             if len(X) > self.max_points:
@@ -156,6 +162,7 @@ class MotionModel:
         self.variance_scale_, self.step_correlation_ = 1.0, 0.0
         self.variance_distances_, self.variance_scales_ = np.zeros(1), np.ones(1)
         self.position_floor_m2_, self.position_scale_ = POSITION_FLOOR_M2, 1.0
+        self.pauses_ = PauseModel().fit(training, self.goals_)
         self.validation_walks_ = validation
         self.calibrate(validation)
         return self
@@ -252,6 +259,8 @@ class MotionModel:
                 arrays[f"g{i}_{k}_X"] = gp.X_train_
                 arrays[f"g{i}_{k}_y"] = gp.y_train_
                 arrays[f"g{i}_{k}_theta"] = gp.theta_
+        if getattr(self, "pauses_", None) is not None:
+            arrays.update(self.pauses_.to_arrays())
         description = {
             "goals": self.goals_,
             "goal_xy": {g: self.goal_xy_[g].tolist() for g in self.goals_},
@@ -316,6 +325,7 @@ class MotionModel:
                 gp = ExactGP(lengthscale=lengthscale, signal_variance=signal, noise_variance=noise, optimize=False)
                 gps.append(gp.fit(data[f"g{i}_{k}_X"], data[f"g{i}_{k}_y"]))
             model.gps_[goal] = tuple(gps)
+        model.pauses_ = PauseModel.from_arrays(data, model.goals_)  # None in folders from before it
         return model
 
 

@@ -27,7 +27,14 @@ Activities.  With an :class:`ActivityTimeline`, a sample that starts at its star
 the spot towards its first step, and a sample that reaches a sitting goal turns on the spot to the
 goal's heading and sits down, with the generator's durations and turning rate
 (:mod:`fallplan.patient.activities` uses the same counts, :func:`fallplan.trajectory.rising_samples`
-and its siblings). Headings follow the generator's convention: a walking point faces its next step,
+and its siblings). With the timeline and a field that carries a pause model (the training walks'
+pauses, :class:`fallplan.prediction.pauses.PauseModel`), a sample also pauses on its way where
+the walks toward its goal do: the walk is rolled out without pauses, then the pause is put into
+the timeline in one vectorised pass (``_pauses``): at the first cell it enters where a draw falls
+under the probability that a training walk passing there paused, it stands for a number of points
+drawn from the goal's pauses, turning on the spot towards its next step at the generator's rate,
+and walks on from there, the rest of the walk that much later (at most one pause per sample).
+Headings follow the generator's convention: a walking point faces its next step,
 here the mean of the step (the sampled step's direction carries its noise), and keeps its heading
 where that is shorter than ``MIN_STEP_M``.
 """
@@ -232,7 +239,7 @@ class TrajectorySampler:
             headings, speeds, turn_rates = step_kinematics(walk, self.dt, heading)
         else:
             positions, headings, activities = self._timeline(
-                walk, arrived, goal_of_sample, goal_names, heading, at_start, mean_steps
+                walk, arrived, goal_of_sample, goal_names, heading, at_start, mean_steps, rng
             )
             steps = np.linalg.norm(np.diff(positions, axis=1), axis=2)
             speeds = np.concatenate([steps, np.zeros((len(weights), 1))], axis=1) / self.dt
@@ -330,7 +337,7 @@ class TrajectorySampler:
 
     # -- the activities around it -------------------------------------------------------------------
 
-    def _timeline(self, walk, arrived, goal_of_sample, goal_names, heading, at_start, mean_steps):
+    def _timeline(self, walk, arrived, goal_of_sample, goal_names, heading, at_start, mean_steps, rng=None):
         """Positions, headings and activities (S, H+1) of the walks with their activities."""
         S, H1 = arrived.shape
         walk_headings = _next_step_headings(mean_steps, heading)
@@ -353,12 +360,21 @@ class TrajectorySampler:
             turn = full_turn - done
             offset = lead + turn - 1  # the walk's index 1 comes right after the turn
             offset = np.where(lead + turn == 0, 0, offset)
-        w = np.clip(j - offset[:, None], 0, H1 - 1)
+        pause_at, pause_length = self._pauses(walk, arrival, goal_of_sample, rng)
+        shifted = j - offset[:, None]  # the walk's index, before the pause
+        after_pause = shifted > pause_at[:, None]
+        pausing = after_pause & (shifted <= (pause_at + pause_length)[:, None])
+        w = np.clip(
+            np.where(after_pause, np.maximum(shifted - pause_length[:, None], pause_at[:, None]), shifted), 0, H1 - 1
+        )
         rows = np.arange(S)[:, None]
         positions = walk[rows, w]
         headings = walk_headings[rows, w]
         activities = np.where(w < arrival[:, None], WALKING, STANDING)
         activities = np.where((w == arrival[:, None]) & (j > 0), WALKING, activities)  # the arrival point
+        if plan is not None and pause_length.any():
+            headings = self._turn_in_pause(headings, walk_headings, shifted, pause_at, pausing)
+            activities = np.where(pausing, STANDING, activities)
         if plan is not None and at_start is not None:
             in_lead = j < lead[:, None]
             in_turn = ~in_lead & (j <= offset[:, None]) & (offset[:, None] > 0)
@@ -371,12 +387,54 @@ class TrajectorySampler:
             headings = np.where(in_turn, start_heading[:, None] + delta * fraction, headings)
         if plan is not None:
             headings, activities = self._sit_down(
-                headings, activities, w, arrival, goal_of_sample, goal_names, j, offset
+                headings, activities, w, arrival, goal_of_sample, goal_names, j, offset + pause_length
             )
         return positions, headings, activities
 
+    def _pauses(self, walk, arrival, goal_of_sample, rng):
+        """Where each sample pauses (S,; the walk index of its last point before the pause, H+1 for
+        none) and for how many standing points (S,; 0 for none).
+
+        A sample pauses at most once, when it first enters a cell of the field's
+        :class:`fallplan.prediction.pauses.PauseModel` (a walking point before its arrival) and a
+        draw falls under the cell's probability that a pass of the training walks paused there;
+        the length is drawn from the goal's pauses. Without a pause model, or one whose walks
+        never paused, no sample pauses and nothing is drawn.
+        """
+        S, H1 = walk.shape[:2]
+        pauses = getattr(self.field, "pauses", None)
+        if pauses is None or rng is None or self.activities is None or not pauses.pauses_anywhere:
+            return np.full(S, H1), np.zeros(S, dtype=int)
+        cells = pauses.cell_index(walk.reshape(-1, 2)).reshape(S, H1)
+        entering = np.zeros((S, H1), dtype=bool)
+        np.not_equal(cells[:, 1:], cells[:, :-1], out=entering[:, 1:])
+        entering &= np.arange(H1)[None, :] < arrival[:, None]
+        probability = pauses.pause_probability(np.repeat(goal_of_sample, H1), cells.ravel()).reshape(S, H1)
+        pause = entering & (rng.random((S, H1)) < probability)
+        pauses_at_all = pause.any(axis=1)
+        pause_at = np.where(pauses_at_all, np.argmax(pause, axis=1), H1)
+        length = np.where(pauses_at_all, pauses.draw_standing_points(goal_of_sample, rng), 0)
+        return pause_at, length
+
+    def _turn_in_pause(self, headings, walk_headings, shifted, pause_at, pausing):
+        """Headings where a sample pauses: the point before the pause keeps the heading it came with,
+        and the standing points turn on the spot from it towards the step after the pause at the
+        generator's rate (what the pause is too short for is left to that step), as
+        :func:`fallplan.patient.activities.turn_while_standing` turns a walk's pause."""
+        S, H1 = walk_headings.shape
+        rows = np.arange(S)
+        at = np.minimum(pause_at, H1 - 1)
+        incoming = walk_headings[rows, np.maximum(at - 1, 0)]
+        delta = wrap_angle(walk_headings[rows, at] - incoming)
+        step = self.activities.turn_in_place_rate * self.dt
+        turned = np.minimum(step * (shifted - pause_at[:, None]), np.abs(delta)[:, None])
+        turning = incoming[:, None] + np.sign(delta)[:, None] * turned
+        headings = np.where(pausing, turning, headings)
+        return np.where((shifted == pause_at[:, None]) & (pause_at[:, None] < H1), incoming[:, None], headings)
+
     def _sit_down(self, headings, activities, w, arrival, goal_of_sample, goal_names, j, offset):
-        """After arriving at a sitting goal: turn to the goal's heading, then stand-to-sit."""
+        """After arriving at a sitting goal: turn to the goal's heading, then stand-to-sit (``offset``
+        (S,): the timeline's index of the walk's index 0 at the arrival, the start and a pause counted)."""
         plan = self.activities
         names = np.array(goal_names)[goal_of_sample]
         sitting = np.isin(names, list(plan.sitting_goals))
