@@ -355,12 +355,12 @@ def _fall_term(
     # of the batch hands off at, where the sum is split), and candidates that share them are
     # common (CEM's samples crowd into one basin, and stay there from iteration to iteration):
     # the tail is computed once per distinct row and replan.
-    distinct, inverse, keys = _distinct_rows(handoff)
+    distinct, inverse, keys = _distinct_rows(handoff, H1)
     tail = _row_tails(scores, distinct, keys, first, weights, config.alpha)[inverse]
     return tail if config.metric == "cvar" else totals @ weights + config.beta * tail
 
 
-#: Tails kept per replan's HandoffScores (a CEM run meets about 200 distinct hand-off rows; a row is ~1 kB).
+#: Tails kept per replan's HandoffScores (a CEM run meets about 200 distinct hand-off rows).
 TAIL_MEMO_ROWS = 1024
 
 
@@ -393,12 +393,16 @@ def _tails_without_memo(memo: dict, keys: list, missing: list, values: np.ndarra
     return np.array([computed[m] if m in computed else memo[alpha, first, key] for m, key in enumerate(keys)])
 
 
-def _distinct_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, list]:
-    """The distinct rows (M, ...) in order of first appearance, each row's index among them, and their bytes."""
+def _distinct_rows(rows: np.ndarray, largest: int) -> tuple[np.ndarray, np.ndarray, list]:
+    """The distinct rows (M, ...) of steps in 0..largest in order of first appearance, their indices and keys.
+
+    A row's key is its bytes, one per step when the steps fit (a remembered tail's key stays small).
+    """
+    compact = rows.astype(np.uint8) if largest < 256 else rows
     if len(rows) and np.all(rows == rows[0]):  # the common case once CEM's population has gathered
-        return rows[:1], np.zeros(len(rows), dtype=np.intp), [rows[0].tobytes()]
+        return rows[:1], np.zeros(len(rows), dtype=np.intp), [compact[0].tobytes()]
     first_of, inverse, firsts = {}, np.empty(len(rows), dtype=np.intp), []
-    for n, row in enumerate(rows):
+    for n, row in enumerate(compact):
         key = row.tobytes()
         if key not in first_of:
             first_of[key] = len(firsts)
