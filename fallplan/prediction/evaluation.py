@@ -17,14 +17,16 @@ positions inside the 50 % and 90 % regions (a calibrated model has 0.5 and 0.9) 
 the true position, each beside the constant-velocity baseline (an isotropic Gaussian around the
 extrapolated position whose variance at each lead is fitted on the training walks). Every goal's
 Gaussian is the motion model's density of a position: the samples' covariance times
-``CachedField.position_scale`` plus ``CachedField.position_floor`` (m^2 per axis), both learned on
-held-out walks by :func:`calibrate_position_density` (1 and 1e-4 m^2 for an uncalibrated model).
+``CachedField.position_scale`` plus ``CachedField.position_floor`` (m^2 per axis), and a Student t
+with ``CachedField.position_dof`` degrees of freedom rather than a Gaussian (the patients'
+deviations are heavy-tailed), all three learned on held-out walks by
+:func:`calibrate_position_density` (1, 1e-4 m^2 and a Gaussian for an uncalibrated model).
 """
 
 from __future__ import annotations
 
 import numpy as np
-from scipy.special import logsumexp
+from scipy.special import gammaln, logsumexp
 
 from fallplan.fallrisk import WALKING
 from fallplan.prediction.field import CachedField
@@ -126,21 +128,35 @@ def walk_state(prediction, lead: int) -> np.ndarray:
 
 
 def mixture_log_pdf(points: np.ndarray, mixture) -> np.ndarray:
-    """log p at points (P, 2) of a Gaussian mixture (weights, means, covariances)."""
-    weights, means, covariances = mixture
+    """log p at points (P, 2) of a mixture (weights, means, covariances[, dof]).
+
+    Without ``dof`` (or with ``dof`` infinite) the components are Gaussians; otherwise each is a
+    Student t with ``dof`` degrees of freedom and that scale matrix (heavier tails, narrower core).
+    """
+    weights, means, covariances = mixture[:3]
+    dof = float(mixture[3]) if len(mixture) > 3 else np.inf
     inverse = np.linalg.inv(covariances)
     _, log_det = np.linalg.slogdet(covariances)
     centred = points[:, None, :] - means[None]
     mahalanobis = np.einsum("pgi,gij,pgj->pg", centred, inverse, centred)
-    return logsumexp(np.log(weights) - 0.5 * (mahalanobis + log_det + 2 * np.log(2 * np.pi)), axis=1)
+    if np.isinf(dof):
+        log_kernel = -0.5 * mahalanobis - np.log(2 * np.pi)
+    else:
+        log_kernel = gammaln(0.5 * dof + 1) - gammaln(0.5 * dof) - np.log(dof * np.pi)
+        log_kernel = log_kernel - 0.5 * (dof + 2) * np.log1p(mahalanobis / dof)
+    return logsumexp(np.log(weights) + log_kernel - 0.5 * log_det, axis=1)
 
 
 def mixture_region_levels(mixture, rng: np.random.Generator, masses=(0.5, 0.9)) -> np.ndarray:
     """log p thresholds of the highest-density regions of the given masses (Monte Carlo)."""
-    weights, means, covariances = mixture
+    weights, means, covariances = mixture[:3]
+    dof = float(mixture[3]) if len(mixture) > 3 else np.inf
     component = rng.choice(len(weights), size=_MIXTURE_DRAWS, p=weights)
     factors = np.linalg.cholesky(covariances)
-    draws = means[component] + np.einsum("pij,pj->pi", factors[component], rng.standard_normal((_MIXTURE_DRAWS, 2)))
+    normal = rng.standard_normal((_MIXTURE_DRAWS, 2))
+    if not np.isinf(dof):  # a Student t: a Gaussian over the square root of a chi-square / dof
+        normal /= np.sqrt(rng.chisquare(dof, _MIXTURE_DRAWS) / dof)[:, None]
+    draws = means[component] + np.einsum("pij,pj->pi", factors[component], normal)
     return np.quantile(mixture_log_pdf(draws, mixture), 1 - np.asarray(masses))
 
 
@@ -310,16 +326,23 @@ def _heading_of(step) -> float | None:
     return float(np.arctan2(step[1], step[0])) if np.linalg.norm(step) > 1e-3 else None
 
 
-def _density_of(field) -> tuple[float, float]:
-    """(floor, scale) of the field's density of a position."""
-    return float(getattr(field, "position_floor", COVARIANCE_FLOOR_M2)), float(getattr(field, "position_scale", 1.0))
+def _density_of(field) -> tuple[float, float, float]:
+    """(floor, scale, degrees of freedom) of the field's density of a position."""
+    return (
+        float(getattr(field, "position_floor", COVARIANCE_FLOOR_M2)),
+        float(getattr(field, "position_scale", 1.0)),
+        float(getattr(field, "position_dof", np.inf)),
+    )
 
 
-def _calibration_one(prediction, xy, index, velocity_step, cv_variances, rng, density=(COVARIANCE_FLOOR_M2, 1.0)):
+def _calibration_one(
+    prediction, xy, index, velocity_step, cv_variances, rng, density=(COVARIANCE_FLOOR_M2, 1.0, np.inf)
+):
     """Coverage of the 50 % and 90 % regions and NLL, next step and LEAD_STEPS ahead, model and baseline.
 
-    ``density`` is the (floor, scale) of :func:`goal_mixture`.
+    ``density`` is the (floor, scale) of :func:`goal_mixture` and the components' degrees of freedom.
     """
+    floor, scale, dof = density
     scores = {}
     for lead, name, cv_variance in ((1, "next", cv_variances[0]), (LEAD_STEPS, "2s", cv_variances[1])):
         truth = xy[min(index + lead, len(xy) - 1)]
@@ -328,9 +351,10 @@ def _calibration_one(prediction, xy, index, velocity_step, cv_variances, rng, de
             prediction.positions[:, lead_in_prediction],
             prediction.goal_index,
             prediction.weights,
-            *density,
+            floor,
+            scale,
             state=walk_state(prediction, lead_in_prediction),
-        )
+        ) + (dof,)
         log_p = mixture_log_pdf(truth[None], mixture)[0]
         level50, level90 = mixture_region_levels(mixture, rng)
         cv50, cv90, cv_nll = _isotropic_scores(truth - xy[index] - lead * velocity_step, cv_variance)
@@ -344,9 +368,11 @@ def _calibration_one(prediction, xy, index, velocity_step, cv_variances, rng, de
 
 #: Fractions of a walk at which :func:`calibrate_position_density` predicts (the evaluation's from 0.3 on).
 CALIBRATION_FRACTIONS = tuple(f for f in FRACTIONS if f >= 0.3)
-#: Bounds of the learned density: the scale of the samples' covariance, and the floor (m^2).
+#: Bounds of the learned density: the scale of the samples' covariance, the floor (m^2), and the
+#: components' degrees of freedom (the upper bound is a Gaussian to three decimals of its 90 % region).
 POSITION_SCALE_BOUNDS = (0.25, 25.0)
 POSITION_FLOOR_BOUNDS_M2 = (COVARIANCE_FLOOR_M2, 1.0)
+POSITION_DOF_BOUNDS = (2.1, 1000.0)
 
 
 def calibrate_position_density(
@@ -360,19 +386,21 @@ def calibrate_position_density(
     samples_per_goal: int = 20,
     seed: int = 0,
     horizon: int = 20,
-) -> tuple[float, float] | None:
-    """The (scale, floor) of the density of the position 2 s ahead that fits held-out walks best.
+) -> tuple[float, float, float] | None:
+    """The (scale, floor, dof) of the density of the position 2 s ahead that fits held-out walks best.
 
     The walks (goal -> list of Trajectory, none of them seen by the motion model) are predicted
     as :func:`evaluate` does, at ``CALIBRATION_FRACTIONS`` of each, with the intent estimated from
     the observed steps. Each goal's Gaussian is the samples' covariance times ``scale`` plus
     ``floor`` (m^2 per axis): the scale is how much wider the patients' positions spread than the
     samples do, the floor what the samples cannot represent (a patient standing where the samples
-    have arrived). Both maximise the mean log-likelihood of the held-out positions (a proper
-    score: no coverage target is tuned), within ``POSITION_SCALE_BOUNDS`` and
-    ``POSITION_FLOOR_BOUNDS_M2``. The samples run ``horizon`` steps, as :func:`evaluate`'s do, so
-    that a pause is told from an arrival (:func:`walk_state`) alike. Returns None with fewer than
-    20 predicted positions.
+    have arrived), and each component is a Student t with ``dof`` degrees of freedom (patients'
+    deviations from the samples are heavy-tailed: most are small, a few large; a large ``dof`` is
+    a Gaussian). All three maximise the mean log-likelihood of the held-out positions (a proper
+    score: no coverage target is tuned), within ``POSITION_SCALE_BOUNDS``,
+    ``POSITION_FLOOR_BOUNDS_M2`` and ``POSITION_DOF_BOUNDS``. The samples run ``horizon`` steps,
+    as :func:`evaluate`'s do, so that a pause is told from an arrival (:func:`walk_state`) alike.
+    Returns None with fewer than 20 predicted positions.
     """
     from scipy.optimize import minimize
 
@@ -396,17 +424,18 @@ def calibrate_position_density(
     ]
 
     def negative_log_likelihood(x):
-        scale, floor = np.exp(x)
+        scale, floor, dof = np.exp(x)
         total = 0.0
         for weights, means, covariances, truth in summaries:
-            total -= mixture_log_pdf(truth[None], (weights, means, scale * covariances + floor * np.eye(2)))[0]
+            mixture = (weights, means, scale * covariances + floor * np.eye(2), dof)
+            total -= mixture_log_pdf(truth[None], mixture)[0]
         return total / len(summaries)
 
-    bounds = [tuple(np.log(POSITION_SCALE_BOUNDS)), tuple(np.log(POSITION_FLOOR_BOUNDS_M2))]
-    start = np.array([0.0, np.log(1e-3)])
+    bounds = [tuple(np.log(b)) for b in (POSITION_SCALE_BOUNDS, POSITION_FLOOR_BOUNDS_M2, POSITION_DOF_BOUNDS)]
+    start = np.array([0.0, np.log(1e-3), np.log(10.0)])
     result = minimize(negative_log_likelihood, start, method="L-BFGS-B", bounds=bounds)
-    scale, floor = np.exp(result.x)
-    return float(scale), float(floor)
+    scale, floor, dof = np.exp(result.x)
+    return float(scale), float(floor), float(dof)
 
 
 def _held_out_cases(

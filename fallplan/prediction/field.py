@@ -34,6 +34,7 @@ class CachedField:
         self.step_correlation = float(getattr(model, "step_correlation_", 0.0))  # for the sampler's AR(1) steps
         self.position_floor = float(getattr(model, "position_floor_m2_", POSITION_FLOOR_M2))  # the density's floor
         self.position_scale = float(getattr(model, "position_scale_", 1.0))  # and the scale of its samples' spread
+        self.position_dof = float(getattr(model, "position_dof_", np.inf))  # and its tails (inf: Gaussian)
         self.pauses = getattr(model, "pauses_", None)  # where the sampler's walks pause
         self.lower = np.asarray(lower, dtype=float)
         self.resolution = float(resolution)
@@ -65,6 +66,7 @@ class CachedField:
             "step_correlation": np.array(self.step_correlation),
             "position_floor": np.array(self.position_floor),
             "position_scale": np.array(self.position_scale),
+            "position_dof": np.array(self.position_dof),
             "mean": self.mean,
             "variance": self.variance,
             "source_sha256": np.array(source_sha256, dtype="U64"),
@@ -87,6 +89,7 @@ class CachedField:
             field.step_correlation = float(arrays["step_correlation"]) if "step_correlation" in arrays else 0.0
             field.position_floor = float(arrays.get("position_floor", POSITION_FLOOR_M2))
             field.position_scale = float(arrays.get("position_scale", 1.0))
+            field.position_dof = float(arrays.get("position_dof", np.inf))
             field.mean, field.variance = arrays["mean"].astype(float), arrays["variance"].astype(float)
             source = str(arrays["source_sha256"])
             field.pauses = PauseModel.from_arrays(arrays, field.goals)

@@ -16,7 +16,8 @@ deviate from the mean with about half the variance of those in the open room (pa
 of a patient's deviation from the mean step that the sampler's AR(1) step noise uses, chosen so
 that the spread of the position 2 s ahead matches them too (see :meth:`MotionModel.calibrate`).
 The predictive density of a position is a Gaussian per goal over the sampled futures whose
-covariance is the samples' times ``position_scale_`` plus ``position_floor_m2_`` (m^2, per axis),
+covariance is the samples' times ``position_scale_`` plus ``position_floor_m2_`` (m^2, per axis)
+(a Student t with ``position_dof_`` degrees of freedom, rather than a Gaussian, per goal),
 both learned on the same held-out walks by maximum likelihood of their positions 2 s ahead
 (:func:`fallplan.prediction.evaluation.calibrate_position_density`): the scale is how much wider
 patients spread than the samples, the floor what the samples cannot represent (a patient who
@@ -90,10 +91,10 @@ class MotionModel:
         Distances from the goal (m, increasing) and the variance scale there (linear between them,
         constant beyond); ``variance_scale_`` everywhere for models saved without them.
     step_correlation_ : float in [0, 1)
-    position_floor_m2_, position_scale_ : float
-        The predictive density's variance floor and the scale of its samples' covariance (see the
-        module docstring; set by :func:`fallplan.prediction.training.train_models` when it has a
-        room to sample in).
+    position_floor_m2_, position_scale_, position_dof_ : float
+        The predictive density's variance floor, the scale of its samples' covariance and its
+        components' degrees of freedom (infinite: Gaussians; see the module docstring; set by
+        :func:`fallplan.prediction.training.train_models` when it has a room to sample in).
     pauses_ : PauseModel or None
         Where and for how long the training walks (those the GPs learn from) pause mid-walk.
     validation_walks_ : dict goal -> list of Trajectory
@@ -161,7 +162,7 @@ class MotionModel:
             )
         self.variance_scale_, self.step_correlation_ = 1.0, 0.0
         self.variance_distances_, self.variance_scales_ = np.zeros(1), np.ones(1)
-        self.position_floor_m2_, self.position_scale_ = POSITION_FLOOR_M2, 1.0
+        self.position_floor_m2_, self.position_scale_, self.position_dof_ = POSITION_FLOOR_M2, 1.0, np.inf
         self.pauses_ = PauseModel().fit(training, self.goals_)
         self.validation_walks_ = validation
         self.calibrate(validation)
@@ -276,6 +277,7 @@ class MotionModel:
             "step_correlation": self.step_correlation_,
             "position_floor_m2": getattr(self, "position_floor_m2_", POSITION_FLOOR_M2),
             "position_scale": getattr(self, "position_scale_", 1.0),
+            "position_dof": float(getattr(self, "position_dof_", np.inf)),
             **(extra or {}),
         }
         with atomic_path(directory / f"{name}.npz") as temporary, open(temporary, "wb") as handle:
@@ -313,6 +315,7 @@ class MotionModel:
         model.step_correlation_ = float(description.get("step_correlation", 0.0))
         model.position_floor_m2_ = float(description.get("position_floor_m2", POSITION_FLOOR_M2))
         model.position_scale_ = float(description.get("position_scale", 1.0))
+        model.position_dof_ = float(description.get("position_dof", np.inf))  # Gaussians before it
         model.goals_ = list(description["goals"])
         model.goal_xy_ = {g: np.array(v) for g, v in description["goal_xy"].items()}
         model.mean_step_ = {g: float(v) for g, v in description["mean_step"].items()}
