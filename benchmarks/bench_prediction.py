@@ -53,21 +53,43 @@ def field_accuracy(model, field, room, steps, rng):
     return mean_error, mean_error / np.median(steps), variance_error, len(points)
 
 
-def replan_prediction_times(field, room, goal_xy, free_space, repeats=300):
-    """p50 and p95 (ms) of intent update + sampling, without and with the room rule, interleaved."""
+def replan_prediction_times(field, room, goal_xy, free_space, timeline=None, goal_jitter=0.0, repeats=300):
+    """p50 and p95 (ms) of intent update + sampling, interleaved: without and with the room rule and,
+    given the activity ``timeline``, as the Replanner samples (the rule, the field's step correlation,
+    the timeline and the previous observed position)."""
     priors = room.goals_of("Toilet")  # five goals
     samplers = [
         TrajectorySampler(field, goal_xy, samples_per_goal=20, horizon=20),
         TrajectorySampler(field, goal_xy, samples_per_goal=20, horizon=20, free_space=free_space),
     ]
+    if timeline is not None:
+        samplers.append(
+            TrajectorySampler(
+                field,
+                goal_xy,
+                samples_per_goal=20,
+                horizon=20,
+                free_space=free_space,
+                activities=timeline,
+                step_correlation=field.step_correlation,
+                goal_jitter=goal_jitter,
+            )
+        )
     estimator = IntentEstimator(priors)
     start = room.place("Toilet").start.pose.xy + np.array([0.0, 0.3])
-    times = [[], []]
+    previous = start + np.array([-0.02, -0.05])
+    times = [[] for _ in samplers]
     for k in range(repeats):
         for which, sampler in enumerate(samplers):
             began = time.perf_counter()
-            probabilities = estimator.update_from_field(field, start, start + np.array([0.02, 0.05]))
-            prediction = sampler.sample(start, dict(zip(estimator.goals, probabilities)), seed=k)
+            probabilities = estimator.update_from_field(field, previous, start)
+            as_replanner = which == 2
+            prediction = sampler.sample(
+                start,
+                dict(zip(estimator.goals, probabilities)),
+                seed=k,
+                previous_xy=previous if as_replanner else None,
+            )
             times[which].append(time.perf_counter() - began)
     assert prediction.positions.shape == (100, 21, 2)
     return [(np.percentile(t, 50) * 1000, np.percentile(t, 95) * 1000) for t in times]
@@ -273,18 +295,31 @@ def print_table(rows):
 
 def timings_only(dataset_dir, models_dir):
     """The sampling and hand-off timings of ``main`` alone, from a model folder."""
-    room = load_room(load_dataset(dataset_dir).manifest["room_file"])
+    dataset = load_dataset(dataset_dir)
+    room = load_room(dataset.manifest["room_file"])
     free_space, lower, upper = FreeSpace(room), *room.bounds
     goal_xy = {p.name: p.goal.pose.xy for p in room.places if p.goal is not None}
     models = load_models(models_dir)[1]
     field, aided_field = (CachedField(models[mode], lower, upper, resolution=0.05) for mode in ("unaided", "aided"))
-    (p50, p95), (p50_rule, p95_rule) = replan_prediction_times(field, room, goal_xy, free_space)
-    print(
-        f"intent update + 5 goals x 20 samples x 20 steps: p50 {p50:.2f} ms, p95 {p95:.2f} ms without the room rule;"
-        f" p50 {p50_rule:.2f} ms, p95 {p95_rule:.2f} ms with it"
-    )
+    timeline = ActivityTimeline.from_generator(dataset.manifest["generator"], room)
+    jitter = float(dataset.manifest["generator"].get("jitter", 0.0))
+    print_sampling_times(replan_prediction_times(field, room, goal_xy, free_space, timeline, jitter), indent="")
     plain, ruled = continuation_times(field, aided_field, room, goal_xy, free_space)
     print(f"one replan's hand-off scores: p50 {plain:.2f} ms without the room rule, {ruled:.2f} ms with it")
+
+
+def print_sampling_times(times, indent="  "):
+    """The lines of :func:`replan_prediction_times`' figures."""
+    (p50, p95), (p50_rule, p95_rule), *replanner = times
+    print(
+        f"{indent}intent update + 5 goals x 20 samples x 20 steps: p50 {p50:.2f} ms, p95 {p95:.2f} ms without the "
+        f"room rule; p50 {p50_rule:.2f} ms, p95 {p95_rule:.2f} ms with it"
+    )
+    for p50_full, p95_full in replanner:
+        print(
+            f"{indent}  as the Replanner samples (the rule, correlated steps, the activity timeline): "
+            f"p50 {p50_full:.2f} ms, p95 {p95_full:.2f} ms"
+        )
 
 
 def main():
@@ -352,11 +387,8 @@ def main():
             f"  field vs exact GP on {n} free points: mean error {error * 1000:.2f} mm = {100 * relative:.2f} % of the "
             f"median step ({np.median(steps):.3f} m); variance error {100 * variance_error:.2f} % relative"
         )
-        (p50, p95), (p50_rule, p95_rule) = replan_prediction_times(field, room, goal_xy, free_space)
-        print(
-            f"  intent update + 5 goals x 20 samples x 20 steps: p50 {p50:.2f} ms, p95 {p95:.2f} ms without the "
-            f"room rule; p50 {p50_rule:.2f} ms, p95 {p95_rule:.2f} ms with it"
-        )
+        jitter = float(dataset.manifest["generator"].get("jitter", 0.0))
+        print_sampling_times(replan_prediction_times(field, room, goal_xy, free_space, timeline, jitter))
         if args.models and prior_mean == "zero" and "aided" in load_models(args.models)[1]:
             aided_field = CachedField(load_models(args.models)[1]["aided"], lower, upper, resolution=0.05)
             plain, ruled = continuation_times(field, aided_field, room, goal_xy, free_space)
