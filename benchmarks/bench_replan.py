@@ -133,6 +133,9 @@ def main():
         print(
             f"\n{name}: median {evaluations:.0f} evaluations; robot plan failed on {failures} of {len(records)} replans"
         )
+        for index, r in enumerate(records):
+            if r.robot_plan_error is not None:
+                print(f"  replan {index}: {r.robot_plan_error}")
         print(f"{'ms':>4} {header}")
         for q in (50, 95):
             print(f"p{q:<3} " + " ".join(f"{v:14.2f}" for v in np.percentile(rows, q, axis=0)))
