@@ -224,3 +224,17 @@ def test_the_replan_benchmarks_failing_request_is_planned(room2, planner, start,
     plan = planner.plan(start, target, deadline, reach=reach)
     np.testing.assert_allclose(plan.walker[-1], target, atol=planner.config.target_tolerance + 1e-6)
     assert plan.arrival_time <= deadline + 1e-6
+
+
+def test_each_clearance_constraint_is_named_for_its_own_point(planner, start, reach):
+    """A violated clearance is reported by its own knot, midpoint or probe (descriptions are per evaluator)."""
+    target = np.array([4.9, 3.5])
+    planner.plan(start, target, reach.lookup(target[None])[0][0] + 1.0, reach=reach)
+    for program in planner._programs.values():
+        names = [
+            b.evaluator().get_description()
+            for b in program.program.GetAllConstraints()
+            if b.evaluator().get_description().startswith("clearance")
+        ]
+        assert len(names) == len(set(names))
+        assert {f"clearance[{k}]" for k in range(1, program.knots + 1)} <= set(names)

@@ -534,16 +534,21 @@ class _MotionProgram:
 
         # Clearance at the knots and the segment midpoints (knots at the bound on either side of a
         # corner would cut it); the first knot and midpoint get the start's own bound (see solve).
-        self.clearance = MinimumDistanceLowerBoundConstraint(plant, cfg.clearance, planner.plant_context, None, 0.05)
+        # Every binding has its own evaluator: a description belongs to the evaluator, and a shared
+        # one would name every binding after the last (and mislabel the infeasible constraints).
         for k in range(2, n):
-            program.AddConstraint(self.clearance, self.q[k]).evaluator().set_description(f"clearance[{k}]")
+            program.AddConstraint(self._clearance(cfg.clearance), self.q[k]).evaluator().set_description(
+                f"clearance[{k}]"
+            )
         halves = np.hstack([np.eye(nq), -0.5 * np.eye(nq), -0.5 * np.eye(nq)])
         for k in range(n - 1):
             program.AddLinearEqualityConstraint(
                 halves, np.zeros(nq), np.concatenate([self.middle[k], self.q[k], self.q[k + 1]])
             ).evaluator().set_description(f"midpoint[{k}]")
         for k in range(1, n - 1):
-            program.AddConstraint(self.clearance, self.middle[k]).evaluator().set_description(f"clearance_mid[{k}]")
+            program.AddConstraint(self._clearance(cfg.clearance), self.middle[k]).evaluator().set_description(
+                f"clearance_mid[{k}]"
+            )
         # Points at every eighth of each interval (but the middle); the clearance of its quarters is added
         # to the intervals whose warm start passes near the room, that of all to those the dense check
         # found cutting a corner (see solve). A probe point is tied to its interval only while its
@@ -555,13 +560,21 @@ class _MotionProgram:
             for k in range(n - 1)
             for j in range(len(PROBES))
         }
+        self._probe_clearance = {
+            (k, j): self._clearance(cfg.clearance) for k in range(1, n - 1) for j in range(len(PROBES))
+        }
         self._probe_links: list[tuple[int, int]] = []
         self._per_request: list = []
-        self._near_start_bound = self._near_start_constraint = None
+        self._near_start_bound, self._near_start = None, {}
         self.trust = program.AddBoundingBoxConstraint(
             np.zeros(3 * knots), np.zeros(3 * knots), self.q[1:, base].ravel()
         )
         self.trust.evaluator().set_description("near_warm_start")
+
+    def _clearance(self, bound: float) -> MinimumDistanceLowerBoundConstraint:
+        """A constraint that the robot-plus-walker keeps ``bound`` (m) from the room, for one binding."""
+        planner = self.planner
+        return MinimumDistanceLowerBoundConstraint(planner.scene.plant, bound, planner.plant_context, None, 0.05)
 
     def _set_per_request(self, start_clearance: float, probed: dict) -> None:
         """The constraints that change with the request: the first knot's and midpoint's clearance, the probes.
@@ -578,16 +591,12 @@ class _MotionProgram:
             self._probe_held[point].evaluator().set_bounds(np.zeros(nq), np.zeros(nq))
         bound = min(self.config.clearance, 0.5 * start_clearance)
         if bound != self._near_start_bound:
-            planner = self.planner
-            self._near_start_constraint = (
-                self.clearance
-                if bound == self.config.clearance
-                else MinimumDistanceLowerBoundConstraint(planner.scene.plant, bound, planner.plant_context, None, 0.05)
-            )
+            names = ["clearance[1]", "clearance_mid[0]", *(f"clearance_probe[0,{j}]" for j in range(len(PROBES)))]
+            self._near_start = {name: self._clearance(bound) for name in names}
             self._near_start_bound = bound
         added = [
-            (self.program.AddConstraint(self._near_start_constraint, self.q[1]), "clearance[1]"),
-            (self.program.AddConstraint(self._near_start_constraint, self.middle[0]), "clearance_mid[0]"),
+            (self.program.AddConstraint(self._near_start["clearance[1]"], self.q[1]), "clearance[1]"),
+            (self.program.AddConstraint(self._near_start["clearance_mid[0]"], self.middle[0]), "clearance_mid[0]"),
         ]
         self._probe_links = sorted((k, j) for k, probes in probed.items() for j in probes)
         for k, j in self._probe_links:
@@ -597,7 +606,7 @@ class _MotionProgram:
             )
             added.append((link, f"probe[{k},{j}]"))
         for k, j in self._probe_links:
-            constraint = self._near_start_constraint if k == 0 else self.clearance
+            constraint = self._near_start[f"clearance_probe[0,{j}]"] if k == 0 else self._probe_clearance[k, j]
             added.append((self.program.AddConstraint(constraint, self.probe[k, j]), f"clearance_probe[{k},{j}]"))
         for binding, name in added:
             binding.evaluator().set_description(name)
