@@ -19,7 +19,7 @@ the training split of a dataset folder, or loads it from ``--models``, and measu
   constant-velocity baseline, and the same on ``--other`` (all its walks: a style not trained on).
 
 Run: ``python benchmarks/bench_prediction.py DATASET_DIR [--models MODELS] [--other DATASET]``
-(``--timing`` with ``--models``: the two timings only).
+(``--timing`` with ``--models``: the timings only).
 """
 
 from __future__ import annotations
@@ -54,15 +54,17 @@ def field_accuracy(model, field, room, steps, rng):
 
 
 def replan_prediction_times(field, room, goal_xy, free_space, repeats=300):
-    """p50 and p95 (ms) of intent update + sampling, without and with the room rule, interleaved."""
+    """p50 and p95 (ms) of intent update + sampling, interleaved: independent steps without and with the
+    room rule, and with the rule and the field's learned step persistence (the Replanner's sampler)."""
     priors = room.goals_of("Toilet")  # five goals
     samplers = [
-        TrajectorySampler(field, goal_xy, samples_per_goal=20, horizon=20),
+        TrajectorySampler(field, goal_xy, samples_per_goal=20, horizon=20, step_correlation=0.0),
+        TrajectorySampler(field, goal_xy, samples_per_goal=20, horizon=20, free_space=free_space, step_correlation=0.0),
         TrajectorySampler(field, goal_xy, samples_per_goal=20, horizon=20, free_space=free_space),
     ]
     estimator = IntentEstimator(priors)
     start = room.place("Toilet").start.pose.xy + np.array([0.0, 0.3])
-    times = [[], []]
+    times = [[], [], []]
     for k in range(repeats):
         for which, sampler in enumerate(samplers):
             began = time.perf_counter()
@@ -77,7 +79,7 @@ def continuation_times(field, aided_field, room, goal_xy, free_space, repeats=40
     """p50 (ms) of a replan's hand-off scores (continuations from every sample and step), without and with the rule."""
     priors = room.goals_of("Toilet")
     start = room.place("Toilet").start.pose.xy + np.array([0.0, 0.3])
-    sampler = TrajectorySampler(field, goal_xy, samples_per_goal=20, horizon=20, free_space=free_space)
+    sampler = TrajectorySampler(field, goal_xy, 20, 20, free_space=free_space, step_correlation=0.0)
     prediction = sampler.sample(start, {g: p for g, p in priors.items() if g in field.goals}, seed=0)
     fall_model = FallRiskModel(room).tabulated()
     times = [[], []]
@@ -207,7 +209,6 @@ def turn_shares(field, room, goal_xy, test, free_space, timeline, generator, hor
         horizon,
         free_space=free_space,
         activities=timeline,
-        step_correlation=field.step_correlation,
         goal_jitter=generator.jitter,
     )
     by_start = {}
@@ -278,10 +279,11 @@ def timings_only(dataset_dir, models_dir):
     goal_xy = {p.name: p.goal.pose.xy for p in room.places if p.goal is not None}
     models = load_models(models_dir)[1]
     field, aided_field = (CachedField(models[mode], lower, upper, resolution=0.05) for mode in ("unaided", "aided"))
-    (p50, p95), (p50_rule, p95_rule) = replan_prediction_times(field, room, goal_xy, free_space)
+    (p50, p95), (p50_rule, p95_rule), (p50_rho, p95_rho) = replan_prediction_times(field, room, goal_xy, free_space)
     print(
         f"intent update + 5 goals x 20 samples x 20 steps: p50 {p50:.2f} ms, p95 {p95:.2f} ms without the room rule;"
-        f" p50 {p50_rule:.2f} ms, p95 {p95_rule:.2f} ms with it"
+        f" p50 {p50_rule:.2f} ms, p95 {p95_rule:.2f} ms with it; p50 {p50_rho:.2f} ms, p95 {p95_rho:.2f} ms with it"
+        " and the learned step persistence"
     )
     plain, ruled = continuation_times(field, aided_field, room, goal_xy, free_space)
     print(f"one replan's hand-off scores: p50 {plain:.2f} ms without the room rule, {ruled:.2f} ms with it")
@@ -344,6 +346,10 @@ def main():
         if len(scales) > 1:
             pairs = ", ".join(f"{s:.2f} at {d:.2f} m" for d, s in zip(model.variance_distances_, scales))
             print(f"  variance scales by distance from the goal: {pairs}")
+        rhos = getattr(model, "step_correlations_", np.zeros(1))
+        if len(rhos) > 1:
+            pairs = ", ".join(f"{r:.2f} at {d:.2f} m" for d, r in zip(model.variance_distances_, rhos))
+            print(f"  step correlation by distance from the goal: {pairs}")
         print(
             f"  density of a position: samples' covariance x {field.position_scale:.3f}"
             f" + {field.position_floor:.5f} m^2, Student t with {field.position_dof:.1f} degrees of freedom"
@@ -352,10 +358,11 @@ def main():
             f"  field vs exact GP on {n} free points: mean error {error * 1000:.2f} mm = {100 * relative:.2f} % of the "
             f"median step ({np.median(steps):.3f} m); variance error {100 * variance_error:.2f} % relative"
         )
-        (p50, p95), (p50_rule, p95_rule) = replan_prediction_times(field, room, goal_xy, free_space)
+        (p50, p95), (p50_rule, p95_rule), (p50_rho, p95_rho) = replan_prediction_times(field, room, goal_xy, free_space)
         print(
             f"  intent update + 5 goals x 20 samples x 20 steps: p50 {p50:.2f} ms, p95 {p95:.2f} ms without the "
-            f"room rule; p50 {p50_rule:.2f} ms, p95 {p95_rule:.2f} ms with it"
+            f"room rule; p50 {p50_rule:.2f} ms, p95 {p95_rule:.2f} ms with it; p50 {p50_rho:.2f} ms, p95"
+            f" {p95_rho:.2f} ms with it and the learned step persistence"
         )
         if args.models and prior_mean == "zero" and "aided" in load_models(args.models)[1]:
             aided_field = CachedField(load_models(args.models)[1]["aided"], lower, upper, resolution=0.05)

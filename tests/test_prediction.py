@@ -363,12 +363,22 @@ def test_calibration_on_held_out_walks(dataset, goal_xy, tmp_path):
     np.testing.assert_array_equal(loaded.predict_step(goal, points)[1], std)
     # a model saved before the distance groups: one scale everywhere
     description = yaml.safe_load((tmp_path / "m.yaml").read_text())
-    del description["variance_distances"], description["variance_scales"]
+    del description["variance_distances"], description["variance_scales"], description["step_correlations"]
     (tmp_path / "m.yaml").write_text(yaml.safe_dump(description))
     older = MotionModel.load(tmp_path, "m")
     np.testing.assert_allclose(older.predict_step(goal, points)[1], raw * np.sqrt(model.variance_scale_))
+    np.testing.assert_allclose(older.step_correlations_, [model.step_correlation_])
     field = CachedField(loaded, [4.0, 3.0], [5.0, 4.0], 0.1)
     assert field.step_correlation == model.step_correlation_
+    # the persistence by distance from the goal, at the variance scales' distances, kept by a reload
+    assert model.step_correlations_.shape == model.variance_distances_.shape
+    assert np.all((model.step_correlations_ >= 0) & (model.step_correlations_ < 1))
+    np.testing.assert_array_equal(loaded.step_correlations_, model.step_correlations_)
+    np.testing.assert_array_equal(field.step_correlations, model.step_correlations_)
+    np.testing.assert_array_equal(field.correlation_distances, model.variance_distances_)
+    field.save(tmp_path / "field.npz")
+    reread, _ = CachedField.load(tmp_path / "field.npz")
+    np.testing.assert_array_equal(reread.step_correlations, model.step_correlations_)
     # the AR(1) rho whose 4-step sums have a given variance: 4 + 2 (3 rho + 2 rho^2 + rho^3)
     rho = 0.6
     assert _ar1_correlation_for_sum_variance(4 + 2 * (3 * rho + 2 * rho**2 + rho**3), 4) == pytest.approx(rho)
@@ -387,6 +397,65 @@ def test_variance_scales_follow_the_residuals_by_distance_from_the_goal():
     centres, scales = _scales_by_distance(distances, squares)
     np.testing.assert_allclose(centres, [0.5, 1.5, 2.5, 3.5], atol=0.1)
     np.testing.assert_allclose(scales, [0.25, 1.0, 1.0, 1.0], rtol=0.1)
+
+
+def test_step_persistence_is_learned_per_distance_group():
+    """Deviations that persist (rho 0.9) beyond 2 m from the goal and are independent within it: the
+    4-step sums of the windows starting in each group give each group its own rho."""
+    from fallplan.prediction.motion_model import _correlations_by_distance, _distance_group, _scales_by_distance
+
+    rng = np.random.default_rng(0)
+    sums, starts = [], []
+    for distance, rho in ((1.0, 0.0), (3.0, 0.9)):
+        for _ in range(400):
+            z = np.empty(4)
+            z[0] = rng.standard_normal()
+            for k in range(1, 4):
+                z[k] = rho * z[k - 1] + np.sqrt(1 - rho**2) * rng.standard_normal()
+            sums.append(z.sum())
+            starts.append(distance + rng.uniform(-0.5, 0.5))
+    sums, starts = np.array(sums), np.array(starts)
+    group = _distance_group(starts, starts, groups=2)
+    centres, _ = _scales_by_distance(starts, np.ones((len(starts), 2)), groups=2)
+    np.testing.assert_allclose(centres, [1.0, 3.0], atol=0.1)
+    np.testing.assert_array_equal(group, (starts > 2.0).astype(int))
+    rhos = _correlations_by_distance(sums, group, 2, 4, overall=0.5)
+    assert rhos[0] < 0.15 and rhos[1] == pytest.approx(0.9, abs=0.05)
+    # a group with too few windows keeps the overall rho
+    assert _correlations_by_distance(sums[:10], group[:10], 2, 4, overall=0.5)[1] == 0.5
+
+
+class _ConstantStepModel:
+    """A motion model of one goal at the origin: every step (0.02, 0) m with 0.01 m spread per axis,
+    rho 0 within 1 m of the goal and 0.9 from 2 m on."""
+
+    goals_ = ("G",)
+    variance_distances_ = np.array([1.0, 2.0])
+    step_correlations_ = np.array([0.0, 0.9])
+    step_correlation_ = 0.5
+
+    def predict_step(self, goal, xy):
+        return np.tile([0.02, 0.0], (len(xy), 1)), np.full((len(xy), 2), 0.01)
+
+
+def test_sampled_deviations_decay_as_the_goal_nears():
+    """The sampler takes rho at each sample's distance from its goal: its sideways deviations persist
+    from step to step far from the goal and are independent near it, each step keeping its spread;
+    a step_correlation given to the sampler is used everywhere instead."""
+    field = CachedField(_ConstantStepModel(), [-1.0, -1.0], [6.0, 1.0], 0.1)
+    sampler = TrajectorySampler(field, {"G": np.zeros(2)}, samples_per_goal=400, horizon=10)
+
+    def sideways(start, chosen=sampler):
+        positions = chosen.sample(np.array(start), {"G": 1.0}, seed=0).positions
+        steps = np.diff(positions[:, :, 1], axis=1)
+        return np.corrcoef(steps[:, 3], steps[:, 4])[0, 1], steps.std()
+
+    near, near_spread = sideways([0.3, 0.0])  # 0.3-0.5 m from the goal
+    far, far_spread = sideways([3.0, 0.0])  # 3.0-3.2 m
+    assert abs(near) < 0.15 and far > 0.8
+    np.testing.assert_allclose([near_spread, far_spread], 0.01, rtol=0.1)
+    constant = TrajectorySampler(field, {"G": np.zeros(2)}, 400, 10, step_correlation=0.5)
+    assert sideways([0.3, 0.0], constant)[0] == pytest.approx(0.5, abs=0.12)
 
 
 def test_samples_standing_at_their_goal_keep_a_density_of_their_own():

@@ -219,7 +219,6 @@ def evaluate(
         free_space=free_space,
         activities=activities,
         goal_jitter=goal_jitter,
-        step_correlation=getattr(field, "step_correlation", 0.0),
     )
     rng = np.random.default_rng(seed)
     per_fraction = {f: [] for f in FRACTIONS}
@@ -459,7 +458,6 @@ def _held_out_cases(
         free_space=free_space,
         activities=activities,
         goal_jitter=goal_jitter,
-        step_correlation=getattr(field, "step_correlation", 0.0),
     )
     rng = np.random.default_rng(seed)
     cases = []

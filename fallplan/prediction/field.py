@@ -32,6 +32,11 @@ class CachedField:
     def __init__(self, model, lower, upper, resolution: float = 0.05):
         self.goals = list(model.goals_)
         self.step_correlation = float(getattr(model, "step_correlation_", 0.0))  # for the sampler's AR(1) steps
+        # and rho by the distance from the goal (one value: the same everywhere)
+        self.correlation_distances = np.asarray(getattr(model, "variance_distances_", np.zeros(1)), dtype=float)
+        self.step_correlations = np.asarray(getattr(model, "step_correlations_", [self.step_correlation]), dtype=float)
+        if len(self.step_correlations) != len(self.correlation_distances):
+            self.correlation_distances, self.step_correlations = np.zeros(1), np.array([self.step_correlation])
         self.position_floor = float(getattr(model, "position_floor_m2_", POSITION_FLOOR_M2))  # the density's floor
         self.position_scale = float(getattr(model, "position_scale_", 1.0))  # and the scale of its samples' spread
         self.position_dof = float(getattr(model, "position_dof_", np.inf))  # and its tails (inf: Gaussian)
@@ -64,6 +69,8 @@ class CachedField:
             "lower": self.lower,
             "resolution": np.array(self.resolution),
             "step_correlation": np.array(self.step_correlation),
+            "correlation_distances": self.correlation_distances,
+            "step_correlations": self.step_correlations,
             "position_floor": np.array(self.position_floor),
             "position_scale": np.array(self.position_scale),
             "position_dof": np.array(self.position_dof),
@@ -87,6 +94,8 @@ class CachedField:
             field.lower = arrays["lower"].astype(float)
             field.resolution = float(arrays["resolution"])
             field.step_correlation = float(arrays["step_correlation"]) if "step_correlation" in arrays else 0.0
+            field.correlation_distances = arrays.get("correlation_distances", np.zeros(1)).astype(float)
+            field.step_correlations = arrays.get("step_correlations", np.array([field.step_correlation])).astype(float)
             field.position_floor = float(arrays.get("position_floor", POSITION_FLOOR_M2))
             field.position_scale = float(arrays.get("position_scale", 1.0))
             field.position_dof = float(arrays.get("position_dof", np.inf))
@@ -98,6 +107,8 @@ class CachedField:
         field.shape = tuple(int(n) for n in field.mean.shape[1:3])
         if field.mean.shape != (len(field.goals), *field.shape, 2) or field.variance.shape != field.mean.shape:
             raise FallplanError(f"{path}: mean and variance do not match the goals and the grid")
+        if field.step_correlations.shape != field.correlation_distances.shape:
+            raise FallplanError(f"{path}: step_correlations and correlation_distances differ in length")
         return field, source
 
     def lookup(self, goal_index, xy) -> tuple[np.ndarray, np.ndarray]:

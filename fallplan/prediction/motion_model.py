@@ -14,7 +14,10 @@ number per goal, while the steps of the last metre, where the patient slows down
 deviate from the mean with about half the variance of those in the open room (paper5: scales
 0.92 at 0.17 m from the goal to 1.78 at 2.5 m). ``step_correlation_`` is the persistence
 of a patient's deviation from the mean step that the sampler's AR(1) step noise uses, chosen so
-that the spread of the position 2 s ahead matches them too (see :meth:`MotionModel.calibrate`).
+that the spread of the position 2 s ahead matches them too (see :meth:`MotionModel.calibrate`);
+``step_correlations_`` is the same per distance group: a patient steers a deviation out as the
+goal nears (paper5: rho 0.92 at 2.5 m from the goal, 0.77 at 1.2 m, 0.50 at 0.6 m, 0 in the last
+0.4 m), where a persistent deviation would carry a sample past its goal.
 The predictive density of a position is a Gaussian per goal over the sampled futures whose
 covariance is the samples' times ``position_scale_`` plus ``position_floor_m2_`` (m^2, per axis)
 (a Student t with ``position_dof_`` degrees of freedom, rather than a Gaussian, per goal),
@@ -91,6 +94,9 @@ class MotionModel:
         Distances from the goal (m, increasing) and the variance scale there (linear between them,
         constant beyond); ``variance_scale_`` everywhere for models saved without them.
     step_correlation_ : float in [0, 1)
+    step_correlations_ : ndarray (VARIANCE_DISTANCE_GROUPS,)
+        rho at ``variance_distances_`` (linear between them, constant beyond; see :meth:`calibrate`);
+        ``step_correlation_`` everywhere for models saved without them.
     position_floor_m2_, position_scale_, position_dof_ : float
         The predictive density's variance floor, the scale of its samples' covariance and its
         components' degrees of freedom (infinite: Gaussians; see the module docstring; set by
@@ -160,7 +166,7 @@ class MotionModel:
                 ).fit(X, residual[:, k])
                 for k in range(2)
             )
-        self.variance_scale_, self.step_correlation_ = 1.0, 0.0
+        self.variance_scale_, self.step_correlation_, self.step_correlations_ = 1.0, 0.0, np.zeros(1)
         self.variance_distances_, self.variance_scales_ = np.zeros(1), np.ones(1)
         self.position_floor_m2_, self.position_scale_, self.position_dof_ = POSITION_FLOOR_M2, 1.0, np.inf
         self.pauses_ = PauseModel().fit(training, self.goals_)
@@ -182,8 +188,9 @@ class MotionModel:
         over ``CALIBRATION_LEAD`` consecutive steps has the variance that the sums of the held-out
         z, standardised by those scales, have (so the predicted spread of the position that far
         ahead matches unseen walks; a lag-1 estimate misses that a patient's deviation, such as
-        walking faster than most, lasts longer than one AR(1) decay). Leaves all as they are when
-        the walks have fewer than 20 such windows.
+        walking faster than most, lasts longer than one AR(1) decay). ``step_correlations_`` is that
+        rho of the windows that start in each distance group (``step_correlation_`` for a group of
+        fewer than 20). Leaves all as they are when the walks have fewer than 20 such windows.
         """
         lead = self.CALIBRATION_LEAD
         residuals, distances = [], []
@@ -201,11 +208,16 @@ class MotionModel:
         self.variance_scale_ = float(np.mean(squares))
         self.variance_distances_, self.variance_scales_ = _scales_by_distance(all_distances, squares)
         window = np.ones(lead)
-        sums = []
+        sums, starts = [], []
         for z, distance in zip(residuals, distances):
             z = z / np.sqrt(self._variance_scale_at(distance))[:, None]
             sums.extend(np.convolve(z[:, k], window, mode="valid") for k in range(2))
-        self.step_correlation_ = _ar1_correlation_for_sum_variance(float(np.mean(np.concatenate(sums) ** 2)), lead)
+            starts.extend([distance[: len(z) - lead + 1]] * 2)
+        sums, starts = np.concatenate(sums), np.concatenate(starts)
+        self.step_correlation_ = _ar1_correlation_for_sum_variance(float(np.mean(sums**2)), lead)
+        self.step_correlations_ = _correlations_by_distance(
+            sums, _distance_group(all_distances, starts), len(self.variance_distances_), lead, self.step_correlation_
+        )
         return self
 
     def _goal_distance(self, goal: str, xy: np.ndarray) -> np.ndarray:
@@ -275,6 +287,9 @@ class MotionModel:
             "variance_distances": np.asarray(getattr(self, "variance_distances_", np.zeros(1))).tolist(),
             "variance_scales": np.asarray(getattr(self, "variance_scales_", np.ones(1))).tolist(),
             "step_correlation": self.step_correlation_,
+            "step_correlations": np.asarray(
+                getattr(self, "step_correlations_", [self.step_correlation_]), dtype=float
+            ).tolist(),
             "position_floor_m2": getattr(self, "position_floor_m2_", POSITION_FLOOR_M2),
             "position_scale": getattr(self, "position_scale_", 1.0),
             "position_dof": float(getattr(self, "position_dof_", np.inf)),
@@ -313,6 +328,15 @@ class MotionModel:
                 f" and {len(model.variance_scales_)})"
             )
         model.step_correlation_ = float(description.get("step_correlation", 0.0))
+        # model folders from before the persistence by distance: one rho everywhere
+        model.step_correlations_ = np.array(
+            description.get("step_correlations", [model.step_correlation_]), dtype=float
+        )
+        if len(model.step_correlations_) not in (1, len(model.variance_distances_)):
+            raise ConfigError(
+                f"step_correlations has {len(model.step_correlations_)} values for"
+                f" {len(model.variance_distances_)} variance_distances"
+            )
         model.position_floor_m2_ = float(description.get("position_floor_m2", POSITION_FLOOR_M2))
         model.position_scale_ = float(description.get("position_scale", 1.0))
         model.position_dof_ = float(description.get("position_dof", np.inf))  # Gaussians before it
@@ -342,6 +366,25 @@ def _scales_by_distance(distances: np.ndarray, squares: np.ndarray, groups: int 
     centres = np.array([np.median(distances[part]) for part in parts])
     scales = np.array([np.mean(squares[part]) for part in parts])
     return centres, scales
+
+
+def _distance_group(distances: np.ndarray, query: np.ndarray, groups: int = VARIANCE_DISTANCE_GROUPS) -> np.ndarray:
+    """The group of :func:`_scales_by_distance` (of ``distances``) that each ``query`` distance falls in."""
+    parts = np.array_split(np.sort(distances), min(groups, len(distances)))
+    upper = np.array([part[-1] for part in parts[:-1]])
+    return np.searchsorted(upper, query, side="left")
+
+
+def _correlations_by_distance(sums, group, groups: int, lead: int, overall: float, least: int = 20) -> np.ndarray:
+    """rho per distance group (``groups``,) from the sums of ``lead`` standardised deviations of the windows
+    that start in it (``group`` (N,)), as ``step_correlation_`` is from all; ``overall`` where a group has
+    fewer than ``least`` windows."""
+    rhos = np.full(groups, float(overall))
+    for g in range(groups):
+        mine = sums[group == g]
+        if len(mine) >= least:
+            rhos[g] = _ar1_correlation_for_sum_variance(float(np.mean(mine**2)), lead)
+    return rhos
 
 
 def _ar1_correlation_for_sum_variance(variance: float, lead: int, largest: float = 0.95) -> float:

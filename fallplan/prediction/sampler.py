@@ -6,8 +6,11 @@ step's marginal is the GP's (rho = 0 gives independent steps); with rho > 0 a pa
 faster or more to the left than the mean keeps doing so for a while, as real walks do, so that
 headings and turn rates come from motion that is smooth at the scale of a step rather than
 from independent per-step noise. rho is the motion model's ``step_correlation_`` (learned on
-held-out walks, see :class:`fallplan.prediction.MotionModel`), carried by the field and given
-to the sampler as ``step_correlation`` (default 0). Given the
+held-out walks, see :class:`fallplan.prediction.MotionModel`), carried by the field; where the
+model learned it by the distance from the goal (``step_correlations_``), rho_k is taken at the
+sample's distance from its goal before step k, so that a deviation decays as the goal nears, as a
+patient steers it out (a persistent sideways deviation would otherwise carry a sample past the
+small arrival radius, to circle in late). ``step_correlation`` overrides it with one rho. Given the
 previous observed position, e_0 is the observed step's standardised deviation (clipped to
 +-3); otherwise it is drawn from the stationary N(0, 1).
 
@@ -158,9 +161,11 @@ class TrajectorySampler:
         facing the next step (the generator's timeline). Without it a sample stops within
         ``goal_radius`` of its goal, every point walks or stands, and headings, speeds and turn
         rates come from the step that led to a point.
-    step_correlation : float
-        rho of the step deviations (default 0: independent steps); ``field.step_correlation`` is
-        the motion model's learned one.
+    step_correlation : float, optional
+        rho of the step deviations, the same everywhere (0: independent steps). Default: the
+        field's, the motion model's learned persistence by the distance from the goal
+        (``field.step_correlations`` at ``field.correlation_distances``, linear between them), or
+        its one ``field.step_correlation`` (0 for a field without one).
     goal_jitter : float
         The generator's ``jitter`` of its goal positions (m); with ``activities``, a sample stops
         within ``goal_jitter + MIN_STEP_M`` of its goal, where the generated walks end.
@@ -176,14 +181,19 @@ class TrajectorySampler:
         goal_radius: float = 0.2,
         free_space: FreeSpace | Room | None = None,
         activities: ActivityTimeline | None = None,
-        step_correlation: float = 0.0,
+        step_correlation: float | None = None,
         goal_jitter: float = 0.0,
     ):
         if samples_per_goal < 1 or horizon < 1 or not dt > 0 or not goal_radius > 0:
             raise ConfigError("sampler: samples_per_goal and horizon must be >= 1, dt and goal_radius > 0")
-        rho = float(step_correlation)
-        if not 0 <= rho < 1:
-            raise ConfigError(f"sampler: step_correlation must be in [0, 1), got {rho!r}")
+        if step_correlation is None:
+            distances = np.asarray(getattr(field, "correlation_distances", np.zeros(1)), dtype=float)
+            rhos = np.asarray(getattr(field, "step_correlations", [getattr(field, "step_correlation", 0.0)]), float)
+        else:
+            distances, rhos = np.zeros(1), np.array([float(step_correlation)])
+        if not np.all((rhos >= 0) & (rhos < 1)):
+            raise ConfigError(f"sampler: step_correlation must be in [0, 1), got {rhos.tolist()}")
+        rho = float(rhos[0])
         self.field = field
         self.goal_xy = np.array([goal_positions[g] for g in field.goals], dtype=float)
         self.samples_per_goal = samples_per_goal
@@ -193,6 +203,8 @@ class TrajectorySampler:
         self.free_space = FreeSpace(free_space) if isinstance(free_space, Room) else free_space
         self.activities = activities
         self.step_correlation = rho
+        # rho by the distance from the goal (None: ``step_correlation`` everywhere)
+        self._correlation_table = (distances, rhos) if len(rhos) > 1 and np.ptp(rhos) > 0 else None
         if not goal_jitter >= 0:
             raise ConfigError(f"sampler: goal_jitter must be >= 0, got {goal_jitter!r}")
         self.goal_jitter = float(goal_jitter)
@@ -268,13 +280,16 @@ class TrajectorySampler:
         S, H = len(goal_of_sample), self.horizon
         rho = self.step_correlation
         innovation = np.sqrt(1.0 - rho**2)
+        by_distance = self._correlation_table
+        correlated = bool(rho) or by_distance is not None
         # Step-major while walking: each step's positions and flags are contiguous.
         path = np.empty((H + 1, S, 2))
         path[0] = xy
         arrived = np.zeros((H + 1, S), dtype=bool)
         target = self.goal_xy[goal_of_sample]
         finish = self.finish_radius
-        arrived[0] = np.linalg.norm(xy - target, axis=1) < finish
+        distance = _row_norm(xy - target)
+        arrived[0] = distance < finish
         mean_steps = None if self.activities is None else np.empty((H, S, 2))
         deviation = self._initial_deviation(xy, previous_xy, goal_of_sample, rng)
         free = self.free_space
@@ -288,17 +303,22 @@ class TrajectorySampler:
             mean, variance = self.field.interpolate(corners, here)
             std = np.sqrt(variance, out=variance)
             moving = ~arrived[h]
-            persistent = rho * deviation if rho else 0.0
+            if by_distance is not None:  # the deviation decays as the goal nears
+                rho = np.interp(distance, *by_distance)[:, None]
+                innovation = np.sqrt(1.0 - rho * rho)
+            persistent = rho * deviation if correlated else 0.0
             if free is None:
                 deviation = persistent + innovation * rng.standard_normal((S, 2))
                 step = np.where(moving[:, None], mean + std * deviation, 0.0)
             else:
                 propose = (
-                    _correlated_steps(mean, std, persistent, innovation, rng) if rho else gaussian_steps(mean, std, rng)
+                    _correlated_steps(mean, std, persistent, innovation, rng)
+                    if correlated
+                    else gaussian_steps(mean, std, rng)
                 )
                 step, refused, bound = free.advance(here, bound, required, propose, moving)
                 refusals[h] = refused
-                if rho:  # the deviations carry over only with a correlation
+                if correlated:  # the deviations carry over only with a correlation
                     deviation = (step - mean) / std
                     np.copyto(deviation, 0.0, where=(refused | ~moving)[:, None])
                 if mean_steps is not None:
@@ -306,7 +326,8 @@ class TrajectorySampler:
             if mean_steps is not None:
                 np.multiply(mean, moving[:, None], out=mean_steps[h])
             there = np.add(here, step, out=path[h + 1])
-            np.logical_or(arrived[h], _row_norm(there - target) < finish, out=arrived[h + 1])
+            distance = _row_norm(there - target)
+            np.logical_or(arrived[h], distance < finish, out=arrived[h + 1])
         stuck = np.zeros(S, dtype=bool) if free is None else _held_for(refusals, free.stuck_steps)
         walk = np.ascontiguousarray(path.transpose(1, 0, 2))
         return (
@@ -327,7 +348,7 @@ class TrajectorySampler:
     def _initial_deviation(self, xy, previous_xy, goal_of_sample, rng) -> np.ndarray:
         """e_0 per sample: the observed step's standardised deviation per goal, or N(0, 1) draws."""
         S = len(goal_of_sample)
-        if self.step_correlation == 0:
+        if self.step_correlation == 0 and self._correlation_table is None:
             return np.zeros((S, 2))  # unused, and no draw
         if previous_xy is None:
             return rng.standard_normal((S, 2))

@@ -235,7 +235,6 @@ class Replanner:
             cfg.goal_radius,
             free_space=self.free_space,
             activities=activities,
-            step_correlation=fields["unaided"].step_correlation,
             goal_jitter=goal_jitter or 0.0,
         )
 
