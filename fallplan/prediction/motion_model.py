@@ -16,8 +16,8 @@ deviate from the mean with about half the variance of those in the open room (pa
 of a patient's deviation from the mean step that the sampler's AR(1) step noise uses, chosen so
 that the spread of the position 2 s ahead matches them too (see :meth:`MotionModel.calibrate`);
 ``step_correlations_`` is the same per distance group: a patient steers a deviation out as the
-goal nears (paper5: rho 0.92 at 2.5 m from the goal, 0.77 at 1.2 m, 0.50 at 0.6 m, 0 in the last
-0.4 m), where a persistent deviation would carry a sample past its goal.
+goal nears (paper5: rho 0.94 at 2.5 m from the goal, 0.71 at 1.2 m, 0.39 at 0.6 m, 0.06 at
+0.17 m), where a persistent deviation would carry a sample past its goal.
 The predictive density of a position is a Gaussian per goal over the sampled futures whose
 covariance is the samples' times ``position_scale_`` plus ``position_floor_m2_`` (m^2, per axis)
 (a Student t with ``position_dof_`` degrees of freedom, rather than a Gaussian, per goal),
