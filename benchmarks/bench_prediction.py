@@ -55,12 +55,13 @@ def field_accuracy(model, field, room, steps, rng):
 
 def replan_prediction_times(field, room, goal_xy, free_space, timeline=None, goal_jitter=0.0, repeats=300):
     """p50 and p95 (ms) of intent update + sampling, interleaved: without and with the room rule and,
-    given the activity ``timeline``, as the Replanner samples (the rule, the field's step correlation,
-    the timeline and the previous observed position)."""
+    given the activity ``timeline``, as the Replanner samples (the rule, the field's step correlation by
+    the distance from the goal, the timeline and the previous observed position); the first two with
+    independent steps, as the issue states its budget."""
     priors = room.goals_of("Toilet")  # five goals
     samplers = [
-        TrajectorySampler(field, goal_xy, samples_per_goal=20, horizon=20),
-        TrajectorySampler(field, goal_xy, samples_per_goal=20, horizon=20, free_space=free_space),
+        TrajectorySampler(field, goal_xy, samples_per_goal=20, horizon=20, step_correlation=0.0),
+        TrajectorySampler(field, goal_xy, samples_per_goal=20, horizon=20, free_space=free_space, step_correlation=0.0),
     ]
     if timeline is not None:
         samplers.append(
@@ -71,7 +72,6 @@ def replan_prediction_times(field, room, goal_xy, free_space, timeline=None, goa
                 horizon=20,
                 free_space=free_space,
                 activities=timeline,
-                step_correlation=field.step_correlation,
                 goal_jitter=goal_jitter,
             )
         )
@@ -99,7 +99,7 @@ def continuation_times(field, aided_field, room, goal_xy, free_space, repeats=40
     """p50 (ms) of a replan's hand-off scores (continuations from every sample and step), without and with the rule."""
     priors = room.goals_of("Toilet")
     start = room.place("Toilet").start.pose.xy + np.array([0.0, 0.3])
-    sampler = TrajectorySampler(field, goal_xy, samples_per_goal=20, horizon=20, free_space=free_space)
+    sampler = TrajectorySampler(field, goal_xy, 20, 20, free_space=free_space, step_correlation=0.0)
     prediction = sampler.sample(start, {g: p for g, p in priors.items() if g in field.goals}, seed=0)
     fall_model = FallRiskModel(room).tabulated()
     times = [[], []]
@@ -229,7 +229,6 @@ def turn_shares(field, room, goal_xy, test, free_space, timeline, generator, hor
         horizon,
         free_space=free_space,
         activities=timeline,
-        step_correlation=field.step_correlation,
         goal_jitter=generator.jitter,
     )
     by_start = {}
@@ -379,6 +378,10 @@ def main():
         if len(scales) > 1:
             pairs = ", ".join(f"{s:.2f} at {d:.2f} m" for d, s in zip(model.variance_distances_, scales))
             print(f"  variance scales by distance from the goal: {pairs}")
+        rhos = getattr(model, "step_correlations_", np.zeros(1))
+        if len(rhos) > 1:
+            pairs = ", ".join(f"{r:.2f} at {d:.2f} m" for d, r in zip(model.variance_distances_, rhos))
+            print(f"  step correlation by distance from the goal: {pairs}")
         print(
             f"  density of a position: samples' covariance x {field.position_scale:.3f}"
             f" + {field.position_floor:.5f} m^2, Student t with {field.position_dof:.1f} degrees of freedom"
