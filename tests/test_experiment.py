@@ -16,6 +16,7 @@ from fallplan.sim.experiment import (
     TIMING_COLUMNS,
     load_experiment,
     run_experiment,
+    write_tables,
 )
 
 
@@ -101,6 +102,14 @@ def test_resume_runs_only_what_is_missing(one_worker, small_config, tmp_path):
     shutil.rmtree(tmp_path / "out" / "scenarios" / "Bed_R" / "001" / "mean_cvar")
     run_experiment(load_experiment(small_config), tmp_path / "out", progress=False)
     assert (tmp_path / "out" / "points.csv").read_text() == (one_worker / "points.csv").read_text()
+
+
+def test_tables_from_the_returned_results_equal_those_from_the_saved_folders(one_worker, small_config, tmp_path):
+    """The run makes its tables from the results its workers return; re-read from the folders they are the same."""
+    shutil.copytree(one_worker / "scenarios", tmp_path / "scenarios")
+    write_tables(load_experiment(small_config), tmp_path)
+    for name in ("points.csv", "summary.csv", "paired.csv", "claims.csv", "summary.md"):
+        assert (tmp_path / name).read_bytes() == (one_worker / name).read_bytes(), name
 
 
 @pytest.mark.parametrize(

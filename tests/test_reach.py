@@ -107,3 +107,22 @@ def test_reach_from_a_pose_is_computed_once_and_equals_a_fresh_field(room2, spac
     fresh = RobotReach(room2, pose, space=space)
     np.testing.assert_array_equal(first.arrival_time, fresh.arrival_time)
     np.testing.assert_array_equal(first.path_length, fresh.path_length)
+
+
+def test_the_two_way_graph_searches_like_the_undirected_one():
+    """Same distances and the same predecessors (ties included) as an undirected search of the one-way graph."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    from fallplan.robot.reach import _both_ways
+
+    rng = np.random.default_rng(3)
+    size = 60
+    rows, cols = rng.integers(0, size, 400), rng.integers(0, size, 400)
+    keep = rows < cols  # one way only, as the lattice stores its edges
+    one_way = coo_matrix((rng.integers(1, 3, keep.sum()).astype(float), (rows[keep], cols[keep])), (size, size)).tocsr()
+    two_way = _both_ways(one_way)
+    for start in range(0, size, 7):
+        expected = dijkstra(one_way, directed=False, indices=start, return_predecessors=True)
+        found = dijkstra(two_way, directed=True, indices=start, return_predecessors=True)
+        assert np.array_equal(expected[0], found[0]) and np.array_equal(expected[1], found[1])

@@ -20,7 +20,7 @@ from __future__ import annotations
 import itertools
 
 import numpy as np
-from scipy.sparse import coo_matrix
+from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from fallplan.errors import ConfigError
@@ -154,7 +154,7 @@ class ConfigurationSpace:
             weights.append(np.full(both.sum(), self.turn_length))
         rows, cols, weights = (np.concatenate(v) for v in (rows, cols, weights))
         size = self.free.size
-        return coo_matrix((weights, (rows, cols)), shape=(size, size)).tocsr()
+        return _both_ways(coo_matrix((weights, (rows, cols)), shape=(size, size)).tocsr())
 
     def reach_from(self, start_pose, max_speed: float = 0.4, max_acceleration: float = 0.5) -> RobotReach:
         """The :class:`RobotReach` from ``start_pose``, shared while the robot stays there (read it, do not change it).
@@ -226,7 +226,7 @@ class RobotReach:
                 f"closer than {self.space.margin} m to the room"
             )
         distances, self._predecessors = dijkstra(
-            self.space.graph, directed=False, indices=self.start_node, return_predecessors=True
+            self.space.graph, directed=True, indices=self.start_node, return_predecessors=True
         )
         self.node_length = (distances + offset).reshape(self.space.free.shape)
         self.node_length[self.start_node // len(self.space.headings), self.start_node % len(self.space.headings)] = 0.0
@@ -278,6 +278,26 @@ class RobotReach:
             + wrap_angle(poses[0, 2] - self.start_pose[2])
         )
         return np.vstack([self.start_pose, poses])
+
+
+def _both_ways(graph: csr_matrix) -> csr_matrix:
+    """The one-way lattice ``graph`` with every edge also stored backwards, for a directed search.
+
+    Row u lists u's own edges, then the edges into u, each in CSR order: the order in which an
+    undirected :func:`scipy.sparse.csgraph.dijkstra` scans them, so that equal-length paths break
+    ties the same way (same distances, same predecessors), without that search transposing the
+    graph on every call.
+    """
+    backward = graph.T.tocsr()
+    size = graph.shape[0]
+    own, into = np.diff(graph.indptr), np.diff(backward.indptr)
+    indptr = np.concatenate([[0], np.cumsum(own + into)])
+    rows = np.concatenate([np.repeat(np.arange(size), own), np.repeat(np.arange(size), into)])
+    second = np.concatenate([np.zeros(graph.nnz, dtype=int), np.ones(backward.nnz, dtype=int)])
+    order = np.lexsort((np.arange(len(rows)), second, rows))  # CSR order kept within each part
+    indices = np.concatenate([graph.indices, backward.indices])[order]
+    weights = np.concatenate([graph.data, backward.data])[order]
+    return csr_matrix((weights, indices, indptr.astype(indices.dtype)), shape=graph.shape)
 
 
 def _deep_inside(points, polygons_, depth: float) -> np.ndarray:

@@ -413,17 +413,33 @@ def make_runner(room_file: str, dataset_dir: str, models_dir: str, patients_dir:
 
 def run_task(
     room_file: str, dataset_dir: str, models_dir: str, patients_dir: str | None, scenario: ScenarioConfig, out_dir: str
-) -> str:
-    """Run one scenario in this process and save it; returns its folder."""
+) -> ScenarioResult:
+    """Run one scenario in this process and save it in ``out_dir``; returns the result as saved.
+
+    The result comes back as loading the saved folder would give it (the summary through
+    :func:`as_loaded`, the arrays as ``np.savez`` stores them), so that tables made from returned
+    results equal tables made from the folders.
+    """
     runner = make_runner(room_file, dataset_dir, models_dir, patients_dir)
     result = runner.run(scenario)
     result.save(out_dir)
-    return out_dir
+    return ScenarioResult(
+        as_loaded(result.summary), {key: np.asanyarray(value) for key, value in result.arrays.items()}
+    )
 
 
-def run_tasks(tasks: list[tuple]) -> list[str]:
-    """Run several :func:`run_task` tasks one after another in this process; returns their folders."""
+def run_tasks(tasks: list[tuple]) -> list[ScenarioResult]:
+    """Run several :func:`run_task` tasks one after another in this process; returns their results."""
     return [run_task(*task) for task in tasks]
+
+
+def as_loaded(value):
+    """A saved summary's value as ``yaml.safe_load`` reads it back: tuples become lists, the rest stays."""
+    if isinstance(value, dict):
+        return {key: as_loaded(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [as_loaded(item) for item in value]
+    return value
 
 
 def scenario_dir(out: Path, start: str, index: int, method: str) -> Path:
@@ -457,15 +473,17 @@ def run_experiment(
                     )
                 )
     began = time.perf_counter()
+    results = {}
     with make_executor(workers, scheduler) as executor:
-        futures = [(len(group), executor.submit(run_tasks, group)) for group in task_groups(tasks, config)]
+        groups = task_groups(tasks, config)
+        futures = [executor.submit(run_tasks, group) for group in groups]
         with tqdm(total=len(tasks), desc="scenarios", unit="run", disable=not progress) as bar:
-            for size, future in futures:
-                future.result()
-                bar.update(size)
+            for group, future in zip(groups, futures):
+                results.update((task[5], result) for task, result in zip(group, future.result()))
+                bar.update(len(group))
     timings["scenarios_s"] = time.perf_counter() - began
     timings["scenarios_run"] = len(tasks)
-    write_tables(config, out)
+    write_tables(config, out, results)
     return timings
 
 
@@ -529,12 +547,14 @@ def _patient_steps(config: ExperimentConfig) -> dict:
     return steps
 
 
-def _collect(config: ExperimentConfig, out: Path):
+def _collect(config: ExperimentConfig, out: Path, results: dict | None = None):
     rows, per_run = [], {}
+    results = results or {}
     for start in config.starts:
         for i in range(config.scenarios):
             for method in config.methods:
-                result = ScenarioResult.load(scenario_dir(out, start, i, method))
+                folder = scenario_dir(out, start, i, method)
+                result = results.get(str(folder)) or ScenarioResult.load(folder)
                 per_run[start, i, method] = result
                 a = result.arrays
                 for t, (x, y), score, aided in zip(a["t"], a["xy"], a["score"], a["aided"]):
@@ -791,10 +811,14 @@ def _claim_row(claim, starts, statistic, comparison, result, outcome=None) -> di
     }
 
 
-def write_tables(config: ExperimentConfig, out: Path) -> tuple[list[dict], list[dict]]:
+def write_tables(config: ExperimentConfig, out: Path, results: dict | None = None) -> tuple[list[dict], list[dict]]:
     """``points.csv``, ``summary.csv``, ``paired.csv``, ``claims.csv`` and ``summary.md`` from the saved
-    scenarios; returns the summary and paired rows."""
-    rows, per_run = _collect(config, out)
+    scenarios; returns the summary and paired rows.
+
+    ``results`` maps scenario folders (as ``str``) to the :class:`ScenarioResult` :func:`run_task`
+    returned for them; those are not read back, every other scenario is loaded from its folder.
+    """
+    rows, per_run = _collect(config, out, results)
     write_csv(out / "points.csv", POINT_COLUMNS, rows)
     summary, paired = summarize(config, per_run)
     claim_rows = claims(config, per_run)
