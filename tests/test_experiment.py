@@ -94,7 +94,8 @@ def test_two_workers_give_the_same_summary(one_worker, small_config, tmp_path):
         assert {k: v for k, v in a.items() if k not in TIMING_COLUMNS} == {
             k: v for k, v in b.items() if k not in TIMING_COLUMNS
         }
-    assert (one_worker / "points.csv").read_text() == (tmp_path / "points.csv").read_text()
+    for name in ("points.csv", "paired.csv", "claims.csv"):
+        assert (one_worker / name).read_text() == (tmp_path / name).read_text(), name
 
 
 def test_resume_runs_only_what_is_missing(one_worker, small_config, tmp_path):

@@ -23,6 +23,7 @@ import io
 import time
 import types
 import typing
+from concurrent.futures import Executor
 from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
 
@@ -481,9 +482,9 @@ def run_experiment(
             for group, future in zip(groups, futures):
                 results.update((task[5], result) for task, result in zip(group, future.result()))
                 bar.update(len(group))
-    timings["scenarios_s"] = time.perf_counter() - began
-    timings["scenarios_run"] = len(tasks)
-    write_tables(config, out, results)
+        timings["scenarios_s"] = time.perf_counter() - began
+        timings["scenarios_run"] = len(tasks)
+        write_tables(config, out, results, executor)
     return timings
 
 
@@ -811,17 +812,25 @@ def _claim_row(claim, starts, statistic, comparison, result, outcome=None) -> di
     }
 
 
-def write_tables(config: ExperimentConfig, out: Path, results: dict | None = None) -> tuple[list[dict], list[dict]]:
+def write_tables(
+    config: ExperimentConfig, out: Path, results: dict | None = None, executor: Executor | None = None
+) -> tuple[list[dict], list[dict]]:
     """``points.csv``, ``summary.csv``, ``paired.csv``, ``claims.csv`` and ``summary.md`` from the saved
     scenarios; returns the summary and paired rows.
 
     ``results`` maps scenario folders (as ``str``) to the :class:`ScenarioResult` :func:`run_task`
     returned for them; those are not read back, every other scenario is loaded from its folder.
+    With an ``executor``, the claims are computed there while this process makes the summary
+    (each has its own random stream: the tables are the same either way).
     """
     rows, per_run = _collect(config, out, results)
+    pending = None
+    if executor is not None:
+        scores = {key: ScenarioResult({}, {"score": result.arrays["score"]}) for key, result in per_run.items()}
+        pending = executor.submit(claims, config, scores)
     write_csv(out / "points.csv", POINT_COLUMNS, rows)
     summary, paired = summarize(config, per_run)
-    claim_rows = claims(config, per_run)
+    claim_rows = claims(config, per_run) if pending is None else pending.result()
     write_csv(out / "summary.csv", SUMMARY_COLUMNS, [[format_value(r[c]) for c in SUMMARY_COLUMNS] for r in summary])
     write_csv(out / "paired.csv", PAIRED_COLUMNS, [[format_value(r[c]) for c in PAIRED_COLUMNS] for r in paired])
     if claim_rows:
