@@ -16,6 +16,7 @@ from fallplan.sim.experiment import (
     TIMING_COLUMNS,
     load_experiment,
     run_experiment,
+    write_tables,
 )
 
 
@@ -93,7 +94,8 @@ def test_two_workers_give_the_same_summary(one_worker, small_config, tmp_path):
         assert {k: v for k, v in a.items() if k not in TIMING_COLUMNS} == {
             k: v for k, v in b.items() if k not in TIMING_COLUMNS
         }
-    assert (one_worker / "points.csv").read_text() == (tmp_path / "points.csv").read_text()
+    for name in ("points.csv", "paired.csv", "claims.csv"):
+        assert (one_worker / name).read_text() == (tmp_path / name).read_text(), name
 
 
 def test_resume_runs_only_what_is_missing(one_worker, small_config, tmp_path):
@@ -101,6 +103,14 @@ def test_resume_runs_only_what_is_missing(one_worker, small_config, tmp_path):
     shutil.rmtree(tmp_path / "out" / "scenarios" / "Bed_R" / "001" / "mean_cvar")
     run_experiment(load_experiment(small_config), tmp_path / "out", progress=False)
     assert (tmp_path / "out" / "points.csv").read_text() == (one_worker / "points.csv").read_text()
+
+
+def test_tables_from_the_returned_results_equal_those_from_the_saved_folders(one_worker, small_config, tmp_path):
+    """The run makes its tables from the results its workers return; re-read from the folders they are the same."""
+    shutil.copytree(one_worker / "scenarios", tmp_path / "scenarios")
+    write_tables(load_experiment(small_config), tmp_path)
+    for name in ("points.csv", "summary.csv", "paired.csv", "claims.csv", "summary.md"):
+        assert (tmp_path / name).read_bytes() == (one_worker / name).read_bytes(), name
 
 
 @pytest.mark.parametrize(
