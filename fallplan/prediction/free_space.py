@@ -71,12 +71,18 @@ def gaussian_steps(mean: np.ndarray, std: np.ndarray, rng: np.random.Generator):
             step *= std
             step += mean
             return step
-        step = rng.standard_normal((len(rows), count, 2))
-        step *= _gather_rows(std, rows)[:, None]
-        step += _gather_rows(mean, rows)[:, None]
-        return step
+        return redrawn_steps(mean, std, rows, count, rng)
 
     return propose
+
+
+def redrawn_steps(mean: np.ndarray, std: np.ndarray, rows: np.ndarray, count: int, rng: np.random.Generator):
+    """``count`` fresh N(mean, std^2) draws (len(rows), count, 2) of the steps of ``rows``: a refused
+    step's redraws, for any ``propose``."""
+    step = rng.standard_normal((len(rows), count, 2))
+    step *= _gather_rows(std, rows)[:, None]
+    step += _gather_rows(mean, rows)[:, None]
+    return step
 
 
 def _as_pairs(rows: np.ndarray) -> np.ndarray:

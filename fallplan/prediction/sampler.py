@@ -52,7 +52,7 @@ from fallplan.errors import ConfigError
 from fallplan.fallrisk import SIT_TO_STAND, STAND_TO_SIT, STANDING, WALKING
 from fallplan.patient.activities import MIN_STEP_M, arrival_radius
 from fallplan.prediction.field import CachedField
-from fallplan.prediction.free_space import FreeSpace, _gather_rows, _row_norm, gaussian_steps
+from fallplan.prediction.free_space import FreeSpace, _row_norm, gaussian_steps, redrawn_steps
 from fallplan.room.spec import Room
 from fallplan.trajectory import rising_samples, sitting_samples, turn_samples, wrap_angle
 
@@ -492,10 +492,7 @@ def _correlated_steps(mean, std, persistent, innovation, rng):
             step *= std
             step += mean
             return step
-        step = rng.standard_normal((len(rows), count, 2))
-        step *= _gather_rows(std, rows)[:, None]
-        step += _gather_rows(mean, rows)[:, None]
-        return step
+        return redrawn_steps(mean, std, rows, count, rng)
 
     return propose
 
