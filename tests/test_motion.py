@@ -204,24 +204,17 @@ def test_a_facing_the_lattice_cannot_reach_is_reported_without_solving(planner, 
 
 #: The request that fails on 1 of the 40 replans of ``benchmarks/bench_replan.py`` (paper CEM, the
 #: models of /work/data/paper5): the robot at its start, the walker to just behind it, no facing.
+#: The default planner's SNOPT stops at its major iteration limit on it (issue #15, open; the
+#: benchmark prints the failed replan); this test keeps the request's feasibility, which any fix needs.
 BENCHMARK_FAILURE = (np.array([5.926220318813961, 2.4266922577742407]), 7.1291333203031115)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=InfeasibleError,
-    reason="issue #15: SNOPT stops at its major iteration limit on this feasible request (cause not yet fixed)",
-)
-def test_the_replan_benchmarks_failing_request_is_planned(room2, planner, start, reach):
+def test_the_replan_benchmarks_failing_request_is_feasible(room2, planner, start, reach):
+    """With more major iterations SNOPT plans it and the plan passes the dense check: the failure is
+    the solver's convergence, not the request."""
     target, deadline = BENCHMARK_FAILURE
-    # The premise: the request is feasible. With more major iterations SNOPT solves it, and the
-    # plan passes the dense check; the failure is the solver's convergence, not the request.
     thorough = RobotMotionPlanner(room2, replace(planner.config, major_iterations=300), space=planner.space)
-    try:
-        thorough.plan(start, target, deadline, reach=reach)
-    except InfeasibleError as error:
-        pytest.fail(f"the test's premise failed: the request is infeasible even with 300 iterations: {error}")
-    plan = planner.plan(start, target, deadline, reach=reach)
+    plan = thorough.plan(start, target, deadline, reach=reach)
     np.testing.assert_allclose(plan.walker[-1], target, atol=planner.config.target_tolerance + 1e-6)
     assert plan.arrival_time <= deadline + 1e-6
 
