@@ -9,6 +9,7 @@ from pydrake.solvers import SnoptSolver
 from fallplan.errors import ConfigError, InfeasibleError, RoomSpecError
 from fallplan.fallrisk import SIT_TO_STAND, STAND_TO_SIT, STANDING, WALKING, FallRiskModel
 from fallplan.patient import GeneratorConfig, PatientMotionGenerator, activities, optimization
+from fallplan.patient import generator as generator_module
 from fallplan.patient.generator import SceneGraphClearance, timed_path
 from fallplan.room.spec import room_from_dict
 from fallplan.trajectory import densify as dense
@@ -143,6 +144,21 @@ def test_failed_solve_reports_solver_status_and_constraints(room2):
     assert error.solver in ("snopt", "ipopt") and error.status
     assert error.infeasible_constraints
     assert "infeasible constraints" in str(error)
+
+
+def test_a_locally_infeasible_continuation_is_not_retried_with_the_other_solver(generator, monkeypatch):
+    # A hand-off of the paper's experiment: the patient walks at 0.57 m/s toward the bed's corner,
+    # too fast to keep the aided clearance. SNOPT ends both horizons locally infeasible; IPOPT,
+    # started from there, used to run into its iteration limit for 5-40 s.
+    solvers = []
+    solve = generator_module.solve_walk
+    monkeypatch.setattr(
+        generator_module, "solve_walk", lambda problem, *a: solvers.append(problem.solver) or solve(problem, *a)
+    )
+    with pytest.raises(InfeasibleError) as caught:
+        generator.continue_aided([5.1893, 3.2092], [-0.25, -0.5145], -2.023, "Toilet", seed=0, t0=5.0)
+    assert caught.value.status == generator_module.LOCALLY_INFEASIBLE
+    assert solvers == ["snopt", "snopt"] and str(caught.value).startswith("2 attempts failed")
 
 
 def captured_problem(generator, start, goal, seed):

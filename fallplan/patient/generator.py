@@ -33,6 +33,8 @@ HORIZON_SPEED_FRACTION = 0.85
 #: ``activities.MIN_STEP_M`` still (:func:`activities.arrive`); when that moves a step onto a limit,
 #: only the steps shorter than this (m) are held. The dense post-check checks the result.
 STANDING_STEP_M = 5e-3
+#: A longer horizon's solve that ends with this status is not retried with the other solver.
+LOCALLY_INFEASIBLE = "kInfeasibleConstraints"
 
 
 class PatientMotionGenerator:
@@ -247,13 +249,21 @@ class PatientMotionGenerator:
         )
 
     def _solve_with_retries(self, problem: WalkProblem, start_clearance: float, goal_clearance: float) -> np.ndarray:
-        """Solve; on failure retry once with a longer horizon from the last iterate, then with the other solver."""
+        """Solve; on failure retry once with a longer horizon from the last iterate, then with the other solver.
+
+        The other solver is not tried when the longer horizon ended locally infeasible
+        (``kInfeasibleConstraints``): it would start from that attempt's last iterate, a local
+        minimiser of the constraint violation. In the paper's experiment every aided continuation
+        that got there ran IPOPT into its iteration limit (5-40 s each) and failed all the same.
+        """
         longer = min(self.config.max_horizon, int(np.ceil(1.3 * problem.horizon)))
         other = "ipopt" if problem.solver == "snopt" else "snopt"
         attempts = [(problem.solver, problem.horizon), (problem.solver, longer), (other, longer)]
         errors = []
         warm_start = problem.warm_start
         for solver, horizon in attempts:
+            if solver == other and errors[-1].status == LOCALLY_INFEASIBLE:
+                break
             if horizon != len(warm_start) - 1:
                 warm_start = np.vstack([warm_start, np.repeat(warm_start[-1:], horizon + 1 - len(warm_start), axis=0)])
             attempt = replace(problem, solver=solver, horizon=horizon, warm_start=warm_start)
