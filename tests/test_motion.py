@@ -1,6 +1,6 @@
 """The robot's motion planned with MathematicalProgram on the MultibodyPlant (room2)."""
 
-from dataclasses import replace
+import itertools
 
 import numpy as np
 import pytest
@@ -202,21 +202,41 @@ def test_a_facing_the_lattice_cannot_reach_is_reported_without_solving(planner, 
     assert caught.value.status == "facing_unreachable"
 
 
-#: The request that fails on 1 of the 40 replans of ``benchmarks/bench_replan.py`` (paper CEM, the
-#: models of /work/data/paper5): the robot at its start, the walker to just behind it, no facing.
-#: The default planner's SNOPT stops at its major iteration limit on it (issue #15, open; the
-#: benchmark prints the failed replan); this test keeps the request's feasibility, which any fix needs.
+#: The request that failed on 1 of the 40 replans of ``benchmarks/bench_replan.py`` (paper CEM, the
+#: models of /work/data/paper5): the robot at its start, the walker to just behind it, no facing. Its
+#: shortest lattice path turns the robot about the walker next to a corner of the room, which reaches
+#: between two of the lattice's headings, so the warm start cut the corner and SNOPT ran out of iterations.
 BENCHMARK_FAILURE = (np.array([5.926220318813961, 2.4266922577742407]), 7.1291333203031115)
 
 
-def test_the_replan_benchmarks_failing_request_is_feasible(room2, planner, start, reach):
-    """With more major iterations SNOPT plans it and the plan passes the dense check: the failure is
-    the solver's convergence, not the request."""
+def test_the_default_planner_plans_the_replan_benchmarks_failing_request(planner, start, reach):
     target, deadline = BENCHMARK_FAILURE
-    thorough = RobotMotionPlanner(room2, replace(planner.config, major_iterations=300), space=planner.space)
-    plan = thorough.plan(start, target, deadline, reach=reach)
+    plan = planner.plan(start, target, deadline, reach=reach)
     np.testing.assert_allclose(plan.walker[-1], target, atol=planner.config.target_tolerance + 1e-6)
     assert plan.arrival_time <= deadline + 1e-6
+
+
+def _closest_between(planner, poses, samples=12):
+    """The smallest clearance (m) on the straight motions between consecutive base poses, endpoints excluded."""
+    q = np.zeros(planner.nq)
+    closest = []
+    for a, b in itertools.pairwise(poses):
+        for f in np.arange(1, samples) / samples:
+            q[planner.base_index] = (1 - f) * a + f * b
+            closest.append(planner._clearance_at(q, 1.0))
+    return min(closest)
+
+
+def test_the_warm_start_path_keeps_the_clearance_between_lattice_nodes(planner, start, reach):
+    """The shortest lattice path to the request cuts a corner between nodes; the path the planner asks for does not."""
+    target, _ = BENCHMARK_FAILURE
+    clearance = planner.config.clearance
+    shortest = reach.path_to(target)
+    assert _closest_between(planner, shortest[1:]) < clearance - 0.005  # the failure's cause: 0.017 m
+    clear = reach.path_to(target, clear_edges=planner._clear_edges)
+    np.testing.assert_allclose(clear[0], shortest[0])
+    np.testing.assert_allclose(clear[-1], shortest[-1])
+    assert _closest_between(planner, clear[1:]) >= clearance - 0.005
 
 
 def test_each_clearance_constraint_is_named_for_its_own_point(planner, start, reach):

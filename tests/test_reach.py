@@ -66,6 +66,35 @@ def test_path_to_starts_at_the_robot_and_ends_with_the_walker_at_the_target(reac
     assert np.all(np.abs(np.diff(path[1:, 2])) < 0.3)  # headings are unwrapped, one step at a time
 
 
+def test_path_to_leaves_out_the_edges_a_check_refuses(reach, space):
+    """A path asked with ``clear_edges`` uses none of the edges it refused, and still reaches the target."""
+    target = np.array([4.9, 3.5])
+    asked = []
+
+    def clear_edges(nodes_a, nodes_b):
+        # Refuse the shortest path's edges, every other third of them: the path must go around those.
+        edges = list(zip(np.asarray(nodes_a).tolist(), np.asarray(nodes_b).tolist(), strict=True))
+        if not asked:
+            refused.update(edges[::3])
+        asked.append(edges)
+        return np.array([e not in refused and e[::-1] not in refused for e in edges])
+
+    refused = set()
+    path = reach.path_to(target, clear_edges=clear_edges)
+    assert len(asked) >= 2 and refused
+    assert not refused & set(asked[-1])
+    np.testing.assert_allclose(path[1:, :2], space.base_poses([a for a, _ in asked[-1]] + [asked[-1][-1][1]])[:, :2])
+    np.testing.assert_allclose(path[0], reach.start_pose)
+    walker_end = path[-1, :2] + WALKER_OFFSET_M * np.array([np.cos(path[-1, 2]), np.sin(path[-1, 2])])
+    assert np.linalg.norm(walker_end - target) <= space.resolution
+
+
+def test_path_to_falls_back_to_the_shortest_path_when_no_edge_is_clear(reach):
+    target = np.array([4.9, 3.5])
+    path = reach.path_to(target, clear_edges=lambda a, b: np.zeros(len(a), dtype=bool))
+    np.testing.assert_array_equal(path, reach.path_to(target))
+
+
 @pytest.mark.parametrize("pose", [(5.56, 5.11, 0.0), (np.nan, 3.0, 0.0), (6.1, 2.9)])
 def test_bad_start_is_an_error(room2, space, pose):
     with pytest.raises(ConfigError, match="robot's start"):

@@ -19,8 +19,11 @@ the walker's positions w_0..w_N:
               eighths of intervals that cut a corner (MinimumDistanceLowerBoundConstraint)
           |q_k - warm start_k| within a trust region                  (near the reach lattice's path)
 
-p is the base position and d the walker's offset. The warm start is the reach lattice's path
-to the target (facing the patient when asked), timed by the trapezoid the reach field uses for
+p is the base position and d the walker's offset. The warm start is the reach lattice's shortest
+path to the target (facing the patient when asked) among those whose edges keep the clearance
+between their nodes too (the lattice tests only its nodes; a turn about the walker swings the
+base's far corners about 0.2 m, and a warm start that cut a corner of the room ran SNOPT out of
+iterations, `RobotMotionPlanner._clear_edges`), timed by the trapezoid the reach field uses for
 its length (walker displacement plus d |turn|, which the speed and yaw-rate limits always
 allow); the motion takes 1.1 x that time when it is well before t_I, else T = t_I. A path that
 needs more than t_I is reported infeasible without solving. The plan's robot cost c_M is the
@@ -189,6 +192,7 @@ class RobotMotionPlanner:
         self.walker_frame = plant.GetBodyByName("walker", self.scene.walker).body_frame()
         self.walker_offset = self._walker_offset()
         self._programs: dict[int, _MotionProgram] = {}
+        self._edge_verdicts: dict[tuple[int, int], bool] = {}
         self._heading_step = 2 * np.pi / len(self.space.headings)
         if abs(self.walker_offset - WALKER_OFFSET_M) > 1e-9:
             raise ConfigError(
@@ -241,7 +245,7 @@ class RobotMotionPlanner:
         reach = reach or RobotReach(self.room, start_pose, cfg.max_speed, cfg.max_acceleration, space=self.space)
         facing = None if facing_xy is None else float(np.arctan2(*(np.asarray(facing_xy, float) - target_xy)[::-1]))
         try:
-            lattice = reach.path_to(target_xy, heading=facing)
+            lattice = reach.path_to(target_xy, heading=facing, clear_edges=self._clear_edges)
         except ConfigError as error:
             raise InfeasibleError(
                 f"robot motion: {error}", status="unreachable", infeasible_constraints=["walker_at_target"]
@@ -391,6 +395,35 @@ class RobotMotionPlanner:
         query = self.scene.scene_graph.get_query_output_port().Eval(self._scene_graph_context)
         return min((p.distance for p in query.ComputeSignedDistancePairwiseClosestPoints(cap)), default=cap)
 
+    def _clear_edges(self, nodes_a, nodes_b) -> np.ndarray:
+        """Whether the motion along each lattice edge (flat nodes ``nodes_a[i]`` to ``nodes_b[i]``) keeps the clearance.
+
+        The lattice tests its nodes only; a turn about the walker sweeps the base's far corners
+        about 0.2 m, and a corner of the room can reach in between. An edge keeps the clearance
+        when no check point of the dense check's spacing on it comes closer to the room than the
+        clearance (or than its closer end, if that is closer). Verdicts are remembered: they
+        depend only on the room.
+        """
+        verdicts = np.empty(len(nodes_a), dtype=bool)
+        for i, (a, b) in enumerate(zip(np.asarray(nodes_a).tolist(), np.asarray(nodes_b).tolist(), strict=True)):
+            key = (min(a, b), max(a, b))
+            if key not in self._edge_verdicts:
+                self._edge_verdicts[key] = self._keeps_clearance(*self.space.base_poses(key))
+            verdicts[i] = self._edge_verdicts[key]
+        return verdicts
+
+    def _keeps_clearance(self, pose_a, pose_b) -> bool:
+        """Whether the linear motion between two base poses keeps the clearance at the dense check's spacing."""
+        pose_b = np.array([pose_b[0], pose_b[1], pose_a[2] + wrap_angle(pose_b[2] - pose_a[2])])
+        q0, q1 = np.zeros(self.nq), np.zeros(self.nq)
+        q0[self.base_index], q1[self.base_index] = pose_a, pose_b
+        step = pose_b - pose_a
+        travel = float(np.linalg.norm(step[:2]) + FOOTPRINT_RADIUS * abs(step[2]))
+        checks = max(int(np.ceil(travel / DENSE_CHECK_SPACING)), 2)
+        ends = (self._clearance_at(q0, CLEARANCE_CAP), self._clearance_at(q1, CLEARANCE_CAP))
+        bound = min(self.config.clearance, *ends)
+        return not self._touches_between(q0, q1, checks, travel / checks, (0, ends[0]), (checks, ends[1]), bound)
+
     def _touching_segments(self, q) -> set[int]:
         """Knot intervals whose linear interpolation comes closer to the room than half the check spacing (SceneGraph).
 
@@ -411,21 +444,22 @@ class RobotMotionPlanner:
                 touching.add(k)
         return touching
 
-    def _touches_between(self, q0, q1, checks: int, spacing: float, first, last) -> bool:
-        """Whether a check point i/checks of the motion q0 -> q1 strictly between ``first`` and ``last`` touches.
+    def _touches_between(self, q0, q1, checks: int, spacing: float, first, last, bound=DENSE_CHECK_SPACING / 2) -> bool:
+        """Whether a check point i/checks of the motion q0 -> q1 strictly between ``first`` and ``last`` is too close.
 
+        Too close is nearer the room than ``bound`` (m), by default half the dense check's spacing (touching).
         ``first`` and ``last`` are (index, clearance) of two check points; ``spacing`` (m) bounds how
         far any point moves from one check point to the next.
         """
         (a, clear_a), (b, clear_b) = first, last
-        if b - a < 2 or 0.5 * (clear_a + clear_b - (b - a) * spacing) >= DENSE_CHECK_SPACING / 2:
+        if b - a < 2 or 0.5 * (clear_a + clear_b - (b - a) * spacing) >= bound:
             return False
         m = (a + b) // 2
         clear_m = self._clearance_at((1 - m / checks) * q0 + (m / checks) * q1, CLEARANCE_CAP)
-        if clear_m < DENSE_CHECK_SPACING / 2:
+        if clear_m < bound:
             return True
-        return self._touches_between(q0, q1, checks, spacing, first, (m, clear_m)) or self._touches_between(
-            q0, q1, checks, spacing, (m, clear_m), last
+        return self._touches_between(q0, q1, checks, spacing, first, (m, clear_m), bound) or self._touches_between(
+            q0, q1, checks, spacing, (m, clear_m), last, bound
         )
 
 

@@ -36,6 +36,8 @@ FOOTPRINT_BOXES = ((0.0, 0.0, 0.29, 0.19), (WALKER_OFFSET_M, 0.0, 0.18, 0.28))
 DEFAULT_MARGIN_M = 0.03
 #: Reach fields a configuration space keeps for the poses last asked for.
 REACH_CACHE_SIZE = 4
+#: How often :meth:`RobotReach.path_to` searches again for a path that leaves out the edges refused so far.
+MAX_CLEAR_SEARCHES = 8
 
 #: Lattice moves (16-connected: the knight's moves keep grid paths within 3 % of straight lines).
 _TRANSLATIONS = np.array([[1, 0], [0, 1], [1, 1], [1, -1], [1, 2], [2, 1], [1, -2], [2, -1]])
@@ -252,14 +254,36 @@ class RobotReach:
         time, _ = self.lookup(candidates[:, :2])
         return time <= candidates[:, 2]
 
-    def path_to(self, xy, heading: float | None = None) -> np.ndarray:
+    def path_to(self, xy, heading: float | None = None, clear_edges=None) -> np.ndarray:
         """Base poses (K, 3) of the shortest lattice path that brings the walker to ``xy``.
 
         With ``heading``, the path ends at the reachable heading closest to it; otherwise at
         the quickest one. The first pose is the robot's start.
+
+        Parameters
+        ----------
+        clear_edges : callable, optional
+            ``clear_edges(nodes_a, nodes_b)`` -> bool array: whether the motion along each lattice
+            edge between flat nodes ``nodes_a[i]`` and ``nodes_b[i]`` keeps clear of the room (the
+            lattice tests only its nodes). The path then uses only edges it accepts: edges it
+            refuses are left out and the search is repeated, ``MAX_CLEAR_SEARCHES`` times at most;
+            when no path of accepted edges is found, the shortest path is returned.
         """
+        nodes = self._node_path(xy, heading, self.node_length, self._predecessors)
+        if clear_edges is not None:
+            nodes = self._clear_node_path(nodes, xy, heading, clear_edges)
+        poses = self.space.base_poses(nodes)
+        poses[:, 2] = (
+            self.start_pose[2]
+            + np.concatenate([[0.0], np.cumsum(wrap_angle(np.diff(poses[:, 2])))])
+            + wrap_angle(poses[0, 2] - self.start_pose[2])
+        )
+        return np.vstack([self.start_pose, poses])
+
+    def _node_path(self, xy, heading, node_length, predecessors) -> np.ndarray:
+        """Flat nodes from the start node to the node of ``xy`` chosen as :meth:`path_to` says."""
         cell, inside = self.space.cell_of(xy)
-        lengths = self.node_length[cell[0]]
+        lengths = node_length[cell[0]]
         if not inside[0] or not np.any(np.isfinite(lengths)):
             raise ConfigError(f"reach: the walker cannot be brought to {np.round(np.asarray(xy, float), 3).tolist()}")
         if heading is None:
@@ -267,17 +291,35 @@ class RobotReach:
         else:
             turn = np.abs(wrap_angle(self.space.headings - heading))
             k = int(np.argmin(np.where(np.isfinite(lengths), turn, np.inf)))
-        node = int(cell[0]) * len(self.space.headings) + k
-        nodes = [node]
+        nodes = [int(cell[0]) * len(self.space.headings) + k]
         while nodes[-1] != self.start_node:
-            nodes.append(int(self._predecessors[nodes[-1]]))
-        poses = self.space.base_poses(nodes[::-1])
-        poses[:, 2] = (
-            self.start_pose[2]
-            + np.concatenate([[0.0], np.cumsum(wrap_angle(np.diff(poses[:, 2])))])
-            + wrap_angle(poses[0, 2] - self.start_pose[2])
-        )
-        return np.vstack([self.start_pose, poses])
+            nodes.append(int(predecessors[nodes[-1]]))
+        return np.array(nodes[::-1])
+
+    def _clear_node_path(self, nodes, xy, heading, clear_edges) -> np.ndarray:
+        """The shortest node path whose edges ``clear_edges`` accepts (see :meth:`path_to`), else ``nodes``."""
+        shortest, graph = nodes, self.space.graph
+        for _search in range(MAX_CLEAR_SEARCHES):
+            ok = np.asarray(clear_edges(nodes[:-1], nodes[1:]), dtype=bool)
+            if ok.all():
+                return nodes
+            graph = _without_edges(graph, np.column_stack([nodes[:-1][~ok], nodes[1:][~ok]]))
+            distances, predecessors = dijkstra(graph, directed=True, indices=self.start_node, return_predecessors=True)
+            try:
+                nodes = self._node_path(xy, heading, distances.reshape(self.space.free.shape), predecessors)
+            except ConfigError:
+                break
+        return shortest
+
+
+def _without_edges(graph: csr_matrix, edges: np.ndarray) -> csr_matrix:
+    """A copy of the two-way lattice ``graph`` in which the edges (E, 2) of node pairs are cut both ways."""
+    graph = graph.copy()
+    for a, b in edges:
+        for u, v in ((a, b), (b, a)):
+            row = slice(graph.indptr[u], graph.indptr[u + 1])
+            graph.data[row][graph.indices[row] == v] = np.inf
+    return graph
 
 
 def _both_ways(graph: csr_matrix) -> csr_matrix:
