@@ -674,3 +674,36 @@ def test_a_model_trained_on_walks_that_pause_at_a_place_predicts_pauses_there_an
     samples = plain.sample(np.array([1.0, 0.8]), {"G": 1.0}, seed=0, previous_xy=np.array([1.0, 0.5]))
     stand = samples.activities == STANDING
     assert not np.any(stand & np.flip(np.logical_or.accumulate(np.flip(samples.activities == WALKING, 1), 1), 1))
+
+
+def test_the_arrival_point_teaches_no_step_and_samples_arrive_when_the_walks_do():
+    """Walks up a corridor in 0.3 m steps that end 0-0.3 m short of their goal, each with the turn
+    and the sitting down there: the standing after a walk's arrival point is no step of the walk
+    (walk_steps leaves it out), so the step model keeps the walks' 0.3 m up to the goal instead of
+    learning a stop where walks end (the old models: 0.02 m at 0.2 m from the goal, 0.17 m at 0.3 m),
+    and samples from 1 m before the goal all arrive in 3 steps, as the walks would (before, 8 % crept
+    and had not arrived after 7)."""
+    from fallplan.fallrisk import WALKING
+    from fallplan.patient.activities import assemble_trajectory
+    from fallplan.prediction.motion_model import walk_steps
+    from fallplan.trajectory import Trajectory
+
+    rng = np.random.default_rng(5)
+    goal = np.array([1.0, 4.1])
+    walks = []
+    for _ in range(16):
+        y = np.arange(0.5 + rng.uniform(0.0, 0.3), 4.11, 0.3)
+        path = np.column_stack([1.0 + rng.normal(0.0, 0.02, len(y)), y])
+        arrays = assemble_trajectory(path, 0.5, np.pi / 2, 0.0, False, True, 2.0, 2.0, 0.8)
+        walks.append(Trajectory(**arrays, start="S", goal="G"))
+    xy, steps = walk_steps(walks[0])
+    assert len(xy) == np.sum(walks[0].activity == WALKING) - 1
+    np.testing.assert_allclose(np.linalg.norm(steps, axis=1), 0.3, atol=0.1)
+    model = MotionModel(seed=0).fit({"G": walks}, {"G": goal})
+    mean, _ = model.predict_step("G", goal - np.array([[0.0, 0.1], [0.0, 0.2], [0.0, 0.3]]))
+    np.testing.assert_allclose(mean[:, 1], 0.3, atol=0.03)
+    field = CachedField(model, (0.0, 0.0), (2.0, 5.0), 0.05)
+    sampler = TrajectorySampler(field, {"G": goal}, 200, 8, goal_radius=0.15)
+    prediction = sampler.sample(goal - [0.0, 1.0], {"G": 1.0}, seed=0, previous_xy=goal - [0.0, 1.3])
+    distance = np.linalg.norm(prediction.positions - goal, axis=2)
+    assert np.all(distance[:, 3:] < 0.15)

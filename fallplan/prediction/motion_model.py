@@ -12,12 +12,15 @@ square of the z of the held-out steps taken at a similar distance from the goal
 step's predictive spread matches unseen walks along the whole walk: the GPs' noise is one
 number per goal, while the steps of the last metre, where the patient slows down into the goal,
 deviate from the mean with about half the variance of those in the open room (paper5: scales
-0.92 at 0.17 m from the goal to 1.78 at 2.5 m). ``step_correlation_`` is the persistence
+0.79 at 0.30 m from the goal to 1.77 at 2.6 m). ``step_correlation_`` is the persistence
 of a patient's deviation from the mean step that the sampler's AR(1) step noise uses, chosen so
 that the spread of the position 2 s ahead matches them too (see :meth:`MotionModel.calibrate`);
 ``step_correlations_`` is the same per distance group: a patient steers a deviation out as the
-goal nears (paper5: rho 0.94 at 2.5 m from the goal, 0.71 at 1.2 m, 0.39 at 0.6 m, 0.06 at
-0.17 m), where a persistent deviation would carry a sample past its goal.
+goal nears (paper5: rho 0.92 at 2.6 m from the goal, 0.80 at 1.4 m, 0.54 at 0.75 m, 0.11 at
+0.30 m), where a persistent deviation would carry a sample past its goal.
+The steps learned are those a walk takes between two of its walking points up to, not from, the
+point where it has arrived (:func:`walk_steps`): where walks end, the GPs would otherwise learn a
+zero step (every walk's last), stop short of the goal and creep into it.
 The predictive density of a position is a Gaussian per goal over the sampled futures whose
 covariance is the samples' times ``position_scale_`` plus ``position_floor_m2_`` (m^2, per axis)
 (a Student t with ``position_dof_`` degrees of freedom, rather than a Gaussian, per goal),
@@ -62,8 +65,15 @@ def walking_transitions(trajectories) -> tuple[np.ndarray, np.ndarray]:
 
 
 def walk_steps(trajectory) -> tuple[np.ndarray, np.ndarray]:
-    """Positions (n, 2) of a trajectory's walking points and the steps taken from them (n, 2)."""
+    """Positions (n, 2) of a trajectory's walking points and the steps taken from them (n, 2).
+
+    The walk's last point, where it has arrived, is left out: the "step" from it to the turn or
+    the standing that follows is no step of the walk (its length is 0), and learned as one it
+    would teach the models to stop short of the goal and creep into it, steps later than walks do.
+    """
     walking = np.flatnonzero(trajectory.activity[:-1] == WALKING)
+    if len(walking) and not np.any(trajectory.activity[walking[-1] + 1 :] == WALKING):
+        walking = walking[:-1]
     return trajectory.xy[walking], trajectory.xy[walking + 1] - trajectory.xy[walking]
 
 
