@@ -384,7 +384,8 @@ def main():
             print(f"  step correlation by distance from the goal: {pairs}")
         print(
             f"  density of a position: samples' covariance x {field.position_scale:.3f}"
-            f" + {field.position_floor:.5f} m^2, Student t with {field.position_dof:.1f} degrees of freedom"
+            f" + {field.position_floor:.5f} m^2 ({getattr(field, 'position_floor_finished', field.position_floor):.5f}"
+            f" m^2 for finished samples), Student t with {field.position_dof:.1f} degrees of freedom"
         )
         print(
             f"  field vs exact GP on {n} free points: mean error {error * 1000:.2f} mm = {100 * relative:.2f} % of the "

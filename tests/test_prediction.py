@@ -516,10 +516,11 @@ def test_the_density_of_a_position_is_learned_on_held_out_walks(dataset, room2, 
     goal_xy = {p.name: p.goal.pose.xy for p in room2.places if p.goal is not None}
     train_models(dataset, goal_xy, tmp_path, validation_fraction=0.5, bounds=room2.bounds, room=room2)
     _, models = load_models(tmp_path)
-    learned = models["unaided"].position_floor_m2_, models["unaided"].position_scale_, models["unaided"].position_dof_
+    model = models["unaided"]
+    learned = model.position_floor_m2_, model.position_scale_, model.position_dof_, model.position_floor_finished_m2_
     assert learned[:2] != (POSITION_FLOOR_M2, 1.0) and 2 < learned[2] <= 1000
-    field = CachedField(models["unaided"], *room2.bounds, 0.05)
-    assert (field.position_floor, field.position_scale, field.position_dof) == learned
+    field = CachedField(model, *room2.bounds, 0.05)
+    assert (field.position_floor, field.position_scale, field.position_dof, field.position_floor_finished) == learned
     test = dataset.trajectories(split="test")
     cv = constant_velocity_noise(dataset.trajectories(split="train"))
     # predicted as at training: the room rule and the generator's timeline (pauses, arrival)
@@ -527,8 +528,8 @@ def test_the_density_of_a_position_is_learned_on_held_out_walks(dataset, room2, 
     timeline = ActivityTimeline.from_generator(generator, room2)
     settings = {"free_space": room2, "activities": timeline, "goal_jitter": float(generator["jitter"])}
     scores = {}
-    for name, density in (("learned", learned), ("fixed", (POSITION_FLOOR_M2, 1.0, np.inf))):
-        field.position_floor, field.position_scale, field.position_dof = density
+    for name, density in (("learned", learned), ("fixed", (POSITION_FLOOR_M2, 1.0, np.inf, POSITION_FLOOR_M2))):
+        field.position_floor, field.position_scale, field.position_dof, field.position_floor_finished = density
         rows = [r for r in evaluate(field, test, room2.goal_sets, goal_xy, cv, **settings) if r["fraction"] >= 0.3]
         scores[name] = np.mean([r["nll_2s"] for r in rows])
     assert scores["learned"] < scores["fixed"], scores
@@ -707,3 +708,38 @@ def test_the_arrival_point_teaches_no_step_and_samples_arrive_when_the_walks_do(
     prediction = sampler.sample(goal - [0.0, 1.0], {"G": 1.0}, seed=0, previous_xy=goal - [0.0, 1.3])
     distance = np.linalg.norm(prediction.positions - goal, axis=2)
     assert np.all(distance[:, 3:] < 0.15)
+
+
+def test_finished_samples_get_a_floor_of_their_own():
+    """Positions 2 s ahead of two kinds: samples still walking, whose spread (3-20 cm) is the truth's, and samples
+    that all stand at their goal while the patients stop scattered about it, uniformly within 5 cm
+    (the generator's goal jitter). Maximum likelihood gives the finished components a floor near the
+    scatter's variance per axis (0.05**2 / 4), apart from the walking ones' floor; goal_mixture puts
+    each floor on its own components."""
+    from fallplan.prediction.evaluation import WALK_STATES, fit_position_density, goal_mixture
+
+    rng = np.random.default_rng(0)
+    finished = WALK_STATES.index("finished")
+    cases = []
+    for k in range(300):
+        if k % 2:
+            spread = rng.uniform(0.03, 0.2)
+            positions = rng.normal(0.0, spread, (20, 2))
+            truth = rng.normal(0.0, spread, 2)
+            state = np.zeros(20, dtype=int)
+        else:
+            positions = rng.normal(0.0, 1e-3, (20, 2))
+            radius, angle = 0.05 * np.sqrt(rng.uniform()), rng.uniform(0.0, 2 * np.pi)
+            truth = radius * np.array([np.cos(angle), np.sin(angle)])
+            state = np.full(20, finished)
+        cases.append((positions, np.zeros(20, dtype=int), np.full(20, 0.05), state, truth))
+    scale, floor, dof, floor_finished = fit_position_density(cases)
+    assert floor_finished == pytest.approx(0.05**2 / 4, rel=0.5)
+    assert abs(np.log(floor / floor_finished)) > 0.5 and 0.8 < scale < 1.5 and 2 < dof <= 1000
+    positions = np.array([[0.0, 0.0], [0.0, 0.0], [1.0, 0.0], [1.2, 0.0]])
+    state = np.array([finished, finished, 0, 0])
+    _, _, covariances = goal_mixture(
+        positions, np.zeros(4, dtype=int), np.full(4, 0.25), [1e-4, 1e-4, 1e-2], state=state
+    )
+    np.testing.assert_allclose(np.diag(covariances[0]), [0.02 + 1e-4, 1e-4])  # walking: x spread 0.02 + its floor
+    np.testing.assert_allclose(np.diag(covariances[1]), [1e-2, 1e-2])  # finished: its own floor

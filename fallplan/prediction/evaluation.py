@@ -17,9 +17,10 @@ positions inside the 50 % and 90 % regions (a calibrated model has 0.5 and 0.9) 
 the true position, each beside the constant-velocity baseline (an isotropic Gaussian around the
 extrapolated position whose variance at each lead is fitted on the training walks). Every goal's
 Gaussian is the motion model's density of a position: the samples' covariance times
-``CachedField.position_scale`` plus ``CachedField.position_floor`` (m^2 per axis), and a Student t
+``CachedField.position_scale`` plus ``CachedField.position_floor`` (m^2 per axis;
+``CachedField.position_floor_finished`` for the samples that have finished their walk), and a Student t
 with ``CachedField.position_dof`` degrees of freedom rather than a Gaussian (the patients'
-deviations are heavy-tailed), all three learned on held-out walks by
+deviations are heavy-tailed), all learned on held-out walks by
 :func:`calibrate_position_density` (1, 1e-4 m^2 and a Gaussian for an uncalibrated model).
 """
 
@@ -98,21 +99,30 @@ def goal_mixture(
     With ``state`` (S,; :func:`walk_state`), the samples still walking, those that pause on the
     way and those that stand where they have arrived make one Gaussian each per goal (weighted by
     their share): a few samples still on their way do not spread the density of the many that
-    stand at the goal over the whole approach.
+    stand at the goal over the whole approach. ``floor`` may then be one value per ``WALK_STATES``.
     """
+    weights_, means, covariances, states = _components(positions, goal_index, weights, state)
+    floors = np.broadcast_to(np.asarray(floor, dtype=float), (len(WALK_STATES),))[states]
+    return weights_, means, scale * covariances + floors[:, None, None] * np.eye(2)
+
+
+def _components(positions, goal_index, weights, state=None):
+    """(weights (G,), means (G, 2), the samples' covariances (G, 2, 2), state (G,)) of :func:`goal_mixture`'s
+    components (state 0 without ``state``)."""
     groups = goal_index if state is None else len(WALK_STATES) * np.asarray(goal_index) + np.asarray(state)
     mixture_weights, means, covariances = [], [], []
-    for g in np.unique(groups):
+    unique = np.unique(groups)
+    for g in unique:
         rows = groups == g
         w = weights[rows] / weights[rows].sum()
         mean = w @ positions[rows]
         centred = positions[rows] - mean
-        covariance = (w[:, None] * centred).T @ centred * (len(w) / max(len(w) - 1, 1))
         mixture_weights.append(weights[rows].sum())
         means.append(mean)
-        covariances.append(scale * covariance + floor * np.eye(2))
+        covariances.append((w[:, None] * centred).T @ centred * (len(w) / max(len(w) - 1, 1)))
     mixture_weights = np.array(mixture_weights)
-    return mixture_weights / mixture_weights.sum(), np.array(means), np.array(covariances)
+    states = np.zeros(len(unique), dtype=int) if state is None else unique % len(WALK_STATES)
+    return mixture_weights / mixture_weights.sum(), np.array(means), np.array(covariances), states
 
 
 #: What a sample does at a step, for :func:`goal_mixture`: walks, stands on the way (it walks
@@ -325,10 +335,12 @@ def _heading_of(step) -> float | None:
     return float(np.arctan2(step[1], step[0])) if np.linalg.norm(step) > 1e-3 else None
 
 
-def _density_of(field) -> tuple[float, float, float]:
-    """(floor, scale, degrees of freedom) of the field's density of a position."""
+def _density_of(field) -> tuple[np.ndarray, float, float]:
+    """(floor per ``WALK_STATES``, scale, degrees of freedom) of the field's density of a position."""
+    floor = float(getattr(field, "position_floor", COVARIANCE_FLOOR_M2))
+    finished = float(getattr(field, "position_floor_finished", floor))
     return (
-        float(getattr(field, "position_floor", COVARIANCE_FLOOR_M2)),
+        np.array([floor, floor, finished]),
         float(getattr(field, "position_scale", 1.0)),
         float(getattr(field, "position_dof", np.inf)),
     )
@@ -339,7 +351,8 @@ def _calibration_one(
 ):
     """Coverage of the 50 % and 90 % regions and NLL, next step and LEAD_STEPS ahead, model and baseline.
 
-    ``density`` is the (floor, scale) of :func:`goal_mixture` and the components' degrees of freedom.
+    ``density`` is the (floor, or floor per ``WALK_STATES``, scale) of :func:`goal_mixture` and the
+    components' degrees of freedom.
     """
     floor, scale, dof = density
     scores = {}
@@ -372,6 +385,8 @@ CALIBRATION_FRACTIONS = tuple(f for f in FRACTIONS if f >= 0.3)
 POSITION_SCALE_BOUNDS = (0.25, 25.0)
 POSITION_FLOOR_BOUNDS_M2 = (COVARIANCE_FLOOR_M2, 1.0)
 POSITION_DOF_BOUNDS = (2.1, 1000.0)
+#: The learned density's parameters, in the order :func:`calibrate_position_density` returns them.
+DENSITY_PARAMETERS = ("scale", "floor", "dof", "floor_finished")
 
 
 def calibrate_position_density(
@@ -385,8 +400,9 @@ def calibrate_position_density(
     samples_per_goal: int = 20,
     seed: int = 0,
     horizon: int = 20,
-) -> tuple[float, float, float] | None:
-    """The (scale, floor, dof) of the density of the position 2 s ahead that fits held-out walks best.
+) -> tuple[float, float, float, float] | None:
+    """The (scale, floor, dof, floor_finished) of the density of the position 2 s ahead that fits
+    held-out walks best.
 
     The walks (goal -> list of Trajectory, none of them seen by the motion model) are predicted
     as :func:`evaluate` does, at ``CALIBRATION_FRACTIONS`` of each, with the intent estimated from
@@ -397,12 +413,17 @@ def calibrate_position_density(
     deviations from the samples are heavy-tailed: most are small, a few large; a large ``dof`` is
     a Gaussian). All three maximise the mean log-likelihood of the held-out positions (a proper
     score: no coverage target is tuned), within ``POSITION_SCALE_BOUNDS``,
-    ``POSITION_FLOOR_BOUNDS_M2`` and ``POSITION_DOF_BOUNDS``. The samples run ``horizon`` steps,
+    ``POSITION_FLOOR_BOUNDS_M2`` and ``POSITION_DOF_BOUNDS``. The floor of the components of
+    finished samples (:func:`walk_state`) is learned on its own (``floor_finished``): the samples
+    that have arrived stand where they stopped, about their goal's position, while the patients stop
+    scattered about it by the generator's goal jitter (a walk's goal is drawn within it), which the
+    samples' spread does not carry; the samples still walking spread over their own uncertainty.
+    One floor for both was the compromise of the two: too wide on the way (where the walks were
+    over-covered) and too narrow at the goal. The samples run ``horizon`` steps,
     as :func:`evaluate`'s do, so that a pause is told from an arrival (:func:`walk_state`) alike.
-    Returns None with fewer than 20 predicted positions.
+    Returns (scale, floor, dof, floor_finished) (``DENSITY_PARAMETERS``), or None with fewer than 20
+    predicted positions.
     """
-    from scipy.optimize import minimize
-
     cases = _held_out_cases(
         field,
         walks_by_goal,
@@ -415,26 +436,40 @@ def calibrate_position_density(
         seed,
         max(horizon, LEAD_STEPS),
     )
-    if len(cases) < 20:
-        return None
+    return fit_position_density(cases) if len(cases) >= 20 else None
+
+
+def fit_position_density(cases) -> tuple[float, float, float, float]:
+    """The maximum-likelihood (scale, floor, dof, floor_finished) of :func:`calibrate_position_density`.
+
+    ``cases`` are (positions (S, 2), goal index (S,), weights (S,), state (S,; :func:`walk_state`),
+    true position (2,)) of predicted positions and the truth.
+    """
+    from scipy.optimize import minimize
+
     summaries = [
-        goal_mixture(positions, goal_index, weights, 0.0, state=state) + (truth,)
+        _components(positions, goal_index, weights, state) + (truth,)
         for positions, goal_index, weights, state, truth in cases
     ]
+    finished = WALK_STATES.index("finished")
 
     def negative_log_likelihood(x):
-        scale, floor, dof = np.exp(x)
+        scale, floor, dof, floor_finished = np.exp(x)
         total = 0.0
-        for weights, means, covariances, truth in summaries:
-            mixture = (weights, means, scale * covariances + floor * np.eye(2), dof)
+        for weights, means, covariances, states, truth in summaries:
+            floors = np.where(states == finished, floor_finished, floor)
+            mixture = (weights, means, scale * covariances + floors[:, None, None] * np.eye(2), dof)
             total -= mixture_log_pdf(truth[None], mixture)[0]
         return total / len(summaries)
 
-    bounds = [tuple(np.log(b)) for b in (POSITION_SCALE_BOUNDS, POSITION_FLOOR_BOUNDS_M2, POSITION_DOF_BOUNDS)]
-    start = np.array([0.0, np.log(1e-3), np.log(10.0)])
+    bounds = [
+        tuple(np.log(b))
+        for b in (POSITION_SCALE_BOUNDS, POSITION_FLOOR_BOUNDS_M2, POSITION_DOF_BOUNDS, POSITION_FLOOR_BOUNDS_M2)
+    ]
+    start = np.array([0.0, np.log(1e-3), np.log(10.0), np.log(1e-3)])
     result = minimize(negative_log_likelihood, start, method="L-BFGS-B", bounds=bounds)
-    scale, floor, dof = np.exp(result.x)
-    return float(scale), float(floor), float(dof)
+    scale, floor, dof, floor_finished = np.exp(result.x)
+    return float(scale), float(floor), float(dof), float(floor_finished)
 
 
 def _held_out_cases(

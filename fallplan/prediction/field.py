@@ -40,6 +40,8 @@ class CachedField:
         self.position_floor = float(getattr(model, "position_floor_m2_", POSITION_FLOOR_M2))  # the density's floor
         self.position_scale = float(getattr(model, "position_scale_", 1.0))  # and the scale of its samples' spread
         self.position_dof = float(getattr(model, "position_dof_", np.inf))  # and its tails (inf: Gaussian)
+        # and the floor of the samples that have finished their walk
+        self.position_floor_finished = float(getattr(model, "position_floor_finished_m2_", self.position_floor))
         self.pauses = getattr(model, "pauses_", None)  # where the sampler's walks pause
         self.lower = np.asarray(lower, dtype=float)
         self.resolution = float(resolution)
@@ -74,6 +76,7 @@ class CachedField:
             "position_floor": np.array(self.position_floor),
             "position_scale": np.array(self.position_scale),
             "position_dof": np.array(self.position_dof),
+            "position_floor_finished": np.array(getattr(self, "position_floor_finished", self.position_floor)),
             "mean": self.mean,
             "variance": self.variance,
             "source_sha256": np.array(source_sha256, dtype="U64"),
@@ -99,6 +102,7 @@ class CachedField:
             field.position_floor = float(arrays.get("position_floor", POSITION_FLOOR_M2))
             field.position_scale = float(arrays.get("position_scale", 1.0))
             field.position_dof = float(arrays.get("position_dof", np.inf))
+            field.position_floor_finished = float(arrays.get("position_floor_finished", field.position_floor))
             field.mean, field.variance = arrays["mean"].astype(float), arrays["variance"].astype(float)
             source = str(arrays["source_sha256"])
             field.pauses = PauseModel.from_arrays(arrays, field.goals)

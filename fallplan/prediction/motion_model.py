@@ -24,10 +24,12 @@ zero step (every walk's last), stop short of the goal and creep into it.
 The predictive density of a position is a Gaussian per goal over the sampled futures whose
 covariance is the samples' times ``position_scale_`` plus ``position_floor_m2_`` (m^2, per axis)
 (a Student t with ``position_dof_`` degrees of freedom, rather than a Gaussian, per goal),
-both learned on the same held-out walks by maximum likelihood of their positions 2 s ahead
+all learned on the same held-out walks by maximum likelihood of their positions 2 s ahead
 (:func:`fallplan.prediction.evaluation.calibrate_position_density`): the scale is how much wider
-patients spread than the samples, the floor what the samples cannot represent (a patient who
-pauses, or stands where the samples have arrived). ``pauses_`` is where the training walks stop
+patients spread than the samples, the floor what the samples cannot represent; the samples that
+have finished their walk have a floor of their own, ``position_floor_finished_m2_``, the scatter of
+where patients stop about the goal (the generator's goal jitter; paper5: 8.7e-4 m^2 against
+1.2e-4 m^2 on the way). ``pauses_`` is where the training walks stop
 mid-walk (:class:`fallplan.prediction.pauses.PauseModel`, on the walks the GPs learn from), which
 the sampler replays.
 """
@@ -107,9 +109,10 @@ class MotionModel:
     step_correlations_ : ndarray (VARIANCE_DISTANCE_GROUPS,)
         rho at ``variance_distances_`` (linear between them, constant beyond; see :meth:`calibrate`);
         ``step_correlation_`` everywhere for models saved without them.
-    position_floor_m2_, position_scale_, position_dof_ : float
-        The predictive density's variance floor, the scale of its samples' covariance and its
-        components' degrees of freedom (infinite: Gaussians; see the module docstring; set by
+    position_floor_m2_, position_scale_, position_dof_, position_floor_finished_m2_ : float
+        The predictive density's variance floor, the scale of its samples' covariance, its
+        components' degrees of freedom (infinite: Gaussians) and the floor of the samples that have
+        finished their walk (see the module docstring; set by
         :func:`fallplan.prediction.training.train_models` when it has a room to sample in).
     pauses_ : PauseModel or None
         Where and for how long the training walks (those the GPs learn from) pause mid-walk.
@@ -179,6 +182,7 @@ class MotionModel:
         self.variance_scale_, self.step_correlation_, self.step_correlations_ = 1.0, 0.0, np.zeros(1)
         self.variance_distances_, self.variance_scales_ = np.zeros(1), np.ones(1)
         self.position_floor_m2_, self.position_scale_, self.position_dof_ = POSITION_FLOOR_M2, 1.0, np.inf
+        self.position_floor_finished_m2_ = POSITION_FLOOR_M2
         self.pauses_ = PauseModel().fit(training, self.goals_)
         self.validation_walks_ = validation
         self.calibrate(validation)
@@ -301,6 +305,9 @@ class MotionModel:
                 getattr(self, "step_correlations_", [self.step_correlation_]), dtype=float
             ).tolist(),
             "position_floor_m2": getattr(self, "position_floor_m2_", POSITION_FLOOR_M2),
+            "position_floor_finished_m2": getattr(
+                self, "position_floor_finished_m2_", getattr(self, "position_floor_m2_", POSITION_FLOOR_M2)
+            ),
             "position_scale": getattr(self, "position_scale_", 1.0),
             "position_dof": float(getattr(self, "position_dof_", np.inf)),
             **(extra or {}),
@@ -348,6 +355,10 @@ class MotionModel:
                 f" {len(model.variance_distances_)} variance_distances"
             )
         model.position_floor_m2_ = float(description.get("position_floor_m2", POSITION_FLOOR_M2))
+        # model folders from before the finished samples' own floor: the one floor for all
+        model.position_floor_finished_m2_ = float(
+            description.get("position_floor_finished_m2", model.position_floor_m2_)
+        )
         model.position_scale_ = float(description.get("position_scale", 1.0))
         model.position_dof_ = float(description.get("position_dof", np.inf))  # Gaussians before it
         model.goals_ = list(description["goals"])
