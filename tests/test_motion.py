@@ -239,6 +239,16 @@ def test_the_warm_start_path_keeps_the_clearance_between_lattice_nodes(planner, 
     assert _closest_between(planner, clear[1:]) >= clearance - 0.005
 
 
+def test_the_warm_start_path_does_not_depend_on_the_requests_before(room2, planner, start):
+    """Searches without refused edges are remembered per reach field; a path is the same from a fresh one."""
+    target, _ = BENCHMARK_FAILURE
+    fresh = RobotReach(room2, start, space=planner.space).path_to(target, clear_edges=planner._clear_edges)
+    used = RobotReach(room2, start, space=planner.space)
+    for other in ([6.16, 2.24], [5.9, 2.3], [4.9, 3.5]):
+        used.path_to(np.array(other), clear_edges=planner._clear_edges)
+    np.testing.assert_array_equal(used.path_to(target, clear_edges=planner._clear_edges), fresh)
+
+
 def test_each_clearance_constraint_is_named_for_its_own_point(planner, start, reach):
     """A violated clearance is reported by its own knot, midpoint or probe (descriptions are per evaluator)."""
     target = np.array([4.9, 3.5])

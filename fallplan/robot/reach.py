@@ -38,6 +38,8 @@ DEFAULT_MARGIN_M = 0.03
 REACH_CACHE_SIZE = 4
 #: How often :meth:`RobotReach.path_to` searches again for a path that leaves out the edges refused so far.
 MAX_CLEAR_SEARCHES = 8
+#: Searches without refused edges that a reach field keeps, by the set of edges left out.
+CLEAR_SEARCH_CACHE_SIZE = 4
 
 #: Lattice moves (16-connected: the knight's moves keep grid paths within 3 % of straight lines).
 _TRANSLATIONS = np.array([[1, 0], [0, 1], [1, 1], [1, -1], [1, 2], [2, 1], [1, -2], [2, -1]])
@@ -297,19 +299,33 @@ class RobotReach:
         return np.array(nodes[::-1])
 
     def _clear_node_path(self, nodes, xy, heading, clear_edges) -> np.ndarray:
-        """The shortest node path whose edges ``clear_edges`` accepts (see :meth:`path_to`), else ``nodes``."""
-        shortest, graph = nodes, self.space.graph
+        """The shortest node path whose edges ``clear_edges`` accepts (see :meth:`path_to`), else ``nodes``.
+
+        Each search leaves out every edge refused so far in this call; a search is remembered by
+        that set of edges (the next request from this pose often meets the same corners), so the
+        path never depends on the requests asked before.
+        """
+        shortest, refused = nodes, frozenset()
+        searches = self.__dict__.setdefault("_clear_searches", {})
         for _search in range(MAX_CLEAR_SEARCHES):
             ok = np.asarray(clear_edges(nodes[:-1], nodes[1:]), dtype=bool)
             if ok.all():
                 return nodes
-            graph = _without_edges(graph, np.column_stack([nodes[:-1][~ok], nodes[1:][~ok]]))
-            distances, predecessors = dijkstra(graph, directed=True, indices=self.start_node, return_predecessors=True)
+            refused = refused | {(min(a, b), max(a, b)) for a, b in zip(nodes[:-1][~ok], nodes[1:][~ok], strict=True)}
+            distances, predecessors = remembered(
+                searches, refused, lambda edges=refused: self._search_without(edges), CLEAR_SEARCH_CACHE_SIZE
+            )
             try:
-                nodes = self._node_path(xy, heading, distances.reshape(self.space.free.shape), predecessors)
+                nodes = self._node_path(xy, heading, distances, predecessors)
             except ConfigError:
                 break
         return shortest
+
+    def _search_without(self, edges) -> tuple[np.ndarray, np.ndarray]:
+        """Node lengths (cells, headings) and predecessors of the lattice search from the start without ``edges``."""
+        graph = _without_edges(self.space.graph, np.array(sorted(edges)))
+        distances, predecessors = dijkstra(graph, directed=True, indices=self.start_node, return_predecessors=True)
+        return distances.reshape(self.space.free.shape), predecessors
 
 
 def _without_edges(graph: csr_matrix, edges: np.ndarray) -> csr_matrix:
