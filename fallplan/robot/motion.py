@@ -193,6 +193,7 @@ class RobotMotionPlanner:
         self.walker_offset = self._walker_offset()
         self._programs: dict[int, _MotionProgram] = {}
         self._edge_verdicts: dict[tuple[int, int], bool] = {}
+        self._node_clearances: dict[int, float] = {}
         self._heading_step = 2 * np.pi / len(self.space.headings)
         if abs(self.walker_offset - WALKER_OFFSET_M) > 1e-9:
             raise ConfigError(
@@ -408,19 +409,30 @@ class RobotMotionPlanner:
         for i, (a, b) in enumerate(zip(np.asarray(nodes_a).tolist(), np.asarray(nodes_b).tolist(), strict=True)):
             key = (min(a, b), max(a, b))
             if key not in self._edge_verdicts:
-                self._edge_verdicts[key] = self._keeps_clearance(*self.space.base_poses(key))
+                self._edge_verdicts[key] = self._keeps_clearance(
+                    *self.space.base_poses(key), *map(self._node_clearance, key)
+                )
             verdicts[i] = self._edge_verdicts[key]
         return verdicts
 
-    def _keeps_clearance(self, pose_a, pose_b) -> bool:
-        """Whether the linear motion between two base poses keeps the clearance at the dense check's spacing."""
+    def _node_clearance(self, node: int) -> float:
+        """The clearance (m, capped at ``CLEARANCE_CAP``) of the robot-plus-walker at a lattice node, remembered."""
+        if node not in self._node_clearances:
+            q = np.zeros(self.nq)
+            q[self.base_index] = self.space.base_poses([node])[0]
+            self._node_clearances[node] = self._clearance_at(q, CLEARANCE_CAP)
+        return self._node_clearances[node]
+
+    def _keeps_clearance(self, pose_a, pose_b, clear_a: float, clear_b: float) -> bool:
+        """Whether the linear motion between two base poses, of clearances ``clear_a`` and ``clear_b`` (m), keeps the
+        clearance at the dense check's spacing."""
         pose_b = np.array([pose_b[0], pose_b[1], pose_a[2] + wrap_angle(pose_b[2] - pose_a[2])])
         q0, q1 = np.zeros(self.nq), np.zeros(self.nq)
         q0[self.base_index], q1[self.base_index] = pose_a, pose_b
         step = pose_b - pose_a
         travel = float(np.linalg.norm(step[:2]) + FOOTPRINT_RADIUS * abs(step[2]))
         checks = max(int(np.ceil(travel / DENSE_CHECK_SPACING)), 2)
-        ends = (self._clearance_at(q0, CLEARANCE_CAP), self._clearance_at(q1, CLEARANCE_CAP))
+        ends = (clear_a, clear_b)
         bound = min(self.config.clearance, *ends)
         return not self._touches_between(q0, q1, checks, travel / checks, (0, ends[0]), (checks, ends[1]), bound)
 

@@ -39,7 +39,7 @@ REACH_CACHE_SIZE = 4
 #: How often :meth:`RobotReach.path_to` searches again for a path that leaves out the edges refused so far.
 MAX_CLEAR_SEARCHES = 8
 #: Searches without refused edges that a reach field keeps, by the set of edges left out.
-CLEAR_SEARCH_CACHE_SIZE = 4
+CLEAR_SEARCH_CACHE_SIZE = 8
 
 #: Lattice moves (16-connected: the knight's moves keep grid paths within 3 % of straight lines).
 _TRANSLATIONS = np.array([[1, 0], [0, 1], [1, 1], [1, -1], [1, 2], [2, 1], [1, -2], [2, -1]])
