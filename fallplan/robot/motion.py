@@ -246,12 +246,11 @@ class RobotMotionPlanner:
         reach = reach or RobotReach(self.room, start_pose, cfg.max_speed, cfg.max_acceleration, space=self.space)
         facing = None if facing_xy is None else float(np.arctan2(*(np.asarray(facing_xy, float) - target_xy)[::-1]))
         try:
-            lattice = reach.path_to(target_xy, heading=facing, clear_edges=self._clear_edges)
+            lattice = self._warm_start_path(reach, target_xy, facing, deadline_s)
         except ConfigError as error:
             raise InfeasibleError(
                 f"robot motion: {error}", status="unreachable", infeasible_constraints=["walker_at_target"]
             ) from None
-        lattice[-1] = self.base_pose_for(target_xy, lattice[-1, 2])
         length = _equivalent_length(lattice)
         knots = int(np.clip(np.ceil(length / cfg.knot_spacing), cfg.min_knots, cfg.max_knots))
         # The time this path takes at the limits (the reach field's is the quickest heading's path,
@@ -297,6 +296,22 @@ class RobotMotionPlanner:
                 continue
             return replace(plan, solve_time=time.perf_counter() - started)
         raise error
+
+    def _warm_start_path(self, reach: RobotReach, target_xy, facing: float | None, deadline_s: float) -> np.ndarray:
+        """The lattice path (K, 3) that warm-starts the program: the shortest whose edges keep the clearance.
+
+        When that detour takes longer than the deadline allows, the shortest lattice path (which may
+        cut a corner between nodes) is the better start.
+        """
+        clear = self._ending_at(reach.path_to(target_xy, heading=facing, clear_edges=self._clear_edges), target_xy)
+        if reach.time_for_length(_equivalent_length(clear)) <= TOO_SLOW * deadline_s:
+            return clear
+        return min(clear, self._ending_at(reach.path_to(target_xy, heading=facing), target_xy), key=_equivalent_length)
+
+    def _ending_at(self, path: np.ndarray, target_xy) -> np.ndarray:
+        """The lattice ``path`` with its last pose moved to put the walker exactly at ``target_xy``."""
+        path[-1] = self.base_pose_for(target_xy, path[-1, 2])
+        return path
 
     def _plan_with_duration(self, request: _Request, duration: float, knots: int, guess: np.ndarray) -> RobotPlan:
         for _refinement in range(2):
