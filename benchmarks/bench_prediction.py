@@ -208,7 +208,7 @@ def _share(rates, weights, threshold):
     return 100 * np.sum(weights * (rates > threshold)) / max(weights.sum(), 1e-12)
 
 
-def turn_shares(field, room, goal_xy, test, free_space, timeline, generator, horizon=20):
+def turn_shares(field, room, goal_xy, test, free_space, timeline, generator, horizon=20, seed=0):
     """Per start: shares of walking points above 0.2 and 0.4 rad/s, walks vs predictions.
 
     The issue's measure compares the walks with the predicted samples of the same start and goal
@@ -216,7 +216,7 @@ def turn_shares(field, room, goal_xy, test, free_space, timeline, generator, hor
     the intent's weights (samples of a goal the walk does not take turn where it does not). Each
     walk counts by its number of walking points on both sides: its predicted shares are weighted
     by that number, as its own points are (before, every walk's prediction counted once, however
-    few points the walk had left).
+    few points the walk had left). Walk n's samples are drawn with seed ``seed * len(test) + n``.
 
     Beside them, the decomposition of a difference: the fraction of walking points that move
     (both adjacent steps longer than ``MIN_STEP_M``; the others keep their heading, turn rate 0,
@@ -248,7 +248,10 @@ def turn_shares(field, room, goal_xy, test, free_space, timeline, generator, hor
         for m in range(k):
             estimator.update_from_field(field, trajectory.xy[walking[m]], trajectory.xy[walking[m + 1]])
         prediction = sampler.sample(
-            trajectory.xy[index], estimator.as_dict(), seed=n, previous_xy=trajectory.xy[walking[k - 1]]
+            trajectory.xy[index],
+            estimator.as_dict(),
+            seed=seed * len(test) + n,
+            previous_xy=trajectory.xy[walking[k - 1]],
         )
         walking_points = prediction.activities[:, 1:] == WALKING
         moving = _moving(prediction.positions)[:, 1:] & walking_points

@@ -23,9 +23,9 @@ from fallplan.trajectory import Trajectory, rising_samples, sitting_samples, tur
 #:   waypoint whose steps before and after are both shorter than this is standing, not walking
 #:   (:func:`walking_points`). The stop at the end is not acceleration-checked: where the solver
 #:   passes its goal at speed, the patient stops there;
-#: - the sampler (:mod:`fallplan.prediction.sampler`): a sample's heading follows its mean step
-#:   and is held where that is shorter than this, and a sample stops where it has first come
-#:   within :func:`arrival_radius` of its goal.
+#: - the sampler (:mod:`fallplan.prediction.sampler`): a sample's heading follows its path, smoothed
+#:   at the scale of a step, by :func:`step_headings`, held where a step is shorter than this, and
+#:   a sample stops where it has first come within :func:`arrival_radius` of its goal.
 MIN_STEP_M = 0.05
 
 
@@ -74,14 +74,28 @@ def walking_points(waypoints: np.ndarray) -> np.ndarray:
 def motion_headings(waypoints: np.ndarray, initial_heading: float) -> np.ndarray:
     """Heading of each waypoint: the direction of its next step of at least ``MIN_STEP_M``; a
     waypoint whose next step is shorter keeps the previous heading (the last one too)."""
-    steps = np.diff(waypoints, axis=0)
     headings = np.empty(len(waypoints))
-    current = initial_heading
-    for k in range(len(waypoints)):
-        if k < len(steps) and np.linalg.norm(steps[k]) > MIN_STEP_M:
-            current = float(np.arctan2(steps[k, 1], steps[k, 0]))
-        headings[k] = current
+    headings[:-1] = step_headings(np.diff(waypoints, axis=0), initial_heading)
+    headings[-1:] = headings[-2] if len(waypoints) > 1 else initial_heading
     return headings
+
+
+def step_headings(steps: np.ndarray, initial_heading) -> np.ndarray:
+    """The heading rule, for walks (n, 2) or many at once (..., n, 2): at each step, the direction of
+    the latest step so far longer than ``MIN_STEP_M``; ``initial_heading`` (scalar or (...)) before any.
+
+    A shorter step does not turn the body (see ``MIN_STEP_M``); the generator's walks
+    (:func:`motion_headings`) and the predicted samples (:mod:`fallplan.prediction.sampler`) face
+    where they are going by this one rule.
+    """
+    steps = np.asarray(steps, dtype=float)
+    n = steps.shape[-2]
+    turns = np.sqrt(steps[..., 0] * steps[..., 0] + steps[..., 1] * steps[..., 1]) > MIN_STEP_M
+    latest = np.where(turns, np.arange(n), -1)
+    np.maximum.accumulate(latest, axis=-1, out=latest)
+    direction = np.arctan2(steps[..., 1], steps[..., 0])
+    held = np.take_along_axis(direction, np.maximum(latest, 0), axis=-1)
+    return np.where(latest >= 0, held, np.asarray(initial_heading, dtype=float)[..., None])
 
 
 def turn_while_standing(headings: np.ndarray, walks: np.ndarray, rate: float, dt: float) -> np.ndarray:
