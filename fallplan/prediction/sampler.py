@@ -50,7 +50,7 @@ import numpy as np
 
 from fallplan.errors import ConfigError
 from fallplan.fallrisk import SIT_TO_STAND, STAND_TO_SIT, STANDING, WALKING
-from fallplan.patient.activities import MIN_STEP_M, arrival_radius
+from fallplan.patient.activities import arrival_radius, step_headings
 from fallplan.prediction.field import CachedField
 from fallplan.prediction.free_space import FreeSpace, _row_norm, gaussian_steps, redrawn_steps
 from fallplan.room.spec import Room
@@ -509,18 +509,16 @@ def _held_for(refused: np.ndarray, steps: int) -> np.ndarray:
 
 
 def _next_step_headings(mean_steps: np.ndarray, heading: float | None) -> np.ndarray:
-    """Heading of each point (S, H+1): the direction of the mean step it takes next (S, H, 2); a point
-    whose mean step is shorter than the generator's ``MIN_STEP_M`` (or that takes none) keeps the last.
+    """Heading of each point (S, H+1) by the generator's rule (:func:`fallplan.patient.activities.step_headings`)
+    on the mean steps (S, H, 2) the points take next: the direction of the mean step, kept where that
+    is no longer than ``MIN_STEP_M`` (or takes none); ``heading``, or the first such step's, before.
 
     The sampled step's own direction carries its noise; the patient faces where it is going.
     """
-    direction = np.arctan2(mean_steps[..., 1], mean_steps[..., 0])
-    moving = np.linalg.norm(mean_steps, axis=2) > MIN_STEP_M  # the generator's rule
-    S, H = moving.shape
-    first = np.where(moving.any(axis=1), direction[np.arange(S), np.argmax(moving, axis=1)], 0.0)
-    initial = first if heading is None else np.full(S, heading)
+    S, H = mean_steps.shape[:2]
+    initial = step_headings(mean_steps[:, ::-1], 0.0)[:, -1] if heading is None else np.full(S, heading)
     headings = np.empty((S, H + 1))
-    headings[:, :H] = _hold_last(direction, moving, initial)
+    headings[:, :H] = step_headings(mean_steps, initial)
     headings[:, H] = headings[:, H - 1]
     return headings
 
