@@ -516,10 +516,11 @@ def test_the_density_of_a_position_is_learned_on_held_out_walks(dataset, room2, 
     goal_xy = {p.name: p.goal.pose.xy for p in room2.places if p.goal is not None}
     train_models(dataset, goal_xy, tmp_path, validation_fraction=0.5, bounds=room2.bounds, room=room2)
     _, models = load_models(tmp_path)
-    learned = models["unaided"].position_floor_m2_, models["unaided"].position_scale_, models["unaided"].position_dof_
+    model = models["unaided"]
+    learned = model.position_floor_m2_, model.position_scale_, model.position_dof_, model.position_floor_finished_m2_
     assert learned[:2] != (POSITION_FLOOR_M2, 1.0) and 2 < learned[2] <= 1000
-    field = CachedField(models["unaided"], *room2.bounds, 0.05)
-    assert (field.position_floor, field.position_scale, field.position_dof) == learned
+    field = CachedField(model, *room2.bounds, 0.05)
+    assert (field.position_floor, field.position_scale, field.position_dof, field.position_floor_finished) == learned
     test = dataset.trajectories(split="test")
     cv = constant_velocity_noise(dataset.trajectories(split="train"))
     # predicted as at training: the room rule and the generator's timeline (pauses, arrival)
@@ -527,8 +528,8 @@ def test_the_density_of_a_position_is_learned_on_held_out_walks(dataset, room2, 
     timeline = ActivityTimeline.from_generator(generator, room2)
     settings = {"free_space": room2, "activities": timeline, "goal_jitter": float(generator["jitter"])}
     scores = {}
-    for name, density in (("learned", learned), ("fixed", (POSITION_FLOOR_M2, 1.0, np.inf))):
-        field.position_floor, field.position_scale, field.position_dof = density
+    for name, density in (("learned", learned), ("fixed", (POSITION_FLOOR_M2, 1.0, np.inf, POSITION_FLOOR_M2))):
+        field.position_floor, field.position_scale, field.position_dof, field.position_floor_finished = density
         rows = [r for r in evaluate(field, test, room2.goal_sets, goal_xy, cv, **settings) if r["fraction"] >= 0.3]
         scores[name] = np.mean([r["nll_2s"] for r in rows])
     assert scores["learned"] < scores["fixed"], scores
@@ -674,3 +675,71 @@ def test_a_model_trained_on_walks_that_pause_at_a_place_predicts_pauses_there_an
     samples = plain.sample(np.array([1.0, 0.8]), {"G": 1.0}, seed=0, previous_xy=np.array([1.0, 0.5]))
     stand = samples.activities == STANDING
     assert not np.any(stand & np.flip(np.logical_or.accumulate(np.flip(samples.activities == WALKING, 1), 1), 1))
+
+
+def test_the_arrival_point_teaches_no_step_and_samples_arrive_when_the_walks_do():
+    """Walks up a corridor in 0.3 m steps that end 0-0.3 m short of their goal, each with the turn
+    and the sitting down there: the standing after a walk's arrival point is no step of the walk
+    (walk_steps leaves it out), so the step model keeps the walks' 0.3 m up to the goal instead of
+    learning a stop where walks end (the old models: 0.02 m at 0.2 m from the goal, 0.17 m at 0.3 m),
+    and samples from 1 m before the goal all arrive in 3 steps, as the walks would (before, 8 % crept
+    and had not arrived after 7)."""
+    from fallplan.fallrisk import WALKING
+    from fallplan.patient.activities import assemble_trajectory
+    from fallplan.prediction.motion_model import walk_steps
+    from fallplan.trajectory import Trajectory
+
+    rng = np.random.default_rng(5)
+    goal = np.array([1.0, 4.1])
+    walks = []
+    for _ in range(16):
+        y = np.arange(0.5 + rng.uniform(0.0, 0.3), 4.11, 0.3)
+        path = np.column_stack([1.0 + rng.normal(0.0, 0.02, len(y)), y])
+        arrays = assemble_trajectory(path, 0.5, np.pi / 2, 0.0, False, True, 2.0, 2.0, 0.8)
+        walks.append(Trajectory(**arrays, start="S", goal="G"))
+    xy, steps = walk_steps(walks[0])
+    assert len(xy) == np.sum(walks[0].activity == WALKING) - 1
+    np.testing.assert_allclose(np.linalg.norm(steps, axis=1), 0.3, atol=0.1)
+    model = MotionModel(seed=0).fit({"G": walks}, {"G": goal})
+    mean, _ = model.predict_step("G", goal - np.array([[0.0, 0.1], [0.0, 0.2], [0.0, 0.3]]))
+    np.testing.assert_allclose(mean[:, 1], 0.3, atol=0.03)
+    field = CachedField(model, (0.0, 0.0), (2.0, 5.0), 0.05)
+    sampler = TrajectorySampler(field, {"G": goal}, 200, 8, goal_radius=0.15)
+    prediction = sampler.sample(goal - [0.0, 1.0], {"G": 1.0}, seed=0, previous_xy=goal - [0.0, 1.3])
+    distance = np.linalg.norm(prediction.positions - goal, axis=2)
+    assert np.all(distance[:, 3:] < 0.15)
+
+
+def test_finished_samples_get_a_floor_of_their_own():
+    """Positions 2 s ahead of two kinds: samples still walking, whose spread (3-20 cm) is the truth's, and samples
+    that all stand at their goal while the patients stop scattered about it, uniformly within 5 cm
+    (the generator's goal jitter). Maximum likelihood gives the finished components a floor near the
+    scatter's variance per axis (0.05**2 / 4), apart from the walking ones' floor; goal_mixture puts
+    each floor on its own components."""
+    from fallplan.prediction.evaluation import WALK_STATES, fit_position_density, goal_mixture
+
+    rng = np.random.default_rng(0)
+    finished = WALK_STATES.index("finished")
+    cases = []
+    for k in range(300):
+        if k % 2:
+            spread = rng.uniform(0.03, 0.2)
+            positions = rng.normal(0.0, spread, (20, 2))
+            truth = rng.normal(0.0, spread, 2)
+            state = np.zeros(20, dtype=int)
+        else:
+            positions = rng.normal(0.0, 1e-3, (20, 2))
+            radius, angle = 0.05 * np.sqrt(rng.uniform()), rng.uniform(0.0, 2 * np.pi)
+            truth = radius * np.array([np.cos(angle), np.sin(angle)])
+            state = np.full(20, finished)
+        cases.append((positions, np.zeros(20, dtype=int), np.full(20, 0.05), state, truth))
+    scale, floor, dof, floor_finished = fit_position_density(cases)
+    assert floor_finished == pytest.approx(0.05**2 / 4, rel=0.5)
+    assert abs(np.log(floor / floor_finished)) > 0.5 and 0.8 < scale < 1.5 and 2 < dof <= 1000
+    positions = np.array([[0.0, 0.0], [0.0, 0.0], [1.0, 0.0], [1.2, 0.0]])
+    state = np.array([finished, finished, 0, 0])
+    _, _, covariances = goal_mixture(
+        positions, np.zeros(4, dtype=int), np.full(4, 0.25), [1e-4, 1e-4, 1e-2], state=state
+    )
+    np.testing.assert_allclose(np.diag(covariances[0]), [0.02 + 1e-4, 1e-4])  # walking: x spread 0.02 + its floor
+    np.testing.assert_allclose(np.diag(covariances[1]), [1e-2, 1e-2])  # finished: its own floor
