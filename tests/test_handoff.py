@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 
 from fallplan.fallrisk import STANDING, WALKING, FallRiskModel
-from fallplan.planning.handoff import aided_continuations, handoff_scores
+from fallplan.planning.handoff import aided_continuations, handoff_scores, walk_ends
 from fallplan.planning.handoff_rule import line_of_sight_for
 from fallplan.planning.objective import (
+    HandoffScores,
     ObjectiveConfig,
     evaluate_candidates,
     no_intervention_cost,
@@ -113,6 +114,37 @@ def test_aided_scores_are_the_continuations_scored_point_by_point(setup, bed_r_f
             activity=np.where(standing, STANDING, WALKING).ravel(),
             turn_rate=turn_rate.ravel(),
         ).reshape(S, H1, H1)
+        ends = walk_ends(prediction, goal_xy, 0.2)
         for i in range(H1):
-            np.testing.assert_array_equal(scores.aided[:, i, i:], along[:, i, : H1 - i])
+            walking = ends >= i  # a hand-off after the walk's end is scored as none (the next test)
+            np.testing.assert_array_equal(scores.aided[walking, i, i:], along[walking, i, : H1 - i])
+            np.testing.assert_array_equal(scores.aided[~walking, i, i:], scores.unaided[~walking, i:])
             np.testing.assert_array_equal(scores.aided[:, i, :i], 0.0)
+
+
+def test_a_walker_that_comes_after_the_walk_has_ended_changes_nothing(bed_r_fields, room2):
+    """Samples that have reached the door and stand there to the horizon cannot gain from a walker placed later."""
+    _, fields, goal_xy = bed_r_fields
+    free_space = FreeSpace(room2)
+    sampler = TrajectorySampler(fields["unaided"], goal_xy, samples_per_goal=10, horizon=16, free_space=free_space)
+    door = np.asarray(goal_xy["Main Door"], dtype=float)
+    start = door + [-0.1, 0.6]
+    assert free_space.violations(start[None, None]) == (0, 0)
+    prediction = sampler.sample(start, {"Main Door": 1.0, "Toilet": 0.0}, seed=0)
+    model = FallRiskModel(room2)
+    scores = handoff_scores(prediction, model, fields["aided"], goal_xy, dt=0.5, seed=0, free_space=free_space)
+    H1 = scores.unaided.shape[1]
+    ends = walk_ends(prediction, goal_xy, 0.2)
+    ended = np.flatnonzero((prediction.weights > 0) & (ends < H1 - 2))
+    assert len(ended) >= 5  # most door samples have arrived well before the horizon
+    for k in ended:
+        for i in range(ends[k] + 1, H1):
+            np.testing.assert_array_equal(scores.aided[k, i, i:], scores.unaided[k, i:])
+    weights = np.zeros_like(prediction.weights)
+    weights[ended] = 1.0
+    arrived = HandoffScores(scores.positions, scores.times, weights, scores.unaided, scores.aided)
+    config = ObjectiveConfig(metric="mean_cvar")
+    late = int(ends[ended].max()) + 1
+    at_the_door = np.array([[*door, prediction.times[late]]])
+    value = evaluate_candidates(arrived, at_the_door, config, sight=line_of_sight_for(room2))[0]
+    assert value == pytest.approx(no_intervention_cost(arrived, config))

@@ -50,11 +50,40 @@ def handoff_scores(
 
     rollouts = _roll_out(prediction, aided_field, goal_positions, np.random.default_rng(seed), goal_radius, free_space)
     aided = _scores_along(prediction, rollouts, fall_model, dt).reshape(S, H1, H1)
+    aided = _after_the_walk_unaided(prediction, unaided, aided, goal_positions, goal_radius)
     scores = HandoffScores(
         prediction.positions, prediction.times, prediction.weights, unaided, aided, prediction.goal_index
     )
     scores.ranks, scores.totals, scores.flat_positions  # noqa: B018 - what every candidate's evaluation reuses, computed once here
     return scores
+
+
+def walk_ends(prediction: Prediction, goal_positions: dict, goal_radius: float) -> np.ndarray:
+    """(S,) the step at which each sample's walk ends at its goal; H+1 if it has not ended by the horizon.
+
+    A walk ends as a generated walk does: at the point after its last walking or sit-down point,
+    standing within ``goal_radius`` of its goal (from there on the sample stands to the horizon).
+    """
+    S, H1 = prediction.positions.shape[:2]
+    active = prediction.activities != STANDING
+    last_active = np.where(active.any(axis=1), H1 - 1 - np.argmax(active[:, ::-1], axis=1), -1)
+    end = np.minimum(last_active + 1, H1 - 1)
+    goals = np.array([goal_positions[prediction.goals[g]] for g in prediction.goal_index], dtype=float)
+    at_goal = _row_norm(prediction.positions[np.arange(S), end] - goals) < goal_radius
+    return np.where(at_goal & (last_active < H1 - 1), end, H1)
+
+
+def _after_the_walk_unaided(prediction, unaided, aided, goal_positions, goal_radius) -> np.ndarray:
+    """``aided`` with a hand-off after a sample's walk has ended scored as no hand-off (its unaided scores).
+
+    The executed walk ends there (the closed loop's last observation), so a walker that comes
+    later reaches no one; only the standing points the prediction adds to fill the horizon would
+    be lowered by it.
+    """
+    H1 = unaided.shape[1]
+    late = np.arange(H1)[None, :] > walk_ends(prediction, goal_positions, goal_radius)[:, None]  # (S, H+1)
+    used = np.triu(np.ones((H1, H1), dtype=bool))  # aided[k, i, j] is read for j >= i only
+    return np.where(late[:, :, None] & used[None], unaided[:, None, :], aided)
 
 
 def _scores_along(prediction: Prediction, rollouts, fall_model: FallRiskModel, dt: float) -> np.ndarray:
