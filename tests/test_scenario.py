@@ -63,9 +63,9 @@ def test_bad_scenarios(runner):
 
 
 def test_a_bed_r_handoff_happens_within_reach_and_sight(runner, room2):
-    # a patient the planner reaches (seed 2 reached the walk's end first with the models whose GPs
-    # no longer learn a zero step at each walk's arrival point)
-    result = runner.run(ScenarioConfig("Bed_R", "mean_cvar", seed=1, cem="paper"))
+    # The scenario's default CEM, whose first population holds the predicted paths: the paper's
+    # reaches the patient in 5 of seeds 0-7 here, and which ones changes with any change to the scores.
+    result = runner.run(ScenarioConfig("Bed_R", "mean_cvar", seed=1))
     a, s = result.arrays, result.summary
     assert s["handoff"] is not None and s["failed_handoff"] is None
     first = int(np.argmax(a["aided"]))
