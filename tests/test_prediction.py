@@ -557,7 +557,7 @@ def test_creeping_steps_do_not_turn_the_heading():
     assert arrays["heading"][-1] == pytest.approx(np.pi / 2)
 
 
-def test_sampled_headings_follow_the_mean_step_and_samples_finish_where_walks_end(room2):
+def test_sampled_headings_do_not_turn_with_the_step_noise_and_samples_finish_where_walks_end(room2):
     """Straight mean steps with 0.03 m noise: the headings do not turn with the noise, and a sample
     stops where it first comes as close to its goal as generated walks end (goal jitter + MIN_STEP_M)."""
     from fallplan.fallrisk import WALKING
@@ -575,7 +575,7 @@ def test_sampled_headings_follow_the_mean_step_and_samples_finish_where_walks_en
     step = np.diff(prediction.positions, axis=1)
     noisy = np.abs(wrap_angle(np.diff(np.arctan2(step[..., 1], step[..., 0]), axis=1))) / 0.5
     turning = np.abs(prediction.turn_rates[:, 1:-1])
-    # Facing the mean step, a sample turns only as far as its position turns the way to the goal.
+    # Facing its path smoothed at the scale of a step, a sample turns far less than its noisy steps.
     assert np.mean(turning[walking] > 0.2) < 0.5 * np.mean(noisy[walking] > 0.2)
     distance = np.linalg.norm(prediction.positions - goal_xy["Toilet"], axis=2)
     assert sampler.finish_radius == pytest.approx(0.05 + MIN_STEP_M)

@@ -1,8 +1,45 @@
-"""Headings of predicted samples: the generator's heading rule, one source for walks and samples."""
+"""Headings and turn rates of predicted samples: the generator's heading rule on the sampled path."""
 
 import numpy as np
 
+from fallplan.fallrisk import WALKING
 from fallplan.patient.activities import motion_headings, step_headings
+from fallplan.prediction import CachedField, TrajectorySampler
+from fallplan.prediction.sampler import ActivityTimeline
+from fallplan.trajectory import wrap_angle
+
+
+class _DriftingSteps:
+    """A motion model of one goal far to the right: every step (0.25, 0) m with 0.04 m spread per axis,
+    its deviations persistent (rho 0.9): each sample drifts off the mean's line at its own angle."""
+
+    goals_ = ("G",)
+    step_correlation_ = 0.9
+
+    def predict_step(self, goal, xy):
+        return np.tile([0.25, 0.0], (len(xy), 1)), np.full((len(xy), 2), 0.04)
+
+
+def test_samples_face_where_they_walk_and_do_not_turn_with_the_noise_of_a_step():
+    """The walks face their next step (the generator's rule); so do the samples, along their own
+    sampled path: a sample drifting off the mean step's line faces where it goes over its next two
+    steps, within a quarter of the spread of those directions, and a single step's noise does not turn it (far fewer of
+    its points turn faster than 0.2 rad/s than the directions of its raw steps do)."""
+    field = CachedField(_DriftingSteps(), (-1.0, -3.0), (8.0, 3.0), 0.1)
+    timeline = ActivityTimeline(2.0, 2.0, 0.8, {"G": 0.0}, frozenset())
+    sampler = TrajectorySampler(field, {"G": np.array([7.5, 0.0])}, 200, 16, activities=timeline)
+    prediction = sampler.sample(np.array([0.0, 0.0]), {"G": 1.0}, seed=0, previous_xy=np.array([-0.25, 0.0]))
+    walking = (prediction.activities == WALKING)[:, 1:-2]
+    assert walking.mean() > 0.9
+    ahead = prediction.positions[:, 3:] - prediction.positions[:, 1:-2]  # where each point goes over two steps
+    course = np.arctan2(ahead[..., 1], ahead[..., 0])
+    facing = np.abs(wrap_angle(prediction.headings[:, 1:-2] - course))[walking]
+    assert np.median(facing) < 0.25 * np.std(course[walking])
+    step = np.diff(prediction.positions, axis=1)
+    direction = np.arctan2(step[..., 1], step[..., 0])  # of the step each point takes next
+    noisy = np.abs(wrap_angle(np.diff(direction, axis=1)))[:, :-1] / 0.5
+    rates = np.abs(prediction.turn_rates[:, 1:-2])
+    assert np.mean(rates[walking] > 0.2) < 0.5 * np.mean(noisy[walking] > 0.2)
 
 
 def test_the_heading_rule_of_many_paths_is_the_walks_rule():

@@ -23,9 +23,9 @@ from fallplan.trajectory import Trajectory, rising_samples, sitting_samples, tur
 #:   waypoint whose steps before and after are both shorter than this is standing, not walking
 #:   (:func:`walking_points`). The stop at the end is not acceleration-checked: where the solver
 #:   passes its goal at speed, the patient stops there;
-#: - the sampler (:mod:`fallplan.prediction.sampler`): a sample's heading follows its mean step
-#:   by :func:`step_headings`, held where that is shorter than this, and a sample stops where it
-#:   has first come within :func:`arrival_radius` of its goal.
+#: - the sampler (:mod:`fallplan.prediction.sampler`): a sample's heading follows its path, smoothed
+#:   at the scale of a step, by :func:`step_headings`, held where a step is shorter than this, and
+#:   a sample stops where it has first come within :func:`arrival_radius` of its goal.
 MIN_STEP_M = 0.05
 
 

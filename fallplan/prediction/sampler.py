@@ -37,9 +37,13 @@ the timeline in one vectorised pass (``_pauses``): at the first cell it enters w
 under the probability that a training walk passing there paused, it stands for a number of points
 drawn from the goal's pauses, turning on the spot towards its next step at the generator's rate,
 and walks on from there, the rest of the walk that much later (at most one pause per sample).
-Headings follow the generator's convention: a walking point faces its next step,
-here the mean of the step (the sampled step's direction carries its noise), and keeps its heading
-where that is shorter than ``MIN_STEP_M``.
+
+Headings.  With the timeline, a point faces its next step and keeps its heading where that step is
+no longer than ``MIN_STEP_M``, by the generator's rule (:func:`fallplan.patient.activities.step_headings`,
+one source), applied to the sampled path smoothed at the scale of a step: each step averaged with
+its neighbours, 1/4, 1/2, 1/4 (``_path_headings``), so that the noise of a single step, which no
+patient steers, does not turn the body, while turns over two steps and more stay. Standing points
+turn on the spot at the generator's ``turn_in_place_rate`` (the start, a pause, a sitting goal).
 """
 
 from __future__ import annotations
@@ -241,7 +245,7 @@ class TrajectorySampler:
         total = sum(probabilities[g] for g in goals)
         weights = np.repeat([probabilities[g] / total / K for g in goals], K)
         # At the start the patient has not stepped yet: the first deviation is not conditioned.
-        walk, arrived, stuck, mean_steps = self._walk(xy, goal_of_sample, None if at_start else previous_xy, rng)
+        walk, arrived, stuck = self._walk(xy, goal_of_sample, None if at_start else previous_xy, rng)
         if heading is None and previous_xy is not None:
             step = xy - np.asarray(previous_xy, float)
             heading = float(np.arctan2(step[1], step[0])) if np.linalg.norm(step) > 1e-3 else None
@@ -250,8 +254,9 @@ class TrajectorySampler:
             positions, activities = walk, np.where(arrived, STANDING, WALKING)
             headings, speeds, turn_rates = step_kinematics(walk, self.dt, heading)
         else:
+            observed = None if at_start or previous_xy is None else xy - np.asarray(previous_xy, float)
             positions, headings, activities = self._timeline(
-                walk, arrived, goal_of_sample, goal_names, heading, at_start, mean_steps, rng
+                walk, arrived, goal_of_sample, goal_names, heading, at_start, observed, rng
             )
             steps = _row_norm(np.diff(positions, axis=1))
             speeds = np.concatenate([steps, np.zeros((len(weights), 1))], axis=1) / self.dt
@@ -274,9 +279,7 @@ class TrajectorySampler:
     # -- the walk -------------------------------------------------------------------------------
 
     def _walk(self, xy, goal_of_sample, previous_xy, rng):
-        """Walking rollouts (S, H+1, 2), whether each point has arrived, the stuck flags, and with an
-        activity timeline the mean step (S, H, 2) each point took (0 where it stood or the room
-        refused the step; None without a timeline, which does not use it)."""
+        """Walking rollouts (S, H+1, 2), whether each point has arrived, and the stuck flags."""
         S, H = len(goal_of_sample), self.horizon
         rho = self.step_correlation
         innovation = np.sqrt(1.0 - rho**2)
@@ -290,7 +293,6 @@ class TrajectorySampler:
         finish = self.finish_radius
         distance = _row_norm(xy - target)
         arrived[0] = distance < finish
-        mean_steps = None if self.activities is None else np.empty((H, S, 2))
         deviation = self._initial_deviation(xy, previous_xy, goal_of_sample, rng)
         free = self.free_space
         if free is not None:
@@ -321,21 +323,12 @@ class TrajectorySampler:
                 if correlated:  # the deviations carry over only with a correlation
                     deviation = (step - mean) / std
                     np.copyto(deviation, 0.0, where=(refused | ~moving)[:, None])
-                if mean_steps is not None:
-                    moving &= ~refused
-            if mean_steps is not None:
-                np.multiply(mean, moving[:, None], out=mean_steps[h])
             there = np.add(here, step, out=path[h + 1])
             distance = _row_norm(there - target)
             np.logical_or(arrived[h], distance < finish, out=arrived[h + 1])
         stuck = np.zeros(S, dtype=bool) if free is None else _held_for(refusals, free.stuck_steps)
         walk = np.ascontiguousarray(path.transpose(1, 0, 2))
-        return (
-            walk,
-            np.ascontiguousarray(arrived.T),
-            stuck,
-            None if mean_steps is None else mean_steps.transpose(1, 0, 2),
-        )
+        return walk, np.ascontiguousarray(arrived.T), stuck
 
     @property
     def finish_radius(self) -> float:
@@ -358,10 +351,11 @@ class TrajectorySampler:
 
     # -- the activities around it -------------------------------------------------------------------
 
-    def _timeline(self, walk, arrived, goal_of_sample, goal_names, heading, at_start, mean_steps, rng=None):
-        """Positions, headings and activities (S, H+1) of the walks with their activities."""
+    def _timeline(self, walk, arrived, goal_of_sample, goal_names, heading, at_start, observed, rng=None):
+        """Positions, headings and activities (S, H+1) of the walks with their activities (``observed``:
+        the patient's last observed step (2,), None at the start or without one)."""
         S, H1 = arrived.shape
-        walk_headings = _next_step_headings(mean_steps, heading)
+        walk_headings = _path_headings(walk, observed, heading)
         arrival = np.where(arrived.any(axis=1), np.argmax(arrived, axis=1), H1)  # walk index of arrival
         plan = self.activities
         j = np.arange(H1)[None, :]
@@ -508,17 +502,30 @@ def _held_for(refused: np.ndarray, steps: int) -> np.ndarray:
     return run.any(axis=0)
 
 
-def _next_step_headings(mean_steps: np.ndarray, heading: float | None) -> np.ndarray:
-    """Heading of each point (S, H+1) by the generator's rule (:func:`fallplan.patient.activities.step_headings`)
-    on the mean steps (S, H, 2) the points take next: the direction of the mean step, kept where that
-    is no longer than ``MIN_STEP_M`` (or takes none); ``heading``, or the first such step's, before.
+def _path_headings(walk: np.ndarray, observed, heading: float | None) -> np.ndarray:
+    """Heading of each point (S, H+1) by the generator's rule
+    (:func:`fallplan.patient.activities.step_headings`) applied to the sampled path smoothed at the
+    scale of a step: step k taken as (s_{k-1} + 2 s_k + s_{k+1}) / 4.
 
-    The sampled step's own direction carries its noise; the patient faces where it is going.
+    Each sampled step carries its own noise, which no patient steers (the headings of the raw
+    steps turn more than the walks); the weighted mean of a step and its two neighbours keeps the
+    path's turns over two steps and more. Before the first step the observed one counts (the
+    first step again without it), after the last step the last again. A point that takes no step
+    of ``MIN_STEP_M`` keeps the heading it had, ``heading`` (the patient's, or the first step's
+    direction) before any.
     """
-    S, H = mean_steps.shape[:2]
-    initial = step_headings(mean_steps[:, ::-1], 0.0)[:, -1] if heading is None else np.full(S, heading)
+    steps = np.diff(walk, axis=1)
+    S, H = steps.shape[:2]
+    padded = np.empty((S, H + 2, 2))
+    padded[:, 1:-1] = steps
+    padded[:, 0] = steps[:, 0] if observed is None else observed
+    padded[:, -1] = steps[:, -1]
+    smooth = 0.25 * padded[:, :-2] + 0.5 * padded[:, 1:-1] + 0.25 * padded[:, 2:]
+    if heading is None:
+        first = step_headings(smooth[:, ::-1], 0.0)[:, -1]  # the earliest step long enough, reversed
+        heading = first
     headings = np.empty((S, H + 1))
-    headings[:, :H] = step_headings(mean_steps, initial)
+    headings[:, :H] = step_headings(smooth, heading)
     headings[:, H] = headings[:, H - 1]
     return headings
 
