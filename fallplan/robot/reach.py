@@ -236,6 +236,7 @@ class RobotReach:
         self.node_length[self.start_node // len(self.space.headings), self.start_node % len(self.space.headings)] = 0.0
         self.path_length = self.node_length.min(axis=1).reshape(self.space.shape)
         self.arrival_time = self.time_for_length(self.path_length)
+        self._clear_searches: dict[frozenset, tuple[np.ndarray, np.ndarray]] = {}  # see _clear_node_path
 
     def time_for_length(self, length):
         """Rest-to-rest time (s) of a path of ``length`` (m) at the speed and acceleration limits."""
@@ -306,14 +307,16 @@ class RobotReach:
         path never depends on the requests asked before.
         """
         shortest, refused = nodes, frozenset()
-        searches = self.__dict__.setdefault("_clear_searches", {})
         for _search in range(MAX_CLEAR_SEARCHES):
             ok = np.asarray(clear_edges(nodes[:-1], nodes[1:]), dtype=bool)
             if ok.all():
                 return nodes
             refused = refused | {(min(a, b), max(a, b)) for a, b in zip(nodes[:-1][~ok], nodes[1:][~ok], strict=True)}
             distances, predecessors = remembered(
-                searches, refused, lambda edges=refused: self._search_without(edges), CLEAR_SEARCH_CACHE_SIZE
+                self._clear_searches,
+                refused,
+                lambda edges=refused: self._search_without(edges),
+                CLEAR_SEARCH_CACHE_SIZE,
             )
             try:
                 nodes = self._node_path(xy, heading, distances, predecessors)
