@@ -76,7 +76,7 @@ class CachedField:
             "position_floor": np.array(self.position_floor),
             "position_scale": np.array(self.position_scale),
             "position_dof": np.array(self.position_dof),
-            "position_floor_finished": np.array(getattr(self, "position_floor_finished", self.position_floor)),
+            "position_floor_finished": np.array(self.position_floor_finished),
             "mean": self.mean,
             "variance": self.variance,
             "source_sha256": np.array(source_sha256, dtype="U64"),
