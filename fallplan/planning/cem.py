@@ -68,12 +68,31 @@ class CEMResult:
 
 def gaussian_kl(mean0, cov0, mean1, cov1) -> float:
     """KL(N(mean0, cov0) || N(mean1, cov1))."""
+    return _kl_and_logdet(mean0, cov0, mean1, cov1)[0]
+
+
+def _kl_and_logdet(mean0, cov0, mean1, cov1, logdet0=None) -> tuple[float, float]:
+    """:func:`gaussian_kl` and log det(cov1); ``logdet0``, when given, is log det(cov0) from an earlier call."""
     d = len(mean0)
     inverse1 = np.linalg.inv(cov1)
     diff = mean1 - mean0
-    _, logdet0 = np.linalg.slogdet(cov0)
+    if logdet0 is None:
+        _, logdet0 = np.linalg.slogdet(cov0)
     _, logdet1 = np.linalg.slogdet(cov1)
-    return 0.5 * float(np.trace(inverse1 @ cov0) + diff @ inverse1 @ diff - d + logdet1 - logdet0)
+    return 0.5 * float(np.trace(inverse1 @ cov0) + diff @ inverse1 @ diff - d + logdet1 - logdet0), logdet1
+
+
+def sample_covariance(points: np.ndarray) -> np.ndarray:
+    """``np.cov(points, rowvar=False)`` of points (n >= 2, d) as a (d, d) matrix, by numpy's own operations.
+
+    The same array layout, mean, product and scaling as numpy's ``cov`` (so the same bits) without
+    its argument handling, which costs more than the arithmetic for CEM's ten elites.
+    """
+    centred = np.array(points, dtype=float).T
+    centred -= centred.mean(axis=1)[:, None]
+    covariance = np.dot(centred, centred.T)
+    covariance *= np.true_divide(1, centred.shape[1] - 1)
+    return covariance
 
 
 class CrossEntropyMethod:
@@ -98,6 +117,7 @@ class CrossEntropyMethod:
             np.diag((0.5 * (self.upper - self.lower)) ** 2) if initial_cov is None else np.asarray(initial_cov, float)
         )
         self.floor = np.broadcast_to(np.asarray(config.covariance_floor, float), self.lower.shape) ** 2
+        self._floor_matrix, self._jitter = np.diag(self.floor), 1e-12 * np.eye(len(self.lower))
 
     def _screen(self, objective, rng, n: int, hints):
         """A uniform draw over the box (and the hints); restarts start from its best, spread-out points."""
@@ -161,6 +181,7 @@ class CrossEntropyMethod:
     def _run(self, objective, mean, cov, rng, budget, restart, history, first_population, hints) -> CEMResult:
         config = self.config
         best_x, best_value, evaluations = mean.copy(), np.inf, 0
+        logdet = None  # log det(cov), once a KL test has computed it
         for iteration in range(config.max_iterations):
             n = first_population if (iteration == 0 and first_population) else config.population
             n = min(n, budget - evaluations)
@@ -169,7 +190,8 @@ class CrossEntropyMethod:
             extra = hints if iteration == 0 else hints[:0]
             draws = max(n - len(extra), config.n_elite)  # the hints take part of the first population
             samples = np.clip(rng.multivariate_normal(mean, cov, size=draws, method="cholesky"), self.lower, self.upper)
-            samples = np.vstack([samples, extra])
+            if len(extra):
+                samples = np.vstack([samples, extra])
             values = np.asarray(objective(samples), dtype=float)
             evaluations += len(samples)
             finite = np.isfinite(values)
@@ -182,12 +204,8 @@ class CrossEntropyMethod:
             if values[order[0]] < best_value:
                 best_x, best_value = samples[order[0]].copy(), float(values[order[0]])
             new_mean = elites.mean(axis=0)
-            new_cov = (
-                np.cov(elites, rowvar=False).reshape(len(mean), len(mean))
-                + np.diag(self.floor)
-                + 1e-12 * np.eye(len(mean))
-            )
-            kl = gaussian_kl(mean, cov, new_mean, new_cov)
+            new_cov = sample_covariance(elites) + self._floor_matrix + self._jitter
+            kl, logdet = _kl_and_logdet(mean, cov, new_mean, new_cov, logdet)
             history.append((restart, iteration, best_value, kl))
             mean, cov = new_mean, new_cov
             if kl < config.kl_stop:

@@ -101,6 +101,11 @@ class HandoffScores:
         return unaided_before + aided_from
 
     @cached_property
+    def total_rows(self) -> np.ndarray:
+        """(S,) where each sample's row starts in the flattened :attr:`totals`."""
+        return np.arange(self.unaided.shape[0]) * (self.unaided.shape[1] + 1)
+
+    @cached_property
     def ranks(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Every score a sample can have at each step j (unaided, or aided from a hand-off i <= j), ranked.
 
@@ -197,7 +202,7 @@ def handoff_steps(
         pending = found
         if sight is not None:
             pending = found & ~_surely_in_sight(scores, steps, group, disc, at_patient, at_handle)
-        n, k = np.nonzero(pending)
+        n, k = np.divmod(np.flatnonzero(pending), pending.shape[1])  # np.nonzero's pairs, in its order
         rows = None  # the possible steps of the pairs still searching, (pairs, H+1)
         while len(n):
             i = first[n, k]
@@ -288,13 +293,16 @@ def _within_reach(xy: np.ndarray, points: np.ndarray, norms: np.ndarray, reach: 
     """
     centre, spread = disc
     spread += SURE_MARGIN_M
-    offset = points - centre
-    distance = np.sqrt(np.einsum("ij,ij->i", offset, offset))
-    undecided = np.flatnonzero(np.abs(distance - reach) <= spread)
+    squared = norms - 2.0 * (points @ centre) + centre @ centre  # squared distances from the centre
+    near, far = reach - spread, reach + spread
+    within = squared <= far * far
+    if near > 0:
+        within &= squared >= near * near
+    undecided = np.flatnonzero(within)
     limit = reach**2 - np.sum(xy**2, axis=1)[:, None]
     if len(undecided) > UNDECIDED_SHARE * len(points):
         return None, None, norms[None] - 2.0 * xy @ points.T <= limit
-    return distance < reach, undecided, norms[undecided][None] - 2.0 * xy @ points[undecided].T <= limit
+    return squared < reach * reach, undecided, norms[undecided][None] - 2.0 * xy @ points[undecided].T <= limit
 
 
 def evaluate_candidates(
@@ -338,7 +346,7 @@ def _fall_term(
     handoff = handoff_steps(scores, candidates, config.handoff, sight, placed_from)  # (N, S)
     weights = scores.weights / scores.weights.sum()
     # Each sample's total over the horizon: unaided up to its hand-off, aided from it.
-    totals = scores.totals[np.arange(S)[None, :], handoff]
+    totals = scores.totals.ravel()[scores.total_rows + handoff]
     if not config.per_step:
         return _metric(totals, weights, config)
     if config.metric == "expected":
@@ -398,17 +406,16 @@ def _distinct_rows(rows: np.ndarray, largest: int) -> tuple[np.ndarray, np.ndarr
 
     A row's key is its bytes, one per step when the steps fit (a remembered tail's key stays small).
     """
-    compact = rows.astype(np.uint8) if largest < 256 else rows
+    compact = np.ascontiguousarray(rows.astype(np.uint8) if largest < 256 else rows)
     if len(rows) and np.all(rows == rows[0]):  # the common case once CEM's population has gathered
         return rows[:1], np.zeros(len(rows), dtype=np.intp), [compact[0].tobytes()]
-    first_of, inverse, firsts = {}, np.empty(len(rows), dtype=np.intp), []
-    for n, row in enumerate(compact):
-        key = row.tobytes()
-        if key not in first_of:
-            first_of[key] = len(firsts)
-            firsts.append(n)
-        inverse[n] = first_of[key]
-    return rows[firsts], inverse, list(first_of)
+    as_bytes = compact.reshape(len(rows), -1).view(np.dtype((np.void, compact.itemsize * compact.shape[1]))).ravel()
+    _, firsts, inverse = np.unique(as_bytes, return_index=True, return_inverse=True)
+    order = np.argsort(firsts, kind="stable")  # the distinct rows by their first appearance
+    renumber = np.empty(len(order), dtype=np.intp)
+    renumber[order] = np.arange(len(order))
+    firsts = firsts[order]
+    return rows[firsts], renumber[inverse.reshape(-1)], [compact[n].tobytes() for n in firsts]
 
 
 def _tail_means(scores: HandoffScores, handoff, after, first: int, weights, alpha: float) -> np.ndarray:
