@@ -91,26 +91,23 @@ class LineOfSight:
         self._blocked_padded = np.pad(self.blocked, 1, constant_values=True)  # off the grid is blocked
         # A lower bound on every point's distance to the nearest obstacle (the field is 1-Lipschitz).
         self.clearance = np.where(on_floor, distance, -np.inf).reshape(shape) - resolution / np.sqrt(2)
+        self._clearance_padded = np.pad(self.clearance, 1, constant_values=-np.inf)  # off the grid: -inf
 
-    def _cells(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        index = np.rint((np.asarray(points, dtype=float) - self.lower) / self.resolution).astype(np.int64)
-        inside = np.all((index >= 0) & (index < np.array(self.blocked.shape)), axis=-1)
-        return index, inside
-
-    def is_blocked(self, points: np.ndarray) -> np.ndarray:
-        """Whether each point (..., 2) lies in a blocked cell (outside the grid counts as blocked)."""
+    def _padded_cells(self, points: np.ndarray) -> np.ndarray:
+        """Each point's (..., 2) flat cell index in the grid padded by one cell; off the grid is the padding."""
         index = np.rint((np.asarray(points, dtype=float) - self.lower) / self.resolution)
         nx, ny = self.blocked.shape
         ix = np.clip(index[..., 0], -1, nx).astype(np.intp) + 1
         iy = np.clip(index[..., 1], -1, ny).astype(np.intp) + 1
-        return self._blocked_padded.ravel()[ix * (ny + 2) + iy]
+        return ix * (ny + 2) + iy
+
+    def is_blocked(self, points: np.ndarray) -> np.ndarray:
+        """Whether each point (..., 2) lies in a blocked cell (outside the grid counts as blocked)."""
+        return self._blocked_padded.ravel()[self._padded_cells(points)]
 
     def clearance_at(self, points: np.ndarray) -> np.ndarray:
         """A lower bound on each point's distance (P, 2) to the nearest obstacle; -inf off the grid or floor."""
-        index, inside = self._cells(points)
-        result = np.full(index.shape[:-1], -np.inf)
-        result[inside] = self.clearance[index[inside, 0], index[inside, 1]]
-        return result
+        return self._clearance_padded.ravel()[self._padded_cells(points)]
 
     def clear(self, patient_xy: np.ndarray, handle_xy: np.ndarray, skip_m: float = 0.0, clearances=None) -> np.ndarray:
         """Whether each segment patient -> handle (P, 2 each) is free (the patient's seat ignored for ``skip_m``).

@@ -435,7 +435,7 @@ def _tail_means(scores: HandoffScores, handoff, after, first: int, weights, alph
     value = table[first:][np.arange(H1 - first)[None, :, None], rank]
     w = weights[sample]
     before = np.cumsum(w, axis=2) - w
-    return np.sum(np.clip(alpha - before, 0.0, w) * value, axis=2) / alpha
+    return np.sum(np.minimum(np.maximum(alpha - before, 0.0), w) * value, axis=2) / alpha  # np.clip's values
 
 
 def no_intervention_cost(scores: HandoffScores, config: ObjectiveConfig) -> float:
