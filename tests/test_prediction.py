@@ -338,6 +338,10 @@ def test_evaluate_prediction_across_datasets(dataset, bed_r_fields, tmp_path, ca
             if column.startswith("coverage50"):
                 assert float(row[column]) <= float(row[column.replace("50", "90")]) + 1e-9
         assert np.isfinite(float(row["nll_2s"])) and np.isfinite(float(row["nll_2s_cv"]))
+        assert 0.0 <= float(row["arrived_2s"]) <= 1.0 and 0.0 <= float(row["arrived_2s_predicted"]) <= 1.0 + 1e-9
+    # more walks have ended 2 s ahead of 90 % of their walk than of 10 %, and the samples say so too
+    for column in ("arrived_2s", "arrived_2s_predicted"):
+        assert float(rows[-1][column]) > float(rows[0][column]) + 0.3
 
 
 def test_calibration_on_held_out_walks(dataset, goal_xy, tmp_path):
@@ -458,6 +462,35 @@ def test_sampled_deviations_decay_as_the_goal_nears():
     assert sideways([0.3, 0.0], constant)[0] == pytest.approx(0.5, abs=0.12)
 
 
+def test_a_sample_at_its_arrival_point_has_finished():
+    """walk_state at step 4 of four samples: one still walking, one whose last step ends at step 4 (its
+    arrival point, a walking point of the timeline, where it then stands), one that pauses at step 4
+    and walks on, one that has stood at its goal since step 2. The arrival point counts as finished,
+    as the patient whose walk ends there counts as arrived."""
+    from fallplan.fallrisk import STANDING, WALKING
+    from fallplan.prediction.evaluation import WALK_STATES, walk_state
+    from fallplan.prediction.sampler import Prediction
+
+    W, S = WALKING, STANDING
+    activities = np.array(
+        [[W, W, W, W, W, W, W], [W, W, W, W, W, S, S], [W, W, W, S, S, W, W], [W, W, S, S, S, S, S]], dtype=np.int8
+    )
+    zeros = np.zeros((4, 7))
+    prediction = Prediction(
+        np.zeros((4, 7, 2)),
+        0.5 * np.arange(7),
+        np.full(4, 0.25),
+        np.zeros(4, dtype=int),
+        ("G",),
+        zeros,
+        zeros,
+        zeros,
+        activities,
+    )
+    states = [WALK_STATES[k] for k in walk_state(prediction, 4)]
+    assert states == ["walking", "finished", "standing on the way", "finished"]
+
+
 def test_samples_standing_at_their_goal_keep_a_density_of_their_own():
     """15 samples stand at the goal, 5 are still on their way: split by what they do, the density
     is higher at the goal and lower between them than one Gaussian over all 20."""
@@ -503,11 +536,13 @@ def test_a_student_t_density_is_normalised_heavier_tailed_and_its_regions_hold_t
     np.testing.assert_allclose(inside.mean(axis=0), [0.5, 0.9], atol=0.03)
 
 
-def test_the_density_of_a_position_is_learned_on_held_out_walks(dataset, room2, tmp_path):
+def test_the_density_of_a_position_is_learned_on_held_out_walks(dataset, room2, tmp_path, bed_r_fields):
     """train_models with the room learns the predictive density's scale, floor and degrees of freedom on
     the held-out walks (maximum likelihood); unseen walks' positions 2 s ahead are then likelier than
     under the samples' own spread with the fixed 1e-4 m^2 (the NLL, a proper score; the coverage of
-    these 28 walks moves by single windows, bench_prediction measures it on 64 and 101)."""
+    these 16 walks moves by single windows, bench_prediction measures it on 64 and 101). The unseen
+    walks are the 4 of the test split and the 12 unaided walks of bed_r_fields' dataset (the same
+    pairs, another seed): on the 4 alone, either density wins by the draw of a few windows."""
     from fallplan.prediction.evaluation import constant_velocity_noise, evaluate
     from fallplan.prediction.motion_model import POSITION_FLOOR_M2
     from fallplan.prediction.sampler import ActivityTimeline
@@ -521,7 +556,7 @@ def test_the_density_of_a_position_is_learned_on_held_out_walks(dataset, room2, 
     assert learned[:2] != (POSITION_FLOOR_M2, 1.0) and 2 < learned[2] <= 1000
     field = CachedField(model, *room2.bounds, 0.05)
     assert (field.position_floor, field.position_scale, field.position_dof, field.position_floor_finished) == learned
-    test = dataset.trajectories(split="test")
+    test = dataset.trajectories(split="test") + load_dataset(bed_r_fields[0].parent / "data").trajectories(aided=False)
     cv = constant_velocity_noise(dataset.trajectories(split="train"))
     # predicted as at training: the room rule and the generator's timeline (pauses, arrival)
     generator = dataset.manifest["generator"]
@@ -532,6 +567,7 @@ def test_the_density_of_a_position_is_learned_on_held_out_walks(dataset, room2, 
         field.position_floor, field.position_scale, field.position_dof, field.position_floor_finished = density
         rows = [r for r in evaluate(field, test, room2.goal_sets, goal_xy, cv, **settings) if r["fraction"] >= 0.3]
         scores[name] = np.mean([r["nll_2s"] for r in rows])
+    print("DEBUG", learned, scores)
     assert scores["learned"] < scores["fixed"], scores
 
 

@@ -17,11 +17,17 @@ positions inside the 50 % and 90 % regions (a calibrated model has 0.5 and 0.9) 
 the true position, each beside the constant-velocity baseline (an isotropic Gaussian around the
 extrapolated position whose variance at each lead is fitted on the training walks). Every goal's
 Gaussian is the motion model's density of a position: the samples' covariance times
-``CachedField.position_scale`` plus ``CachedField.position_floor`` (m^2 per axis;
-``CachedField.position_floor_finished`` for the samples that have finished their walk), and a Student t
+``CachedField.position_scale`` plus ``CachedField.position_floor`` (m^2 per axis; for the samples
+that have finished their walk, ``CachedField.position_floor_finished`` plus
+``CachedField.position_floor_finished_slope`` per metre of the patient's distance from their goal,
+:func:`finished_variance`, instead of their spread), and a Student t
 with ``CachedField.position_dof`` degrees of freedom rather than a Gaussian (the patients'
 deviations are heavy-tailed), all learned on held-out walks by
 :func:`calibrate_position_density` (1, 1e-4 m^2 and a Gaussian for an uncalibrated model).
+``arrived_2s`` is the share of the windows whose walk has ended ``LEAD_STEPS`` ahead and
+``arrived_2s_predicted`` the predicted probability of it (the weight of the samples that have
+finished by then): where the two differ, the mixture puts the wrong weight on its finished
+components, and the coverage near the goal is off whatever their spread.
 """
 
 from __future__ import annotations
@@ -58,6 +64,8 @@ COLUMNS = (
     "coverage90_2s_cv",
     "nll_2s",
     "nll_2s_cv",
+    "arrived_2s",
+    "arrived_2s_predicted",
 )
 #: The lead of the "2 s" columns, in steps of dt = 0.5 s.
 LEAD_STEPS = 4
@@ -92,6 +100,7 @@ def goal_mixture(
     floor: float = COVARIANCE_FLOOR_M2,
     scale: float = 1.0,
     state: np.ndarray | None = None,
+    variance_finished: np.ndarray | None = None,
 ):
     """A Gaussian per goal from samples (S, 2): (weights (G,), means (G, 2), covariances (G, 2, 2)).
 
@@ -100,15 +109,36 @@ def goal_mixture(
     way and those that stand where they have arrived make one Gaussian each per goal (weighted by
     their share): a few samples still on their way do not spread the density of the many that
     stand at the goal over the whole approach. ``floor`` may then be one value per ``WALK_STATES``.
+    ``variance_finished`` (m^2, one value per goal index; :func:`finished_variance`), given with
+    ``state``, is the covariance of the finished samples' components instead (times the identity,
+    about their mean): where the patient stops is not where the samples stopped.
     """
-    weights_, means, covariances, states = _components(positions, goal_index, weights, state)
+    weights_, means, covariances, states, goals = _components(positions, goal_index, weights, state)
     floors = np.broadcast_to(np.asarray(floor, dtype=float), (len(WALK_STATES),))[states]
-    return weights_, means, scale * covariances + floors[:, None, None] * np.eye(2)
+    covariances = scale * covariances + floors[:, None, None] * np.eye(2)
+    if variance_finished is not None and state is not None:
+        done = states == WALK_STATES.index("finished")
+        covariances[done] = np.asarray(variance_finished, dtype=float)[goals[done], None, None] * np.eye(2)
+    return weights_, means, covariances
+
+
+def finished_variance(distance, floor_finished: float, slope: float) -> np.ndarray:
+    """Variance (m^2 per axis) of where the patient stops about the mean of a goal's finished samples,
+    the patient ``distance`` (m) from that goal now: ``floor_finished + slope * distance``.
+
+    A finished sample stands where it first came within the arrival radius of its goal's position;
+    the patient stops where its walk reaches the radius of its own goal, drawn within the goal
+    jitter, and the sampled paths into the goal do not know that draw. How far the two lie apart
+    is therefore no spread of the samples; it shrinks as the patient nears the goal, whose path
+    then tells where it stops (paper5's held-out walks: 1.8 cm at the goal, 3.6 cm 0.2 m from it,
+    5.3 cm 0.5 m from it, by maximum likelihood in :func:`fit_position_density`).
+    """
+    return floor_finished + slope * np.asarray(distance, dtype=float)
 
 
 def _components(positions, goal_index, weights, state=None):
-    """(weights (G,), means (G, 2), the samples' covariances (G, 2, 2), state (G,)) of :func:`goal_mixture`'s
-    components (state 0 without ``state``)."""
+    """(weights (G,), means (G, 2), the samples' covariances (G, 2, 2), state (G,), goal index (G,)) of
+    :func:`goal_mixture`'s components (state 0 without ``state``)."""
     groups = goal_index if state is None else len(WALK_STATES) * np.asarray(goal_index) + np.asarray(state)
     mixture_weights, means, covariances = [], [], []
     unique = np.unique(groups)
@@ -122,7 +152,8 @@ def _components(positions, goal_index, weights, state=None):
         covariances.append((w[:, None] * centred).T @ centred * (len(w) / max(len(w) - 1, 1)))
     mixture_weights = np.array(mixture_weights)
     states = np.zeros(len(unique), dtype=int) if state is None else unique % len(WALK_STATES)
-    return mixture_weights / mixture_weights.sum(), np.array(means), np.array(covariances), states
+    goals = unique if state is None else unique // len(WALK_STATES)
+    return mixture_weights / mixture_weights.sum(), np.array(means), np.array(covariances), states, goals
 
 
 #: What a sample does at a step, for :func:`goal_mixture`: walks, stands on the way (it walks
@@ -131,10 +162,15 @@ WALK_STATES = ("walking", "standing on the way", "finished")
 
 
 def walk_state(prediction, lead: int) -> np.ndarray:
-    """Each sample's index (S,) into ``WALK_STATES`` at step ``lead``."""
+    """Each sample's index (S,) into ``WALK_STATES`` at step ``lead``.
+
+    A sample that walks no more after ``lead`` has finished, also when ``lead`` is its arrival point
+    (the end of its last step, a walking point of the timeline): it stands there from then on, as
+    the patient whose walk ends by then stands where it ended.
+    """
     standing = prediction.activities[:, lead] != WALKING
     walks_later = np.any(prediction.activities[:, lead + 1 :] == WALKING, axis=1)
-    return np.where(standing, np.where(walks_later, 1, 2), 0)
+    return np.where(walks_later, np.where(standing, 1, 0), 2)
 
 
 def mixture_log_pdf(points: np.ndarray, mixture) -> np.ndarray:
@@ -231,6 +267,7 @@ def evaluate(
         goal_jitter=goal_jitter,
     )
     rng = np.random.default_rng(seed)
+    goal_xy = np.array([goal_positions[g] for g in field.goals], dtype=float)
     per_fraction = {f: [] for f in FRACTIONS}
     for trajectory in trajectories:
         walking = np.flatnonzero(trajectory.activity == WALKING)
@@ -257,7 +294,15 @@ def evaluate(
             velocity_step = walk[n_obs] - walk[n_obs - 1]
             cv_variances = (cv_variance, cv_variance_lead)
             scores |= _calibration_one(
-                prediction, trajectory.xy, walking[n_obs], velocity_step, cv_variances, rng, _density_of(field)
+                prediction,
+                trajectory.xy,
+                walking[n_obs],
+                walking[-1],
+                velocity_step,
+                cv_variances,
+                rng,
+                _density_of(field),
+                goal_xy,
             )
             per_fraction[fraction].append(scores)
     rows = []
@@ -335,37 +380,56 @@ def _heading_of(step) -> float | None:
     return float(np.arctan2(step[1], step[0])) if np.linalg.norm(step) > 1e-3 else None
 
 
-def _density_of(field) -> tuple[np.ndarray, float, float]:
-    """(floor per ``WALK_STATES``, scale, degrees of freedom) of the field's density of a position."""
+def _density_of(field) -> tuple[np.ndarray, float, float, tuple[float, float] | None]:
+    """(floor per ``WALK_STATES``, scale, degrees of freedom, (floor_finished, slope) of
+    :func:`finished_variance` or None) of the field's density of a position (None: a field from before
+    the slope, whose finished components are their samples' spread plus ``floor_finished``)."""
     floor = float(getattr(field, "position_floor", COVARIANCE_FLOOR_M2))
     finished = float(getattr(field, "position_floor_finished", floor))
+    slope = getattr(field, "position_floor_finished_slope", None)
     return (
         np.array([floor, floor, finished]),
         float(getattr(field, "position_scale", 1.0)),
         float(getattr(field, "position_dof", np.inf)),
+        None if slope is None else (finished, float(slope)),
     )
 
 
 def _calibration_one(
-    prediction, xy, index, velocity_step, cv_variances, rng, density=(COVARIANCE_FLOOR_M2, 1.0, np.inf)
+    prediction,
+    xy,
+    index,
+    walk_end,
+    velocity_step,
+    cv_variances,
+    rng,
+    density=(COVARIANCE_FLOOR_M2, 1.0, np.inf, None),
+    goal_xy=None,
 ):
-    """Coverage of the 50 % and 90 % regions and NLL, next step and LEAD_STEPS ahead, model and baseline.
+    """Coverage of the 50 % and 90 % regions and NLL, next step and LEAD_STEPS ahead, model and baseline,
+    and whether the walk has ended by LEAD_STEPS (``walk_end``: the index of its last walking point in
+    ``xy``) beside the predicted probability of it (the weight of the finished samples, :func:`walk_state`).
 
-    ``density`` is the (floor, or floor per ``WALK_STATES``, scale) of :func:`goal_mixture` and the
-    components' degrees of freedom.
+    ``density`` is the (floor, or floor per ``WALK_STATES``, scale) of :func:`goal_mixture`, the
+    components' degrees of freedom and the (floor_finished, slope) of :func:`finished_variance` (or
+    None), at the patient's distances from ``goal_xy`` (the positions of ``prediction.goals``).
     """
-    floor, scale, dof = density
+    floor, scale, dof, at_goal = density
+    finished = WALK_STATES.index("finished")
+    variance = None if at_goal is None else finished_variance(np.linalg.norm(goal_xy - xy[index], axis=1), *at_goal)
     scores = {}
     for lead, name, cv_variance in ((1, "next", cv_variances[0]), (LEAD_STEPS, "2s", cv_variances[1])):
         truth = xy[min(index + lead, len(xy) - 1)]
         lead_in_prediction = min(lead, prediction.horizon)
+        state = walk_state(prediction, lead_in_prediction)
         mixture = goal_mixture(
             prediction.positions[:, lead_in_prediction],
             prediction.goal_index,
             prediction.weights,
             floor,
             scale,
-            state=walk_state(prediction, lead_in_prediction),
+            state,
+            variance,
         ) + (dof,)
         log_p = mixture_log_pdf(truth[None], mixture)[0]
         level50, level90 = mixture_region_levels(mixture, rng)
@@ -375,6 +439,8 @@ def _calibration_one(
         scores[f"coverage50_{name}_cv"], scores[f"coverage90_{name}_cv"] = cv50, cv90
         if name == "2s":
             scores["nll_2s"], scores["nll_2s_cv"] = float(-log_p), cv_nll
+            scores["arrived_2s"] = float(index + lead >= walk_end)
+            scores["arrived_2s_predicted"] = float(np.sum(prediction.weights[state == finished]))
     return scores
 
 
@@ -385,8 +451,10 @@ CALIBRATION_FRACTIONS = tuple(f for f in FRACTIONS if f >= 0.3)
 POSITION_SCALE_BOUNDS = (0.25, 25.0)
 POSITION_FLOOR_BOUNDS_M2 = (COVARIANCE_FLOOR_M2, 1.0)
 POSITION_DOF_BOUNDS = (2.1, 1000.0)
+#: Bounds of the growth of the finished components' variance with the distance from the goal (m^2 per m).
+POSITION_FLOOR_SLOPE_BOUNDS_M2 = (1e-6, 1.0)
 #: The learned density's parameters, in the order :func:`calibrate_position_density` returns them.
-DENSITY_PARAMETERS = ("scale", "floor", "dof", "floor_finished")
+DENSITY_PARAMETERS = ("scale", "floor", "dof", "floor_finished", "floor_finished_slope")
 
 
 def calibrate_position_density(
@@ -400,9 +468,9 @@ def calibrate_position_density(
     samples_per_goal: int = 20,
     seed: int = 0,
     horizon: int = 20,
-) -> tuple[float, float, float, float] | None:
-    """The (scale, floor, dof, floor_finished) of the density of the position 2 s ahead that fits
-    held-out walks best.
+) -> tuple[float, float, float, float, float] | None:
+    """The (scale, floor, dof, floor_finished, floor_finished_slope) of the density of the position
+    2 s ahead that fits held-out walks best.
 
     The walks (goal -> list of Trajectory, none of them seen by the motion model) are predicted
     as :func:`evaluate` does, at ``CALIBRATION_FRACTIONS`` of each, with the intent estimated from
@@ -419,10 +487,16 @@ def calibrate_position_density(
     scattered about it by the generator's goal jitter (a walk's goal is drawn within it), which the
     samples' spread does not carry; the samples still walking spread over their own uncertainty.
     One floor for both was the compromise of the two: too wide on the way (where the walks were
-    over-covered) and too narrow at the goal. The samples run ``horizon`` steps,
+    over-covered) and too narrow at the goal. The finished components are not the finished samples'
+    spread at all but isotropic, with the variance :func:`finished_variance` (``floor_finished`` at
+    the goal, growing by ``floor_finished_slope`` per metre of the patient's distance from it, within
+    ``POSITION_FLOOR_SLOPE_BOUNDS_M2``): with one floor on top of the samples' spread, the patients
+    near the goal stood well inside the finished components (their 50 % region held 0.65-0.73 of
+    them at 90 % of the walk, validation and test) and those still far outside them (0.3-0.45 at
+    30-60 %, of the few that arrive within 2 s from there). The samples run ``horizon`` steps,
     as :func:`evaluate`'s do, so that a pause is told from an arrival (:func:`walk_state`) alike.
-    Returns (scale, floor, dof, floor_finished) (``DENSITY_PARAMETERS``), or None with fewer than 20
-    predicted positions.
+    Returns (scale, floor, dof, floor_finished, floor_finished_slope) (``DENSITY_PARAMETERS``), or
+    None with fewer than 20 predicted positions.
     """
     cases = _held_out_cases(
         field,
@@ -439,37 +513,43 @@ def calibrate_position_density(
     return fit_position_density(cases) if len(cases) >= 20 else None
 
 
-def fit_position_density(cases) -> tuple[float, float, float, float]:
-    """The maximum-likelihood (scale, floor, dof, floor_finished) of :func:`calibrate_position_density`.
+def fit_position_density(cases) -> tuple[float, float, float, float, float]:
+    """The maximum-likelihood (scale, floor, dof, floor_finished, floor_finished_slope) of
+    :func:`calibrate_position_density`.
 
     ``cases`` are (positions (S, 2), goal index (S,), weights (S,), state (S,; :func:`walk_state`),
-    true position (2,)) of predicted positions and the truth.
+    true position (2,)[, the patient's distance from each goal (G,)]) of predicted positions and the
+    truth; without the distances the patient stands at every goal (the slope is then not learned).
     """
     from scipy.optimize import minimize
 
-    summaries = [
-        _components(positions, goal_index, weights, state) + (truth,)
-        for positions, goal_index, weights, state, truth in cases
-    ]
-    finished = WALK_STATES.index("finished")
+    summaries = []
+    for case in cases:
+        positions, goal_index, weights, state, truth = case[:5]
+        weights_, means, covariances, states, goals = _components(positions, goal_index, weights, state)
+        distance = np.asarray(case[5], dtype=float)[goals] if len(case) > 5 else np.zeros(len(goals))
+        summaries.append((weights_, means, covariances, states == WALK_STATES.index("finished"), distance, truth))
 
     def negative_log_likelihood(x):
-        scale, floor, dof, floor_finished = np.exp(x)
+        scale, floor, dof, floor_finished, slope = np.exp(x)
         total = 0.0
-        for weights, means, covariances, states, truth in summaries:
-            floors = np.where(states == finished, floor_finished, floor)
-            mixture = (weights, means, scale * covariances + floors[:, None, None] * np.eye(2), dof)
+        for weights, means, covariances, done, distance, truth in summaries:
+            spread = np.where(done, 0.0, scale)[:, None, None] * covariances
+            variance = np.where(done, finished_variance(distance, floor_finished, slope), floor)
+            mixture = (weights, means, spread + variance[:, None, None] * np.eye(2), dof)
             total -= mixture_log_pdf(truth[None], mixture)[0]
         return total / len(summaries)
 
-    bounds = [
-        tuple(np.log(b))
-        for b in (POSITION_SCALE_BOUNDS, POSITION_FLOOR_BOUNDS_M2, POSITION_DOF_BOUNDS, POSITION_FLOOR_BOUNDS_M2)
-    ]
-    start = np.array([0.0, np.log(1e-3), np.log(10.0), np.log(1e-3)])
-    result = minimize(negative_log_likelihood, start, method="L-BFGS-B", bounds=bounds)
-    scale, floor, dof, floor_finished = np.exp(result.x)
-    return float(scale), float(floor), float(dof), float(floor_finished)
+    limits = (
+        POSITION_SCALE_BOUNDS,
+        POSITION_FLOOR_BOUNDS_M2,
+        POSITION_DOF_BOUNDS,
+        POSITION_FLOOR_BOUNDS_M2,
+        POSITION_FLOOR_SLOPE_BOUNDS_M2,
+    )
+    start = np.log([1.0, 1e-3, 10.0, 1e-3, 1e-3])
+    result = minimize(negative_log_likelihood, start, method="L-BFGS-B", bounds=[tuple(np.log(b)) for b in limits])
+    return tuple(float(v) for v in np.exp(result.x))
 
 
 def _held_out_cases(
@@ -484,7 +564,8 @@ def _held_out_cases(
     seed,
     horizon,
 ):
-    """(positions 2 s ahead (S, 2), goal index, weights, true position) at the calibration fractions."""
+    """(positions 2 s ahead (S, 2), goal index, weights, state, true position, the patient's distance from
+    each goal of the field) at the calibration fractions."""
     sampler = TrajectorySampler(
         field,
         goal_positions,
@@ -495,6 +576,7 @@ def _held_out_cases(
         goal_jitter=goal_jitter,
     )
     rng = np.random.default_rng(seed)
+    goal_xy = np.array([goal_positions[g] for g in field.goals], dtype=float)
     cases = []
     for goal, walks in walks_by_goal.items():
         for trajectory in walks:
@@ -508,7 +590,7 @@ def _held_out_cases(
                 prediction = sampler.sample(walk[n_obs], estimator.as_dict(), seed=rng, previous_xy=walk[n_obs - 1])
                 truth = trajectory.xy[min(walking[n_obs] + LEAD_STEPS, len(trajectory.xy) - 1)]
                 state = walk_state(prediction, LEAD_STEPS)
-                cases.append(
-                    (prediction.positions[:, LEAD_STEPS], prediction.goal_index, prediction.weights, state, truth)
-                )
+                distance = np.linalg.norm(goal_xy - walk[n_obs], axis=1)
+                positions = prediction.positions[:, LEAD_STEPS]
+                cases.append((positions, prediction.goal_index, prediction.weights, state, truth, distance))
     return cases

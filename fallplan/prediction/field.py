@@ -42,6 +42,8 @@ class CachedField:
         self.position_dof = float(getattr(model, "position_dof_", np.inf))  # and its tails (inf: Gaussian)
         # and the floor of the samples that have finished their walk
         self.position_floor_finished = float(getattr(model, "position_floor_finished_m2_", self.position_floor))
+        # and its growth with the patient's distance from the goal (None: models from before it)
+        self.position_floor_finished_slope = _optional_float(getattr(model, "position_floor_finished_slope_m2_", None))
         self.pauses = getattr(model, "pauses_", None)  # where the sampler's walks pause
         self.lower = np.asarray(lower, dtype=float)
         self.resolution = float(resolution)
@@ -77,6 +79,11 @@ class CachedField:
             "position_scale": np.array(self.position_scale),
             "position_dof": np.array(self.position_dof),
             "position_floor_finished": np.array(self.position_floor_finished),
+            **(
+                {}
+                if self.position_floor_finished_slope is None
+                else {"position_floor_finished_slope": np.array(self.position_floor_finished_slope)}
+            ),
             "mean": self.mean,
             "variance": self.variance,
             "source_sha256": np.array(source_sha256, dtype="U64"),
@@ -103,6 +110,7 @@ class CachedField:
             field.position_scale = float(arrays.get("position_scale", 1.0))
             field.position_dof = float(arrays.get("position_dof", np.inf))
             field.position_floor_finished = float(arrays.get("position_floor_finished", field.position_floor))
+            field.position_floor_finished_slope = _optional_float(arrays.get("position_floor_finished_slope"))
             field.mean, field.variance = arrays["mean"].astype(float), arrays["variance"].astype(float)
             source = str(arrays["source_sha256"])
             field.pauses = PauseModel.from_arrays(arrays, field.goals)
@@ -180,3 +188,7 @@ class CachedField:
         return float(np.mean(np.abs(mean - exact_mean))), float(
             np.mean(np.abs(variance - exact_variance) / exact_variance)
         )
+
+
+def _optional_float(value) -> float | None:
+    return None if value is None else float(value)

@@ -29,7 +29,10 @@ all learned on the same held-out walks by maximum likelihood of their positions 
 patients spread than the samples, the floor what the samples cannot represent; the samples that
 have finished their walk have a floor of their own, ``position_floor_finished_m2_``, the scatter of
 where patients stop about the goal (the generator's goal jitter; paper5: 8.7e-4 m^2 against
-1.2e-4 m^2 on the way). ``pauses_`` is where the training walks stop
+1.2e-4 m^2 on the way), and ``position_floor_finished_slope_m2_`` its growth per metre of the
+patient's distance from the goal: the finished samples' components are that variance alone, not
+their spread (:func:`fallplan.prediction.evaluation.finished_variance`; None in model folders from
+before it, whose finished components are their spread plus the floor). ``pauses_`` is where the training walks stop
 mid-walk (:class:`fallplan.prediction.pauses.PauseModel`, on the walks the GPs learn from), which
 the sampler replays.
 """
@@ -182,7 +185,7 @@ class MotionModel:
         self.variance_scale_, self.step_correlation_, self.step_correlations_ = 1.0, 0.0, np.zeros(1)
         self.variance_distances_, self.variance_scales_ = np.zeros(1), np.ones(1)
         self.position_floor_m2_, self.position_scale_, self.position_dof_ = POSITION_FLOOR_M2, 1.0, np.inf
-        self.position_floor_finished_m2_ = POSITION_FLOOR_M2
+        self.position_floor_finished_m2_, self.position_floor_finished_slope_m2_ = POSITION_FLOOR_M2, None
         self.pauses_ = PauseModel().fit(training, self.goals_)
         self.validation_walks_ = validation
         self.calibrate(validation)
@@ -310,6 +313,7 @@ class MotionModel:
             ),
             "position_scale": getattr(self, "position_scale_", 1.0),
             "position_dof": float(getattr(self, "position_dof_", np.inf)),
+            "position_floor_finished_slope_m2": getattr(self, "position_floor_finished_slope_m2_", None),
             **(extra or {}),
         }
         with atomic_path(directory / f"{name}.npz") as temporary, open(temporary, "wb") as handle:
@@ -359,6 +363,9 @@ class MotionModel:
         model.position_floor_finished_m2_ = float(
             description.get("position_floor_finished_m2", model.position_floor_m2_)
         )
+        # model folders from before the growth with the distance: the finished samples' spread plus the floor
+        slope = description.get("position_floor_finished_slope_m2")
+        model.position_floor_finished_slope_m2_ = None if slope is None else float(slope)
         model.position_scale_ = float(description.get("position_scale", 1.0))
         model.position_dof_ = float(description.get("position_dof", np.inf))  # Gaussians before it
         model.goals_ = list(description["goals"])

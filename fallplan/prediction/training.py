@@ -39,7 +39,8 @@ def train_models(
 
     ``validation_fraction`` of each goal's walks calibrate the models (see :class:`MotionModel`);
     with the ``room`` too, the unaided model's density of a position (``position_scale_``,
-    ``position_floor_m2_``, ``position_dof_`` and ``position_floor_finished_m2_``) is learned on them
+    ``position_floor_m2_``, ``position_dof_``, ``position_floor_finished_m2_`` and
+    ``position_floor_finished_slope_m2_``) is learned on them
     (:func:`fallplan.prediction.evaluation.calibrate_position_density`, the room rule and the
     dataset's generator timeline). With ``bounds`` (the room's lower and upper corners), each
     model's :class:`CachedField` at ``FIELD_RESOLUTION_M`` is saved beside it.
@@ -94,9 +95,8 @@ def _calibrate_density(model: MotionModel, dataset: Dataset, room, goal_position
         seed=model.seed,
     )
     if density is not None:
-        model.position_scale_, model.position_floor_m2_, model.position_dof_, model.position_floor_finished_m2_ = (
-            density
-        )
+        model.position_scale_, model.position_floor_m2_, model.position_dof_ = density[:3]
+        model.position_floor_finished_m2_, model.position_floor_finished_slope_m2_ = density[3:]
 
 
 def load_models(directory: str | Path) -> tuple[dict, dict[str, MotionModel]]:
