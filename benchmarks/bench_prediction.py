@@ -208,7 +208,7 @@ def _share(rates, weights, threshold):
     return 100 * np.sum(weights * (rates > threshold)) / max(weights.sum(), 1e-12)
 
 
-def turn_shares(field, room, goal_xy, test, free_space, timeline, generator, horizon=20, seed=0):
+def turn_shares(field, room, goal_xy, test, free_space, timeline, generator, horizon=20, seed=0, bootstraps=1000):
     """Per start: shares of walking points above 0.2 and 0.4 rad/s, walks vs predictions.
 
     The issue's measure compares the walks with the predicted samples of the same start and goal
@@ -220,7 +220,10 @@ def turn_shares(field, room, goal_xy, test, free_space, timeline, generator, hor
 
     Beside them, the decomposition of a difference: the fraction of walking points that move
     (both adjacent steps longer than ``MIN_STEP_M``; the others keep their heading, turn rate 0,
-    by the heading rule) and the shares among those moving points.
+    by the heading rule) and the shares among those moving points; and how well the walks pin
+    their own shares down: the standard deviation of the walks' shares over ``bootstraps``
+    resamplings of the start's walks (``walk>0.2_sd``, ``walk>0.4_sd``), the walking points per walk
+    and per sample of the walk's goal (``walk_points``, ``pred_points``).
     """
     sampler = TrajectorySampler(
         field,
@@ -264,6 +267,7 @@ def turn_shares(field, room, goal_xy, test, free_space, timeline, generator, hor
         entry["rows"].append(
             (walks.sum(), true_moving.sum(), (weights * walking_points).sum(), (weights * moving).sum())
         )
+        entry.setdefault("goal_points", []).append(walking_points[true_goal].sum(axis=1).mean())
         for key, mask, count in (
             ("pred", walking_points, walks.sum()),
             ("pred_moving", moving, true_moving.sum()),
@@ -285,8 +289,22 @@ def turn_shares(field, room, goal_xy, test, free_space, timeline, generator, hor
                 row[f"{key}>{threshold}"] = _share(values, weights, threshold)
         row["walk_moving_fraction"] = counts[1] / max(counts[0], 1)
         row["pred_moving_fraction"] = counts[3] / max(counts[2], 1e-12)
+        row["walk_points"] = counts[0] / len(entry["walks"])
+        row["pred_points"] = float(np.mean(entry["goal_points"]))
+        for threshold, spread in zip((0.2, 0.4), _bootstrap_shares(entry["walks"], bootstraps).std(axis=0)):
+            row[f"walk>{threshold}_sd"] = spread
         rows.append(row)
     return rows
+
+
+def _bootstrap_shares(walks, draws, thresholds=(0.2, 0.4), seed=0) -> np.ndarray:
+    """(draws, len(thresholds)) shares (%) of the walking points above each threshold in ``draws``
+    resamplings, with replacement, of the walks (a list of each walk's turn rates)."""
+    rng = np.random.default_rng(seed)
+    counts = np.array([len(rates) for rates in walks])
+    above = np.array([[np.sum(rates > t) for t in thresholds] for rates in walks]).reshape(len(walks), -1)
+    picks = rng.integers(0, len(walks), size=(draws, len(walks)))
+    return 100 * above[picks].sum(axis=1) / np.maximum(counts[picks].sum(axis=1), 1)[:, None]
 
 
 def print_table(rows):
@@ -416,15 +434,21 @@ def main():
             " intent; the fraction of walking points that move, both adjacent steps > MIN_STEP_M, walks / predicted;"
             " the shares among those moving points, every goal's samples)"
         )
+        print(
+            "  (walks sd: the spread of the walks' own shares over resamplings of the start's walks; points:"
+            " walking points per walk / per sample of its goal)"
+        )
         header = ("start", "walks", "walk>0.2", "walk>0.4", "pred>0.2", "pred>0.4", "all goals", "moving", "mov.walk")
         print(f"  {header[0]:>14} {header[1]:>5} " + " ".join(f"{h:>9}" for h in header[2:6]), end="")
-        print(" " + " ".join(f"{h:>11}" for h in header[6:]) + f" {'mov.pred':>11}")
+        print(" " + " ".join(f"{h:>11}" for h in header[6:]) + f" {'mov.pred':>11} {'walks sd':>11} {'points':>11}")
         for r in turn_shares(field, room, goal_xy, test, free_space, timeline, generator):
             pairs = (
                 f"{r['pred>0.2']:.1f}/{r['pred>0.4']:.1f}",
                 f"{r['walk_moving_fraction']:.2f}/{r['pred_moving_fraction']:.2f}",
                 f"{r['walk_moving>0.2']:.1f}/{r['walk_moving>0.4']:.1f}",
                 f"{r['pred_moving>0.2']:.1f}/{r['pred_moving>0.4']:.1f}",
+                f"{r['walk>0.2_sd']:.1f}/{r['walk>0.4_sd']:.1f}",
+                f"{r['walk_points']:.1f}/{r['pred_points']:.1f}",
             )
             shares = " ".join(f"{r[k]:>9.1f}" for k in ("walk>0.2", "walk>0.4", "pred_goal>0.2", "pred_goal>0.4"))
             print(f"  {r['start']:>14} {r['walks']:>5} {shares} " + " ".join(f"{p:>11}" for p in pairs))

@@ -656,7 +656,11 @@ def test_a_model_trained_on_walks_that_pause_at_a_place_predicts_pauses_there_an
     prediction = sampler.sample(np.array([1.0, 0.8]), {"G": 1.0}, seed=0, previous_xy=np.array([1.0, 0.5]))
     standing = prediction.activities == STANDING
     walked_on = np.flip(np.logical_or.accumulate(np.flip(prediction.activities == WALKING, 1), 1), 1)
-    paused = standing & walked_on  # standing between walking points
+    still = np.zeros_like(standing)
+    still[:, 1:] = np.all(prediction.positions[:, 1:] == prediction.positions[:, :-1], axis=-1)
+    # standing still between walking points (a point that creeps, less than MIN_STEP_M each way, stands
+    # too, by the generator's rule, but moves)
+    paused = standing & walked_on & still
     assert 0.3 < paused.any(axis=1).mean() < 0.7
     assert np.all(np.abs(prediction.positions[paused][:, 1] - 2.0) < 0.4)
     assert set(paused.sum(axis=1)) == {0, 3}
@@ -674,7 +678,10 @@ def test_a_model_trained_on_walks_that_pause_at_a_place_predicts_pauses_there_an
     plain = TrajectorySampler(field, {"G": np.array([1.0, 4.1])}, 200, 16, activities=timeline)
     samples = plain.sample(np.array([1.0, 0.8]), {"G": 1.0}, seed=0, previous_xy=np.array([1.0, 0.5]))
     stand = samples.activities == STANDING
-    assert not np.any(stand & np.flip(np.logical_or.accumulate(np.flip(samples.activities == WALKING, 1), 1), 1))
+    stand[:, 1:] &= np.all(samples.positions[:, 1:] == samples.positions[:, :-1], axis=-1)
+    assert not np.any(
+        stand[:, 1:] & np.flip(np.logical_or.accumulate(np.flip(samples.activities == WALKING, 1), 1), 1)[:, 1:]
+    )
 
 
 def test_the_arrival_point_teaches_no_step_and_samples_arrive_when_the_walks_do():

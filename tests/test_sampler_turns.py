@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from fallplan.fallrisk import WALKING
-from fallplan.patient.activities import motion_headings, step_headings
+from fallplan.fallrisk import STANDING, WALKING
+from fallplan.patient.activities import MIN_STEP_M, motion_headings, step_headings, walking_points
 from fallplan.prediction import CachedField, TrajectorySampler
 from fallplan.prediction.sampler import ActivityTimeline
 from fallplan.trajectory import wrap_angle
@@ -52,3 +52,40 @@ def test_the_heading_rule_of_many_paths_is_the_walks_rule():
     for row in range(30):
         np.testing.assert_array_equal(many[row], motion_headings(paths[row], initial[row])[:-1])
     assert np.mean(np.diff(many, axis=1) == 0) > 0.1  # short steps did keep the heading
+
+
+class _CreepAtACorner:
+    """A step model of one goal: 0.25 m steps along x up to x = 2 m, 0.03 m steps (shorter than
+    MIN_STEP_M: the patient creeps) to x = 2.12 m, then 0.25 m steps along y, as the generator's walks
+    creep into a corner their turn limit does not let them walk round; no noise to speak of."""
+
+    goals_ = ("G",)
+
+    def predict_step(self, goal, xy):
+        x, y = xy[:, :1], xy[:, 1:]
+        step = np.where(x < 2.0, [0.25, 0.0], np.where(x < 2.12, [0.03, 0.0], [0.0, 0.25]))
+        return np.where(y > 0.05, [0.0, 0.25], step), np.full((len(xy), 2), 1e-4)
+
+
+def test_a_sample_that_creeps_stands_and_turns_on_the_spot_as_the_walks_do():
+    """The generator's rules on the sample's own steps: the points whose steps before and after are
+    both shorter than MIN_STEP_M stand (walking_points), and they turn on the spot towards the next
+    walking heading at the generator's turn_in_place_rate (turn_while_standing), so that the corner
+    is not turned by a walking point at 3 rad/s (the old sampler walked those points, kept the
+    heading through them, then turned 1.2 rad in one step)."""
+    field = CachedField(_CreepAtACorner(), (-1.0, -1.0), (4.0, 4.0), 0.01)
+    rate = 0.8
+    timeline = ActivityTimeline(2.0, 2.0, rate, {"G": 0.0}, frozenset())
+    sampler = TrajectorySampler(field, {"G": np.array([2.12, 3.0])}, 3, 20, activities=timeline)
+    prediction = sampler.sample(np.array([1.0, 0.0]), {"G": 1.0}, seed=0, previous_xy=np.array([0.75, 0.0]))
+    positions, activities = prediction.positions[0], prediction.activities[0]
+    creeping = ~walking_points(positions)
+    creeping[0] = False
+    steps = np.linalg.norm(np.diff(positions, axis=0), axis=1)
+    assert creeping.sum() >= 2 and np.all(steps[creeping[1:]] < MIN_STEP_M)
+    assert np.all(activities[creeping] == STANDING)
+    assert np.all(activities[1:][~creeping[1:]] == WALKING)
+    turning = np.abs(prediction.turn_rates[0])
+    assert np.allclose(turning[creeping], rate)  # on the spot, at the generator's rate
+    assert np.all(turning[activities == WALKING] < 1.2)  # the generator's max_turn_rate
+    assert abs(wrap_angle(prediction.headings[0, -1] - np.pi / 2)) < 0.01

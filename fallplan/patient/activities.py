@@ -63,11 +63,14 @@ def arrive(waypoints: np.ndarray, hold: float = MIN_STEP_M, radius: float = MIN_
 def walking_points(waypoints: np.ndarray) -> np.ndarray:
     """Whether each waypoint walks: not when its steps before and after are both shorter than ``MIN_STEP_M``.
 
-    The first waypoint has no step before it and the last none after (both count as 0).
+    ``waypoints`` (n, 2), or many walks at once (..., n, 2). The first waypoint has no step before
+    it and the last none after (both count as 0).
     """
-    length = np.linalg.norm(np.diff(waypoints, axis=0), axis=1)
-    before = np.concatenate([[0.0], length])
-    after = np.concatenate([length, [0.0]])
+    steps = np.diff(np.asarray(waypoints, dtype=float), axis=-2)
+    length = np.sqrt(steps[..., 0] * steps[..., 0] + steps[..., 1] * steps[..., 1])
+    none = np.zeros(length.shape[:-1] + (1,))
+    before = np.concatenate([none, length], axis=-1)
+    after = np.concatenate([length, none], axis=-1)
     return (before >= MIN_STEP_M) | (after >= MIN_STEP_M)
 
 
@@ -80,17 +83,21 @@ def motion_headings(waypoints: np.ndarray, initial_heading: float) -> np.ndarray
     return headings
 
 
-def step_headings(steps: np.ndarray, initial_heading) -> np.ndarray:
+def step_headings(steps: np.ndarray, initial_heading, taken: np.ndarray | None = None) -> np.ndarray:
     """The heading rule, for walks (n, 2) or many at once (..., n, 2): at each step, the direction of
     the latest step so far longer than ``MIN_STEP_M``; ``initial_heading`` (scalar or (...)) before any.
 
     A shorter step does not turn the body (see ``MIN_STEP_M``); the generator's walks
     (:func:`motion_headings`) and the predicted samples (:mod:`fallplan.prediction.sampler`) face
-    where they are going by this one rule.
+    where they are going by this one rule. ``taken`` (..., n), optional: which steps are longer than
+    ``MIN_STEP_M`` where ``steps`` are directions of other steps (the sampler's smoothed path: the
+    direction is the smoothed step's, whether it turns the body is the step's own length).
     """
     steps = np.asarray(steps, dtype=float)
     n = steps.shape[-2]
     turns = np.sqrt(steps[..., 0] * steps[..., 0] + steps[..., 1] * steps[..., 1]) > MIN_STEP_M
+    if taken is not None:
+        turns = np.asarray(taken, dtype=bool)
     latest = np.where(turns, np.arange(n), -1)
     np.maximum.accumulate(latest, axis=-1, out=latest)
     direction = np.arctan2(steps[..., 1], steps[..., 0])
@@ -104,22 +111,34 @@ def turn_while_standing(headings: np.ndarray, walks: np.ndarray, rate: float, dt
     In each run of standing waypoints (``walks`` False) between two walking ones, the heading turns
     from the one before the run towards the one after it at ``rate`` rad/s, as the turns on the spot
     at the start and the goal do; what the run is too short for is left to the first step after it.
+    ``headings`` and ``walks`` (n,), or many walks at once (..., n); the first waypoint is never
+    turned (a run that starts after it turns from it) and a run that reaches the end is not turned.
     """
     headings = np.array(headings, dtype=float)
-    k = 1
-    while k < len(headings):
-        if walks[k]:
-            k += 1
-            continue
-        end = k
-        while end < len(headings) and not walks[end]:
-            end += 1
-        if end < len(headings):  # a pause, not the end of the walk
-            before, delta = headings[k - 1], float(wrap_angle(headings[end] - headings[k - 1]))
-            turned = np.minimum(rate * dt * np.arange(1, end - k + 1), abs(delta))
-            headings[k:end] = before + np.sign(delta) * turned
-        k = end
-    return headings
+    walks = np.asarray(walks, dtype=bool)
+    n = headings.shape[-1]
+    anchors = walks.copy()
+    anchors[..., 0] = True
+    walks_later = np.logical_or.accumulate(walks[..., ::-1], axis=-1)[..., ::-1]
+    inside = walks_later & ~anchors  # standing, with a walking waypoint after it
+    if not inside.any():
+        return headings
+    # Only the walks with such a run (of many walks, few stop on the way).
+    rows = inside.reshape(-1, n).any(axis=1)
+    flat, walks, anchors, inside = (a.reshape(-1, n)[rows] for a in (headings, walks, anchors, inside))
+    index = np.arange(n)
+    before = np.where(anchors, index, 0)
+    np.maximum.accumulate(before, axis=-1, out=before)
+    after = np.where(walks, index, n - 1)[:, ::-1]
+    after = np.minimum.accumulate(after, axis=-1)[:, ::-1]
+    offsets = (n * np.arange(len(flat)))[:, None]
+    start = flat.ravel()[before + offsets]
+    delta = wrap_angle(flat.ravel()[after + offsets] - start)
+    turned = np.minimum(rate * dt * (index - before), np.abs(delta))
+    turned = np.where(inside, start + np.sign(delta) * turned, flat)
+    result = headings.reshape(-1, n)
+    result[rows] = turned
+    return result.reshape(headings.shape)
 
 
 def _turn(from_heading: float, to_heading: float, rate: float, dt: float) -> np.ndarray:

@@ -38,12 +38,20 @@ under the probability that a training walk passing there paused, it stands for a
 drawn from the goal's pauses, turning on the spot towards its next step at the generator's rate,
 and walks on from there, the rest of the walk that much later (at most one pause per sample).
 
-Headings.  With the timeline, a point faces its next step and keeps its heading where that step is
-no longer than ``MIN_STEP_M``, by the generator's rule (:func:`fallplan.patient.activities.step_headings`,
-one source), applied to the sampled path smoothed at the scale of a step: each step averaged with
-its neighbours, 1/4, 1/2, 1/4 (``_path_headings``), so that the noise of a single step, which no
-patient steers, does not turn the body, while turns over two steps and more stay. Standing points
-turn on the spot at the generator's ``turn_in_place_rate`` (the start, a pause, a sitting goal).
+Headings and walking.  With the timeline, a sample's points walk, stand and turn by the
+generator's rules (:mod:`fallplan.patient.activities`, one source), applied to the sample's own
+steps: a point walks unless its steps before and after are both shorter than ``MIN_STEP_M``
+(:func:`~fallplan.patient.activities.walking_points`); it faces its next step and keeps its heading
+where that step is no longer than ``MIN_STEP_M`` (:func:`~fallplan.patient.activities.step_headings`);
+and a run of standing points between two walking ones turns on the spot towards the next walking
+heading at the generator's ``turn_in_place_rate``
+(:func:`~fallplan.patient.activities.turn_while_standing`). The direction a step faces is that of
+the sampled path smoothed at the scale of a step: each step averaged with its neighbours, 1/4,
+1/2, 1/4 (``_path_headings``), so that the noise of a single step, which no patient steers, does
+not turn the body, while turns over two steps and more stay; whether a step turns the body at all
+is its own length, so that a point where the sample stops, arrives or creeps keeps its heading as
+a walk's does. Standing points turn on the spot at the generator's ``turn_in_place_rate`` (the
+start, a pause, a sitting goal).
 """
 
 from __future__ import annotations
@@ -54,7 +62,7 @@ import numpy as np
 
 from fallplan.errors import ConfigError
 from fallplan.fallrisk import SIT_TO_STAND, STAND_TO_SIT, STANDING, WALKING
-from fallplan.patient.activities import arrival_radius, step_headings
+from fallplan.patient.activities import MIN_STEP_M, arrival_radius, step_headings, turn_while_standing, walking_points
 from fallplan.prediction.field import CachedField
 from fallplan.prediction.free_space import FreeSpace, _row_norm, gaussian_steps, redrawn_steps
 from fallplan.room.spec import Room
@@ -355,9 +363,12 @@ class TrajectorySampler:
         """Positions, headings and activities (S, H+1) of the walks with their activities (``observed``:
         the patient's last observed step (2,), None at the start or without one)."""
         S, H1 = arrived.shape
-        walk_headings = _path_headings(walk, observed, heading)
-        arrival = np.where(arrived.any(axis=1), np.argmax(arrived, axis=1), H1)  # walk index of arrival
         plan = self.activities
+        walks = walking_points(walk)  # (S, H+1), the generator's rule on the sample's steps
+        walk_headings = turn_while_standing(
+            _path_headings(walk, observed, heading), walks, plan.turn_in_place_rate, self.dt
+        )
+        arrival = np.where(arrived.any(axis=1), np.argmax(arrived, axis=1), H1)  # walk index of arrival
         j = np.arange(H1)[None, :]
         if plan is None or at_start is None:
             lead, offset = np.zeros(S, dtype=int), np.zeros(S, dtype=int)
@@ -385,8 +396,11 @@ class TrajectorySampler:
         rows = np.arange(S)[:, None]
         positions = walk[rows, w]
         headings = walk_headings[rows, w]
-        activities = np.where(w < arrival[:, None], WALKING, STANDING)
-        activities = np.where((w == arrival[:, None]) & (j > 0), WALKING, activities)  # the arrival point
+        # Walking up to and including the arrival point where the sample steps (the current point
+        # walks unless it has arrived).
+        stepping = walks[rows, w] | (j == 0)
+        walking = ((w < arrival[:, None]) | ((w == arrival[:, None]) & (j > 0))) & stepping
+        activities = np.where(walking, WALKING, STANDING)
         if plan is not None and pause_length.any():
             headings = self._turn_in_pause(headings, walk_headings, shifted, pause_at, pausing)
             activities = np.where(pausing, STANDING, activities)
@@ -510,9 +524,10 @@ def _path_headings(walk: np.ndarray, observed, heading: float | None) -> np.ndar
     Each sampled step carries its own noise, which no patient steers (the headings of the raw
     steps turn more than the walks); the weighted mean of a step and its two neighbours keeps the
     path's turns over two steps and more. Before the first step the observed one counts (the
-    first step again without it), after the last step the last again. A point that takes no step
-    of ``MIN_STEP_M`` keeps the heading it had, ``heading`` (the patient's, or the first step's
-    direction) before any.
+    first step again without it), after the last step the last again. A point whose own next step
+    is no longer than ``MIN_STEP_M`` keeps the heading it had, ``heading`` (the patient's, or the
+    first step's direction) before any, as a walk's point does: the smoothed direction of a step
+    not taken (where the sample has arrived, stopped or creeps) is its neighbours'.
     """
     steps = np.diff(walk, axis=1)
     S, H = steps.shape[:2]
@@ -521,11 +536,11 @@ def _path_headings(walk: np.ndarray, observed, heading: float | None) -> np.ndar
     padded[:, 0] = steps[:, 0] if observed is None else observed
     padded[:, -1] = steps[:, -1]
     smooth = 0.25 * padded[:, :-2] + 0.5 * padded[:, 1:-1] + 0.25 * padded[:, 2:]
-    if heading is None:
-        first = step_headings(smooth[:, ::-1], 0.0)[:, -1]  # the earliest step long enough, reversed
-        heading = first
+    taken = (_row_norm(steps) > MIN_STEP_M) & (_row_norm(smooth) > MIN_STEP_M)
+    if heading is None:  # the earliest step taken, reversed
+        heading = step_headings(smooth[:, ::-1], 0.0, taken[:, ::-1])[:, -1]
     headings = np.empty((S, H + 1))
-    headings[:, :H] = step_headings(smooth, heading)
+    headings[:, :H] = step_headings(smooth, heading, taken)
     headings[:, H] = headings[:, H - 1]
     return headings
 
