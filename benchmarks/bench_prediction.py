@@ -15,8 +15,9 @@ the training split of a dataset folder, or loads it from ``--models``, and measu
   of the same start and goal, per start, beside every goal's samples and a decomposition (the
   fraction of walking points that move, the shares among those);
 - the evaluation table (intent, ADE/FDE, NLL, coverage of the 50 % and 90 % regions of the next
-  step and of the position 2 s ahead, NLL 2 s ahead) on the held-out split, beside the
-  constant-velocity baseline, and the same on ``--other`` (all its walks: a style not trained on).
+  step and of the position 2 s ahead, NLL 2 s ahead, the share of walks ended 2 s ahead beside the
+  predicted probability of it) on the held-out split, beside the constant-velocity baseline, and
+  the same on ``--other`` (all its walks: a style not trained on).
 
 Run: ``python benchmarks/bench_prediction.py DATASET_DIR [--models MODELS] [--other DATASET]``
 (``--timing`` with ``--models``: the two timings only).
@@ -403,10 +404,16 @@ def main():
         if len(rhos) > 1:
             pairs = ", ".join(f"{r:.2f} at {d:.2f} m" for d, r in zip(model.variance_distances_, rhos))
             print(f"  step correlation by distance from the goal: {pairs}")
+        slope = field.position_floor_finished_slope
+        finished = (
+            f"{field.position_floor_finished:.5f} m^2 + {slope:.5f} m^2 per m of the distance from the goal, alone,"
+            if slope is not None
+            else f"their spread + {field.position_floor_finished:.5f} m^2"
+        )
         print(
             f"  density of a position: samples' covariance x {field.position_scale:.3f}"
-            f" + {field.position_floor:.5f} m^2 ({getattr(field, 'position_floor_finished', field.position_floor):.5f}"
-            f" m^2 for finished samples), Student t with {field.position_dof:.1f} degrees of freedom"
+            f" + {field.position_floor:.5f} m^2 (finished samples: {finished})"
+            f", Student t with {field.position_dof:.1f} degrees of freedom"
         )
         print(
             f"  field vs exact GP on {n} free points: mean error {error * 1000:.2f} mm = {100 * relative:.2f} % of the "
