@@ -406,7 +406,8 @@ def main():
             print(f"  step correlation by distance from the goal: {pairs}")
         slope = field.position_floor_finished_slope
         finished = (
-            f"{field.position_floor_finished:.5f} m^2 + {slope:.5f} m^2 per m of the distance from the goal, alone,"
+            f"{field.position_floor_finished:.5f} m^2 + {slope:.5f} m^2 per m of the distance from the goal"
+            " instead of their spread"
             if slope is not None
             else f"their spread + {field.position_floor_finished:.5f} m^2"
         )
