@@ -1,6 +1,7 @@
 """The robot's motion planned with MathematicalProgram on the MultibodyPlant (room2)."""
 
 import itertools
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -8,7 +9,7 @@ from pydrake.geometry import Box, Role
 
 from fallplan.errors import ConfigError, InfeasibleError
 from fallplan.robot import RobotMotionPlanner, RobotReach
-from fallplan.robot.motion import DENSE_CHECK_SPACING, FOOTPRINT_RADIUS, MIN_DENSE_CHECKS
+from fallplan.robot.motion import DENSE_CHECK_SPACING, FOOTPRINT_RADIUS, MIN_DENSE_CHECKS, _MotionProgram
 from fallplan.robot.reach import FOOTPRINT_BOXES
 
 
@@ -249,8 +250,8 @@ def test_the_warm_start_path_does_not_depend_on_the_requests_before(room2, plann
     np.testing.assert_array_equal(used.path_to(target, clear_edges=planner._clear_edges), fresh)
 
 
-def test_each_clearance_constraint_is_named_for_its_own_point(planner, start, reach):
-    """A violated clearance is reported by its own knot, midpoint or probe (descriptions are per evaluator)."""
+def test_each_clearance_constraint_is_named_for_its_own_point_and_pair(planner, start, reach):
+    """A violated clearance is reported by its own knot, midpoint or probe and pair (descriptions are per evaluator)."""
     target = np.array([4.9, 3.5])
     planner.plan(start, target, reach.lookup(target[None])[0][0] + 1.0, reach=reach)
     for program in planner._programs.values():
@@ -260,4 +261,60 @@ def test_each_clearance_constraint_is_named_for_its_own_point(planner, start, re
             if b.evaluator().get_description().startswith("clearance")
         ]
         assert len(names) == len(set(names))
-        assert {f"clearance[{k}]" for k in range(1, program.knots + 1)} <= set(names)
+        points = {name.split(":")[0] for name in names}
+        assert points <= {point for point, _, _ in program._clearance_points(np.zeros((program.knots + 1, planner.nq)))}
+        assert all(len(name.split(":")[1].split("/")) == 2 for name in names)
+
+
+#: A request of ``benchmarks/bench_replan.py`` (replan 5, the models of /work/data/paper5) that stopped
+#: at SNOPT's iteration limit: the robot turns about 90 degrees between the wall behind the door and the
+#: bathroom's wall, the walker near the one and the base near the other at once. One minimum-distance
+#: constraint over all pairs switched between the two, and SNOPT zig-zagged.
+TURN_BETWEEN_WALLS = (np.array([6.174423086543588, 2.5486182485342628]), 6.940456860997684)
+
+
+def _keeps_clearance_everywhere(planner, plan):
+    """Whether every knot and midpoint of ``plan`` after the first interval keeps the clearance from every pair."""
+    q = np.zeros((len(plan.base), planner.nq))
+    q[:, planner.base_index] = plan.base
+    points = [*q[2:], *(0.5 * (q[1:-1] + q[2:]))]
+    return min(planner._clearance_at(x, 1.0) for x in points) >= planner.config.clearance - 1e-5
+
+
+def test_the_default_planner_plans_a_turn_between_two_walls(planner, start, reach):
+    target, deadline = TURN_BETWEEN_WALLS
+    plan = planner.plan(start, target, deadline, reach=reach)
+    np.testing.assert_allclose(plan.walker[-1], target, atol=planner.config.target_tolerance + 1e-6)
+    assert plan.arrival_time <= deadline + 1e-6
+    assert _keeps_clearance_everywhere(planner, plan)
+
+
+def test_a_turn_between_two_walls_plans_from_warm_starts_moved_by_millimetres(planner, start, reach, monkeypatch):
+    """Whether the solver finds the plan does not hang on the warm start's last millimetres (seeded draws)."""
+    target, deadline = TURN_BETWEEN_WALLS
+    initial_guess = planner._initial_guess
+    for seed in range(4):
+        rng = np.random.default_rng(seed)
+
+        def moved(lattice, n, duration, rng=rng):
+            guess = initial_guess(lattice, n, duration)
+            guess[1:-1, planner.base_index[:2]] += rng.normal(0.0, 0.002, (n - 2, 2))
+            return guess
+
+        monkeypatch.setattr(planner, "_initial_guess", moved)
+        plan = planner.plan(start, target, deadline, reach=reach)
+        np.testing.assert_allclose(plan.walker[-1], target, atol=planner.config.target_tolerance + 1e-6)
+
+
+def test_a_piece_of_the_room_that_the_solution_comes_near_is_held_too(room2, planner, start, reach, monkeypatch):
+    """With pairs chosen only where the warm start touches the room, the plan still keeps the clearance from all."""
+    narrow = RobotMotionPlanner(room2, replace(planner.config, pair_distance=1e-3), space=planner.space)
+    unheld = []
+    find_unheld = _MotionProgram.unheld_pairs
+    monkeypatch.setattr(
+        _MotionProgram, "unheld_pairs", lambda self, result: unheld.append(find_unheld(self, result)) or unheld[-1]
+    )
+    target, deadline = TURN_BETWEEN_WALLS
+    plan = narrow.plan(start, target, deadline, reach=reach)
+    assert unheld[0] and not unheld[-1]  # the first solution came too near an unheld piece; the last did not
+    assert _keeps_clearance_everywhere(narrow, plan)

@@ -14,12 +14,19 @@ the walker's positions w_0..w_N:
           ||w_{k+1} - w_k|| <= v_max h                                (walker speed, Lorentz cones)
           ||w_{k+1} - 2 w_k + w_{k-1}|| <= a_max h^2, from the current velocity, to rest
                                                                       (acceleration, Lorentz cones)
-          signed distance(robot + walker, room) >= clearance at every knot and segment midpoint,
-              at the quarters of intervals whose warm start passes near the room, and at the
-              eighths of intervals that cut a corner (MinimumDistanceLowerBoundConstraint)
+          signed distance(robot or walker, piece of the room) >= clearance for every pair near
+              the point, at every knot and segment midpoint, at the quarters of intervals whose
+              warm start passes near the room, and at the eighths of intervals that cut a corner
+              (one DistanceConstraint per pair)
           |q_k - warm start_k| within a trust region                  (near the reach lattice's path)
 
-p is the base position and d the walker's offset. The warm start is the reach lattice's shortest
+p is the base position and d the walker's offset. The clearance is one smooth constraint per
+pair of geometries, not one minimum over all pairs: where the robot turns between two walls, the
+closest pair switches back and forth, and a single minimum-distance constraint (its gradient
+jumping with it) ran SNOPT out of iterations about half the time. A point's pairs are those
+within ``pair_distance`` of it at the warm start; a solution that brings a point nearer than the
+clearance to any other piece of the room is solved again with that pair held too, so every pair
+keeps the clearance at every point. The warm start is the reach lattice's shortest
 path to the target (facing the patient when asked) among those whose edges keep the clearance
 between their nodes too (the lattice tests only its nodes; a turn about the walker swings the
 base's far corners about 0.2 m, and a warm start that cut a corner of the room ran SNOPT out of
@@ -40,10 +47,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
-from pydrake.multibody.inverse_kinematics import (
-    MinimumDistanceLowerBoundConstraint,
-    PositionConstraint,
-)
+from pydrake.multibody.inverse_kinematics import DistanceConstraint, PositionConstraint
 from pydrake.solvers import ExpressionConstraint, MathematicalProgram
 from pydrake.symbolic import cos, sin
 
@@ -101,6 +105,9 @@ class RobotMotionConfig:
     trust_radius: float = 0.15  # m, how far a knot may leave the warm-start path
     trust_angle: float = 0.5  # rad
     probe_distance: float = 0.12  # m: warm-start intervals this near the room are sampled at their quarters
+    # m: a point keeps the clearance from each piece of the room this much farther than it at the warm start
+    # (and from any piece the solution brings it nearer than the clearance)
+    pair_distance: float = 0.15
     major_iterations: int = 100
     # SNOPT's, relative: the effort only smooths the motion, so its optimum is not needed to 1e-6.
     optimality_tolerance: float = 1e-4
@@ -118,6 +125,7 @@ class RobotMotionConfig:
             "trust_angle",
             "optimality_tolerance",
             "probe_distance",
+            "pair_distance",
         )
         for name in positive:
             if not getattr(self, name) > 0:
@@ -318,8 +326,9 @@ class RobotMotionPlanner:
             program = self._program_for(knots)
             centers = guess
             probed = dict.fromkeys(self._near_intervals(guess), NEAR_PROBES)
+            pairs: dict[str, list] = {}
             while True:
-                result = program.solve(request, duration, guess, centers, probed)
+                result = program.solve(request, duration, guess, centers, probed, pairs)
                 if not (result.is_success() or solving.feasible_iterate(program.program, result)):
                     raise solving.failure(
                         program.program,
@@ -328,6 +337,12 @@ class RobotMotionPlanner:
                         "snopt",
                     )
                 solution = result.GetSolution(program.q)
+                unheld = program.unheld_pairs(result)
+                if unheld:
+                    # A point came nearer a piece of the room than the clearance where no constraint held
+                    # that pair: hold it too, and solve again from the same start.
+                    pairs = pairs | {name: [*pairs.get(name, ()), *more] for name, more in unheld.items()}
+                    continue
                 touching = self._touching_segments(solution)
                 if not touching:
                     base = solution[:, self.base_index]
@@ -404,6 +419,12 @@ class RobotMotionPlanner:
         middle = [self._clearance_at(x, cap) for x in 0.5 * (q[:-1] + q[1:])]
         near = np.minimum(np.minimum(distance[:-1], distance[1:]), middle) < self.config.probe_distance
         return set(np.flatnonzero(near).tolist())
+
+    def pairs_within(self, q, distance: float) -> list[tuple]:
+        """The (room, robot-or-walker) geometry pairs closer than ``distance`` (m) at configuration ``q``."""
+        self.scene.plant.SetPositions(self.plant_context, q)
+        query = self.scene.scene_graph.get_query_output_port().Eval(self._scene_graph_context)
+        return [(p.id_A, p.id_B) for p in query.ComputeSignedDistancePairwiseClosestPoints(distance)]
 
     def _clearance_at(self, q, cap: float) -> float:
         """The smallest signed distance (m) of the robot-plus-walker to the room at ``q``, or ``cap`` if larger."""
@@ -593,23 +614,11 @@ class _MotionProgram:
         for k, binding in enumerate(self.acceleration):
             binding.evaluator().set_description(f"acceleration[{k}]")
 
-        # Clearance at the knots and the segment midpoints (knots at the bound on either side of a
-        # corner would cut it); the first knot and midpoint get the start's own bound (see solve).
-        # Every binding has its own evaluator: a description belongs to the evaluator, and a shared
-        # one would name every binding after the last (and mislabel the infeasible constraints).
-        for k in range(2, n):
-            program.AddConstraint(self._clearance(cfg.clearance), self.q[k]).evaluator().set_description(
-                f"clearance[{k}]"
-            )
         halves = np.hstack([np.eye(nq), -0.5 * np.eye(nq), -0.5 * np.eye(nq)])
         for k in range(n - 1):
             program.AddLinearEqualityConstraint(
                 halves, np.zeros(nq), np.concatenate([self.middle[k], self.q[k], self.q[k + 1]])
             ).evaluator().set_description(f"midpoint[{k}]")
-        for k in range(1, n - 1):
-            program.AddConstraint(self._clearance(cfg.clearance), self.middle[k]).evaluator().set_description(
-                f"clearance_mid[{k}]"
-            )
         # Points at every eighth of each interval (but the middle); the clearance of its quarters is added
         # to the intervals whose warm start passes near the room, that of all to those the dense check
         # found cutting a corner (see solve). A probe point is tied to its interval only while its
@@ -621,63 +630,98 @@ class _MotionProgram:
             for k in range(n - 1)
             for j in range(len(PROBES))
         }
-        self._probe_clearance = {
-            (k, j): self._clearance(cfg.clearance) for k in range(1, n - 1) for j in range(len(PROBES))
-        }
+        self._pair_constraints: dict[tuple[str, tuple], DistanceConstraint] = {}
         self._probe_links: list[tuple[int, int]] = []
         self._per_request: list = []
-        self._near_start_bound, self._near_start = None, {}
+        self._held_pairs: dict[str, tuple[float, set]] = {}
         self.trust = program.AddBoundingBoxConstraint(
             np.zeros(3 * knots), np.zeros(3 * knots), self.q[1:, base].ravel()
         )
         self.trust.evaluator().set_description("near_warm_start")
 
-    def _clearance(self, bound: float) -> MinimumDistanceLowerBoundConstraint:
-        """A constraint that the robot-plus-walker keeps ``bound`` (m) from the room, for one binding."""
+    def _pair_clearance(self, name: str, pair: tuple, bound: float) -> DistanceConstraint:
+        """The constraint that one pair (a piece of the room; the robot or the walker) keeps ``bound`` (m) at one point.
+
+        Each binding has its own evaluator (a description belongs to the evaluator, and a shared one
+        would name every binding after the last); those of the program's clearance are kept for reuse,
+        those of the start's own bound (a new one for every start) are not.
+        """
+        if (name, pair) in self._pair_constraints and bound == self.config.clearance:
+            return self._pair_constraints[name, pair]
         planner = self.planner
-        return MinimumDistanceLowerBoundConstraint(planner.scene.plant, bound, planner.plant_context, None, 0.05)
+        inspector = planner.scene.scene_graph.model_inspector()
+        constraint = DistanceConstraint(planner.scene.plant, pair, planner.plant_context, bound, np.inf)
+        first, second = (inspector.GetName(g).split("::")[-1] for g in pair)
+        constraint.set_description(f"{name}:{first}/{second}")
+        if bound == self.config.clearance:
+            self._pair_constraints[name, pair] = constraint
+        return constraint
 
-    def _set_per_request(self, start_clearance: float, probed: dict) -> None:
-        """The constraints that change with the request: the first knot's and midpoint's clearance, the probes.
+    def _clearance_points(self, q: np.ndarray) -> list:
+        """(name, variables, configuration) of every point that must clear the room, with knots at ``q`` (N + 1, nq)."""
+        points = [(f"clearance[{k}]", self.q[k], q[k]) for k in range(1, self.knots + 1)]
+        points += [(f"clearance_mid[{k}]", self.middle[k], 0.5 * (q[k] + q[k + 1])) for k in range(self.knots)]
+        points += [
+            (f"clearance_probe[{k},{j}]", self.probe[k, j], (1 - PROBES[j]) * q[k] + PROBES[j] * q[k + 1])
+            for k, j in self._probe_links
+        ]
+        return points
 
-        A robot that starts closer to the room than the bound may keep that distance for the first
-        knot. The probe points ``probed[k]`` (indices into ``PROBES``) of each interval k are tied to
-        it and clear the room. All of these are added afresh, in one order, for every solve, so that
-        a program's constraints never depend on the requests it solved before.
+    def _set_per_request(self, start_clearance: float, probed: dict, centers: np.ndarray, extra: dict) -> None:
+        """The constraints that change with the request: the probes and the clearance of every point.
+
+        The probe points ``probed[k]`` (indices into ``PROBES``) of each interval k are tied to it.
+        Every point (knot, midpoint, probe) keeps the clearance from each piece of the room within
+        ``pair_distance`` of it at the trust region's centre, and from the pairs ``extra[name]``: one
+        smooth constraint per pair, so that no constraint switches between pieces of the room. A
+        robot that starts closer to the room than the bound may keep half its distance on the first
+        interval. All of these are added afresh, in one order, for every solve, so that a program's
+        constraints never depend on the requests it solved before.
         """
         for binding in self._per_request:
             self.program.RemoveConstraint(binding)
-        nq = self.planner.nq
+        planner, cfg, nq = self.planner, self.config, self.planner.nq
         for point in self._probe_links:
             self._probe_held[point].evaluator().set_bounds(np.zeros(nq), np.zeros(nq))
-        bound = min(self.config.clearance, 0.5 * start_clearance)
-        if bound != self._near_start_bound:
-            names = ["clearance[1]", "clearance_mid[0]", *(f"clearance_probe[0,{j}]" for j in range(len(PROBES)))]
-            self._near_start = {name: self._clearance(bound) for name in names}
-            self._near_start_bound = bound
-        added = [
-            (self.program.AddConstraint(self._near_start["clearance[1]"], self.q[1]), "clearance[1]"),
-            (self.program.AddConstraint(self._near_start["clearance_mid[0]"], self.middle[0]), "clearance_mid[0]"),
-        ]
         self._probe_links = sorted((k, j) for k, probes in probed.items() for j in probes)
+        added = []
         for k, j in self._probe_links:
             self._probe_held[k, j].evaluator().set_bounds(np.full(nq, -np.inf), np.full(nq, np.inf))
             link = self.program.AddLinearEqualityConstraint(
                 self._probe_weights[j], np.zeros(nq), np.concatenate([self.probe[k, j], self.q[k], self.q[k + 1]])
             )
-            added.append((link, f"probe[{k},{j}]"))
-        for k, j in self._probe_links:
-            constraint = self._near_start[f"clearance_probe[0,{j}]"] if k == 0 else self._probe_clearance[k, j]
-            added.append((self.program.AddConstraint(constraint, self.probe[k, j]), f"clearance_probe[{k},{j}]"))
-        for binding, name in added:
-            binding.evaluator().set_description(name)
-        self._per_request = [binding for binding, _ in added]
+            link.evaluator().set_description(f"probe[{k},{j}]")
+            added.append(link)
+        near_start = min(cfg.clearance, 0.5 * start_clearance)
+        first = {"clearance[1]", "clearance_mid[0]", *(f"clearance_probe[0,{j}]" for j in range(len(PROBES)))}
+        self._held_pairs = {}
+        for name, variables, center in self._clearance_points(centers):
+            bound = near_start if name in first else cfg.clearance
+            pairs = planner.pairs_within(center, bound + cfg.pair_distance)
+            pairs += [pair for pair in extra.get(name, ()) if pair not in pairs]
+            for pair in pairs:
+                added.append(self.program.AddConstraint(self._pair_clearance(name, pair, bound), variables))
+            self._held_pairs[name] = (bound, set(pairs))
+        self._per_request = added
 
-    def solve(self, request: _Request, duration: float, guess: np.ndarray, centers=None, probed=None):
+    def unheld_pairs(self, result) -> dict:
+        """{point: pairs} of the points that the solution in ``result`` brings nearer a piece of the room than their
+        bound, with no constraint on that pair: the pairs near each such point, to hold too."""
+        planner, cfg = self.planner, self.config
+        solution = result.GetSolution(self.q)
+        unheld = {}
+        for name, _, x in self._clearance_points(solution):
+            bound, held = self._held_pairs[name]
+            if any(pair not in held for pair in planner.pairs_within(x, bound)):
+                unheld[name] = planner.pairs_within(x, bound + cfg.pair_distance)
+        return unheld
+
+    def solve(self, request: _Request, duration: float, guess: np.ndarray, centers=None, probed=None, pairs=None):
         """Update the parameters for ``request`` in ``duration`` s from ``guess`` (N + 1, nq), and solve.
 
         ``centers`` (N + 1, nq), default ``guess``: the trust region's; ``probed``: {interval: the
-        indices into ``PROBES`` of its points that must clear the room too}.
+        indices into ``PROBES`` of its points that must clear the room too}; ``pairs``: {point: the
+        geometry pairs it must keep the clearance from, besides those near it at the centre}.
         """
         cfg, planner = self.config, self.planner
         h = duration / self.knots
@@ -703,10 +747,11 @@ class _MotionProgram:
         for binding in self.acceleration[1:-1]:
             binding.evaluator().UpdateCoefficients(self.second_difference, [bound, 0.0, 0.0])
         self.acceleration[-1].evaluator().UpdateCoefficients(self.first_difference, [bound, 0.0, 0.0])
-        self._set_per_request(request.start_clearance, probed or {})
+        centers = guess if centers is None else centers
+        self._set_per_request(request.start_clearance, probed or {}, centers, pairs or {})
         # Keep the knots near the collision-free warm start: the solver smooths and times that path.
         radius = np.array([cfg.trust_radius, cfg.trust_radius, cfg.trust_angle])
-        centers = (guess if centers is None else centers)[1:, planner.base_index]
+        centers = centers[1:, planner.base_index]
         self.trust.evaluator().set_bounds((centers - radius).ravel(), (centers + radius).ravel())
         self.program.SetInitialGuess(self.q, guess)
         self.program.SetInitialGuess(self.middle, 0.5 * (guess[:-1] + guess[1:]))
