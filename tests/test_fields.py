@@ -50,3 +50,21 @@ def test_a_broken_field_file_is_an_error(tmp_path):
     (tmp_path / "field.npz").write_bytes(b"not an npz")
     with pytest.raises(FallplanError, match=r"field\.npz"):
         CachedField.load(tmp_path / "field.npz")
+
+
+def test_the_density_of_a_position_is_saved_with_the_field(tmp_path, bed_r_fields):
+    """A field keeps its density's parameters through save and load; one saved without the finished
+    components' slope (models from before it) reads back None, which the evaluation takes as the
+    finished samples' spread plus their floor."""
+    _, built, _ = bed_r_fields
+    built["unaided"].save(tmp_path / "field.npz")
+    field, _ = CachedField.load(tmp_path / "field.npz")  # a copy: the fixture's field stays as it is
+    assert field.position_floor_finished_slope is None  # bed_r_fields is trained without the room
+    density = {"position_floor": 2e-4, "position_scale": 0.9, "position_dof": 5.5}
+    density |= {"position_floor_finished": 4e-4, "position_floor_finished_slope": 5e-3}
+    for name, value in density.items():
+        setattr(field, name, value)
+    field.save(tmp_path / "learned.npz")
+    loaded, _ = CachedField.load(tmp_path / "learned.npz")
+    assert {name: getattr(loaded, name) for name in density} == density
+    assert_same_field(loaded, built["unaided"])

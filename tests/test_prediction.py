@@ -552,10 +552,18 @@ def test_the_density_of_a_position_is_learned_on_held_out_walks(dataset, room2, 
     train_models(dataset, goal_xy, tmp_path, validation_fraction=0.5, bounds=room2.bounds, room=room2)
     _, models = load_models(tmp_path)
     model = models["unaided"]
-    learned = model.position_floor_m2_, model.position_scale_, model.position_dof_, model.position_floor_finished_m2_
+    learned = (
+        model.position_floor_m2_,
+        model.position_scale_,
+        model.position_dof_,
+        model.position_floor_finished_m2_,
+        model.position_floor_finished_slope_m2_,
+    )
     assert learned[:2] != (POSITION_FLOOR_M2, 1.0) and 2 < learned[2] <= 1000
     field = CachedField(model, *room2.bounds, 0.05)
-    assert (field.position_floor, field.position_scale, field.position_dof, field.position_floor_finished) == learned
+    names = ("position_floor", "position_scale", "position_dof", "position_floor_finished")
+    names += ("position_floor_finished_slope",)
+    assert tuple(getattr(field, name) for name in names) == learned and learned[-1] > 0
     test = dataset.trajectories(split="test") + load_dataset(bed_r_fields[0].parent / "data").trajectories(aided=False)
     cv = constant_velocity_noise(dataset.trajectories(split="train"))
     # predicted as at training: the room rule and the generator's timeline (pauses, arrival)
@@ -563,8 +571,10 @@ def test_the_density_of_a_position_is_learned_on_held_out_walks(dataset, room2, 
     timeline = ActivityTimeline.from_generator(generator, room2)
     settings = {"free_space": room2, "activities": timeline, "goal_jitter": float(generator["jitter"])}
     scores = {}
-    for name, density in (("learned", learned), ("fixed", (POSITION_FLOOR_M2, 1.0, np.inf, POSITION_FLOOR_M2))):
-        field.position_floor, field.position_scale, field.position_dof, field.position_floor_finished = density
+    fixed = (POSITION_FLOOR_M2, 1.0, np.inf, POSITION_FLOOR_M2, None)  # the finished samples' spread + 1e-4
+    for name, density in (("learned", learned), ("fixed", fixed)):
+        for attribute, value in zip(names, density):
+            setattr(field, attribute, value)
         rows = [r for r in evaluate(field, test, room2.goal_sets, goal_xy, cv, **settings) if r["fraction"] >= 0.3]
         scores[name] = np.mean([r["nll_2s"] for r in rows])
     print("DEBUG", learned, scores)
@@ -776,7 +786,7 @@ def test_finished_samples_get_a_floor_of_their_own():
             truth = radius * np.array([np.cos(angle), np.sin(angle)])
             state = np.full(20, finished)
         cases.append((positions, np.zeros(20, dtype=int), np.full(20, 0.05), state, truth))
-    scale, floor, dof, floor_finished = fit_position_density(cases)
+    scale, floor, dof, floor_finished, _ = fit_position_density(cases)  # no distances: the slope is not learned
     assert floor_finished == pytest.approx(0.05**2 / 4, rel=0.5)
     assert abs(np.log(floor / floor_finished)) > 0.5 and 0.8 < scale < 1.5 and 2 < dof <= 1000
     positions = np.array([[0.0, 0.0], [0.0, 0.0], [1.0, 0.0], [1.2, 0.0]])
@@ -786,3 +796,35 @@ def test_finished_samples_get_a_floor_of_their_own():
     )
     np.testing.assert_allclose(np.diag(covariances[0]), [0.02 + 1e-4, 1e-4])  # walking: x spread 0.02 + its floor
     np.testing.assert_allclose(np.diag(covariances[1]), [1e-2, 1e-2])  # finished: its own floor
+
+
+def test_where_patients_stop_scatters_more_the_farther_they_are_from_the_goal():
+    """Finished samples all stand at the goal while the patients stop about it with a variance per axis of
+    3e-4 m^2 plus 5e-3 m^2 per metre of their distance from the goal when predicted (0-1 m), beside
+    walking cases: maximum likelihood finds both (fit_position_density), and goal_mixture makes the
+    finished components that variance alone, whatever the finished samples' own spread."""
+    from fallplan.prediction.evaluation import WALK_STATES, finished_variance, fit_position_density, goal_mixture
+
+    rng = np.random.default_rng(1)
+    finished = WALK_STATES.index("finished")
+    cases = []
+    for k in range(400):
+        distance = rng.uniform(0.0, 1.0)
+        if k % 4 == 0:
+            spread = rng.uniform(0.03, 0.2)
+            positions, truth = rng.normal(0.0, spread, (20, 2)), rng.normal(0.0, spread, 2)
+            state = np.zeros(20, dtype=int)
+        else:
+            positions = rng.normal(0.0, 1e-3, (20, 2))
+            truth = rng.normal(0.0, np.sqrt(3e-4 + 5e-3 * distance), 2)
+            state = np.full(20, finished)
+        cases.append((positions, np.zeros(20, dtype=int), np.full(20, 0.05), state, truth, np.array([distance])))
+    scale, _, _, floor_finished, slope = fit_position_density(cases)
+    assert floor_finished == pytest.approx(3e-4, rel=0.6) and slope == pytest.approx(5e-3, rel=0.3)
+    assert 0.7 < scale < 1.5
+    positions = np.array([[0.0, 0.0], [0.1, 0.0], [1.0, 0.0], [1.2, 0.0]])
+    state = np.array([finished, finished, 0, 0])
+    variance = finished_variance(np.array([0.5]), 3e-4, 5e-3)
+    _, _, covariances = goal_mixture(positions, np.zeros(4, dtype=int), np.full(4, 0.25), 1e-4, 1.0, state, variance)
+    np.testing.assert_allclose(np.diag(covariances[0]), [0.02 + 1e-4, 1e-4])  # walking: its spread + its floor
+    np.testing.assert_allclose(covariances[1], (3e-4 + 2.5e-3) * np.eye(2))  # finished: that variance alone
