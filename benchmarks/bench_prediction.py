@@ -12,8 +12,9 @@ the training split of a dataset folder, or loads it from ``--models``, and measu
   steps, 0.12 m noise) on room2 and on the second shipped room;
 - turning: from points a third of the way along the held-out walks, the share of walking points
   above 0.2 and 0.4 rad/s in the walks (over the prediction horizon) and in the predicted samples
-  of the same start and goal, per start, beside every goal's samples and a decomposition (the
-  fraction of walking points that move, the shares among those);
+  of the same start and goal, per start, beside every goal's samples, a decomposition (the
+  fraction of walking points that move, the shares among those) and the walks' own bootstrap
+  spread; and the same from the training walks (four times as many);
 - the evaluation table (intent, ADE/FDE, NLL, coverage of the 50 % and 90 % regions of the next
   step and of the position 2 s ahead, NLL 2 s ahead) on the held-out split, beside the
   constant-velocity baseline, and the same on ``--other`` (all its walks: a style not trained on).
@@ -307,6 +308,21 @@ def _bootstrap_shares(walks, draws, thresholds=(0.2, 0.4), seed=0) -> np.ndarray
     return 100 * above[picks].sum(axis=1) / np.maximum(counts[picks].sum(axis=1), 1)[:, None]
 
 
+def print_turn_shares(rows):
+    """The rows of :func:`turn_shares`, one line per start."""
+    for r in rows:
+        pairs = (
+            f"{r['pred>0.2']:.1f}/{r['pred>0.4']:.1f}",
+            f"{r['walk_moving_fraction']:.2f}/{r['pred_moving_fraction']:.2f}",
+            f"{r['walk_moving>0.2']:.1f}/{r['walk_moving>0.4']:.1f}",
+            f"{r['pred_moving>0.2']:.1f}/{r['pred_moving>0.4']:.1f}",
+            f"{r['walk>0.2_sd']:.1f}/{r['walk>0.4_sd']:.1f}",
+            f"{r['walk_points']:.1f}/{r['pred_points']:.1f}",
+        )
+        shares = " ".join(f"{r[k]:>9.1f}" for k in ("walk>0.2", "walk>0.4", "pred_goal>0.2", "pred_goal>0.4"))
+        print(f"  {r['start']:>14} {r['walks']:>5} {shares} " + " ".join(f"{p:>11}" for p in pairs))
+
+
 def print_table(rows):
     print("  " + " ".join(f"{c[:13]:>13}" for c in COLUMNS))
     for row in rows:
@@ -441,17 +457,12 @@ def main():
         header = ("start", "walks", "walk>0.2", "walk>0.4", "pred>0.2", "pred>0.4", "all goals", "moving", "mov.walk")
         print(f"  {header[0]:>14} {header[1]:>5} " + " ".join(f"{h:>9}" for h in header[2:6]), end="")
         print(" " + " ".join(f"{h:>11}" for h in header[6:]) + f" {'mov.pred':>11} {'walks sd':>11} {'points':>11}")
-        for r in turn_shares(field, room, goal_xy, test, free_space, timeline, generator):
-            pairs = (
-                f"{r['pred>0.2']:.1f}/{r['pred>0.4']:.1f}",
-                f"{r['walk_moving_fraction']:.2f}/{r['pred_moving_fraction']:.2f}",
-                f"{r['walk_moving>0.2']:.1f}/{r['walk_moving>0.4']:.1f}",
-                f"{r['pred_moving>0.2']:.1f}/{r['pred_moving>0.4']:.1f}",
-                f"{r['walk>0.2_sd']:.1f}/{r['walk>0.4_sd']:.1f}",
-                f"{r['walk_points']:.1f}/{r['pred_points']:.1f}",
-            )
-            shares = " ".join(f"{r[k]:>9.1f}" for k in ("walk>0.2", "walk>0.4", "pred_goal>0.2", "pred_goal>0.4"))
-            print(f"  {r['start']:>14} {r['walks']:>5} {shares} " + " ".join(f"{p:>11}" for p in pairs))
+        print_turn_shares(turn_shares(field, room, goal_xy, test, free_space, timeline, generator))
+        print(
+            "  the same from the training walks (their steps taught the motion model; four times the walks pin"
+            " the walks' own shares down more closely):"
+        )
+        print_turn_shares(turn_shares(field, room, goal_xy, train, free_space, timeline, generator))
         settings = {"free_space": free_space, "cv_variance_lead": cv[1], "activities": timeline}
         settings["goal_jitter"] = generator.jitter
         print("  held-out split of the training style:")
