@@ -266,11 +266,16 @@ def test_each_clearance_constraint_is_named_for_its_own_point_and_pair(planner, 
         assert all(len(name.split(":")[1].split("/")) == 2 for name in names)
 
 
-#: A request of ``benchmarks/bench_replan.py`` (replan 5, the models of /work/data/paper5) that stopped
-#: at SNOPT's iteration limit: the robot turns about 90 degrees between the wall behind the door and the
-#: bathroom's wall, the walker near the one and the base near the other at once. One minimum-distance
-#: constraint over all pairs switched between the two, and SNOPT zig-zagged.
-TURN_BETWEEN_WALLS = (np.array([6.174423086543588, 2.5486182485342628]), 6.940456860997684)
+#: Requests of ``benchmarks/bench_replan.py`` (the models of /work/data/paper5; replan 5 at 4868d3c,
+#: replan 19 at ae0d43c) that SNOPT failed, at the iteration limit or locally infeasible: the robot
+#: turns about 90 degrees between the wall behind the door and the bathroom's wall, the walker near the
+#: one and the base near the other at once. One minimum-distance constraint over all pairs switched
+#: between the two, and SNOPT zig-zagged (it planned them from 3 and 6 of 20 warm starts moved by 2 mm).
+TURNS_BETWEEN_WALLS = [
+    (np.array([6.174423086543588, 2.5486182485342628]), 6.940456860997684),
+    (np.array([6.103930679235958, 2.3010478241115977]), 6.201310120171968),
+]
+TURN_BETWEEN_WALLS = TURNS_BETWEEN_WALLS[0]
 
 
 def _keeps_clearance_everywhere(planner, plan):
@@ -281,8 +286,8 @@ def _keeps_clearance_everywhere(planner, plan):
     return min(planner._clearance_at(x, 1.0) for x in points) >= planner.config.clearance - 1e-5
 
 
-def test_the_default_planner_plans_a_turn_between_two_walls(planner, start, reach):
-    target, deadline = TURN_BETWEEN_WALLS
+@pytest.mark.parametrize("target, deadline", TURNS_BETWEEN_WALLS)
+def test_the_default_planner_plans_a_turn_between_two_walls(planner, start, reach, target, deadline):
     plan = planner.plan(start, target, deadline, reach=reach)
     np.testing.assert_allclose(plan.walker[-1], target, atol=planner.config.target_tolerance + 1e-6)
     assert plan.arrival_time <= deadline + 1e-6

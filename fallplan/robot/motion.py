@@ -22,8 +22,10 @@ the walker's positions w_0..w_N:
 
 p is the base position and d the walker's offset. The clearance is one smooth constraint per
 pair of geometries, not one minimum over all pairs: where the robot turns between two walls, the
-closest pair switches back and forth, and a single minimum-distance constraint (its gradient
-jumping with it) ran SNOPT out of iterations about half the time. A point's pairs are those
+walker near one and the base near the other, the closest pair switches back and forth, and a
+single minimum-distance constraint (its gradient jumping with it) made SNOPT zig-zag to its
+iteration limit or to a local infeasibility (such turns planned from 3 and 6 of 20 warm starts
+moved by 2 mm; one constraint per robot body planned all 40). A point's pairs are those
 within ``pair_distance`` of it at the warm start; a solution that brings a point nearer than the
 clearance to any other piece of the room is solved again with that pair held too, so every pair
 keeps the clearance at every point. The warm start is the reach lattice's shortest
