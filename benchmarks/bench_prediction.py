@@ -12,11 +12,13 @@ the training split of a dataset folder, or loads it from ``--models``, and measu
   steps, 0.12 m noise) on room2 and on the second shipped room;
 - turning: from points a third of the way along the held-out walks, the share of walking points
   above 0.2 and 0.4 rad/s in the walks (over the prediction horizon) and in the predicted samples
-  of the same start and goal, per start, beside every goal's samples and a decomposition (the
-  fraction of walking points that move, the shares among those);
+  of the same start and goal, per start, beside every goal's samples, a decomposition (the
+  fraction of walking points that move, the shares among those) and the walks' own bootstrap
+  spread; and the same from the training walks (four times as many);
 - the evaluation table (intent, ADE/FDE, NLL, coverage of the 50 % and 90 % regions of the next
-  step and of the position 2 s ahead, NLL 2 s ahead) on the held-out split, beside the
-  constant-velocity baseline, and the same on ``--other`` (all its walks: a style not trained on).
+  step and of the position 2 s ahead, NLL 2 s ahead, the share of walks ended 2 s ahead beside the
+  predicted probability of it) on the held-out split, beside the constant-velocity baseline, and
+  the same on ``--other`` (all its walks: a style not trained on).
 
 Run: ``python benchmarks/bench_prediction.py DATASET_DIR [--models MODELS] [--other DATASET]``
 (``--timing`` with ``--models``: the two timings only).
@@ -208,7 +210,7 @@ def _share(rates, weights, threshold):
     return 100 * np.sum(weights * (rates > threshold)) / max(weights.sum(), 1e-12)
 
 
-def turn_shares(field, room, goal_xy, test, free_space, timeline, generator, horizon=20, seed=0):
+def turn_shares(field, room, goal_xy, test, free_space, timeline, generator, horizon=20, seed=0, bootstraps=1000):
     """Per start: shares of walking points above 0.2 and 0.4 rad/s, walks vs predictions.
 
     The issue's measure compares the walks with the predicted samples of the same start and goal
@@ -220,7 +222,10 @@ def turn_shares(field, room, goal_xy, test, free_space, timeline, generator, hor
 
     Beside them, the decomposition of a difference: the fraction of walking points that move
     (both adjacent steps longer than ``MIN_STEP_M``; the others keep their heading, turn rate 0,
-    by the heading rule) and the shares among those moving points.
+    by the heading rule) and the shares among those moving points; and how well the walks pin
+    their own shares down: the standard deviation of the walks' shares over ``bootstraps``
+    resamplings of the start's walks (``walk>0.2_sd``, ``walk>0.4_sd``), the walking points per walk
+    and per sample of the walk's goal (``walk_points``, ``pred_points``).
     """
     sampler = TrajectorySampler(
         field,
@@ -264,6 +269,7 @@ def turn_shares(field, room, goal_xy, test, free_space, timeline, generator, hor
         entry["rows"].append(
             (walks.sum(), true_moving.sum(), (weights * walking_points).sum(), (weights * moving).sum())
         )
+        entry.setdefault("goal_points", []).append(walking_points[true_goal].sum(axis=1).mean())
         for key, mask, count in (
             ("pred", walking_points, walks.sum()),
             ("pred_moving", moving, true_moving.sum()),
@@ -285,8 +291,37 @@ def turn_shares(field, room, goal_xy, test, free_space, timeline, generator, hor
                 row[f"{key}>{threshold}"] = _share(values, weights, threshold)
         row["walk_moving_fraction"] = counts[1] / max(counts[0], 1)
         row["pred_moving_fraction"] = counts[3] / max(counts[2], 1e-12)
+        row["walk_points"] = counts[0] / len(entry["walks"])
+        row["pred_points"] = float(np.mean(entry["goal_points"]))
+        for threshold, spread in zip((0.2, 0.4), _bootstrap_shares(entry["walks"], bootstraps).std(axis=0)):
+            row[f"walk>{threshold}_sd"] = spread
         rows.append(row)
     return rows
+
+
+def _bootstrap_shares(walks, draws, thresholds=(0.2, 0.4), seed=0) -> np.ndarray:
+    """(draws, len(thresholds)) shares (%) of the walking points above each threshold in ``draws``
+    resamplings, with replacement, of the walks (a list of each walk's turn rates)."""
+    rng = np.random.default_rng(seed)
+    counts = np.array([len(rates) for rates in walks])
+    above = np.array([[np.sum(rates > t) for t in thresholds] for rates in walks]).reshape(len(walks), -1)
+    picks = rng.integers(0, len(walks), size=(draws, len(walks)))
+    return 100 * above[picks].sum(axis=1) / np.maximum(counts[picks].sum(axis=1), 1)[:, None]
+
+
+def print_turn_shares(rows):
+    """The rows of :func:`turn_shares`, one line per start."""
+    for r in rows:
+        pairs = (
+            f"{r['pred>0.2']:.1f}/{r['pred>0.4']:.1f}",
+            f"{r['walk_moving_fraction']:.2f}/{r['pred_moving_fraction']:.2f}",
+            f"{r['walk_moving>0.2']:.1f}/{r['walk_moving>0.4']:.1f}",
+            f"{r['pred_moving>0.2']:.1f}/{r['pred_moving>0.4']:.1f}",
+            f"{r['walk>0.2_sd']:.1f}/{r['walk>0.4_sd']:.1f}",
+            f"{r['walk_points']:.1f}/{r['pred_points']:.1f}",
+        )
+        shares = " ".join(f"{r[k]:>9.1f}" for k in ("walk>0.2", "walk>0.4", "pred_goal>0.2", "pred_goal>0.4"))
+        print(f"  {r['start']:>14} {r['walks']:>5} {shares} " + " ".join(f"{p:>11}" for p in pairs))
 
 
 def print_table(rows):
@@ -385,10 +420,17 @@ def main():
         if len(rhos) > 1:
             pairs = ", ".join(f"{r:.2f} at {d:.2f} m" for d, r in zip(model.variance_distances_, rhos))
             print(f"  step correlation by distance from the goal: {pairs}")
+        slope = field.position_floor_finished_slope
+        finished = (
+            f"{field.position_floor_finished:.5f} m^2 + {slope:.5f} m^2 per m of the distance from the goal"
+            " instead of their spread"
+            if slope is not None
+            else f"their spread + {field.position_floor_finished:.5f} m^2"
+        )
         print(
             f"  density of a position: samples' covariance x {field.position_scale:.3f}"
-            f" + {field.position_floor:.5f} m^2 ({getattr(field, 'position_floor_finished', field.position_floor):.5f}"
-            f" m^2 for finished samples), Student t with {field.position_dof:.1f} degrees of freedom"
+            f" + {field.position_floor:.5f} m^2 (finished samples: {finished})"
+            f", Student t with {field.position_dof:.1f} degrees of freedom"
         )
         print(
             f"  field vs exact GP on {n} free points: mean error {error * 1000:.2f} mm = {100 * relative:.2f} % of the "
@@ -416,18 +458,19 @@ def main():
             " intent; the fraction of walking points that move, both adjacent steps > MIN_STEP_M, walks / predicted;"
             " the shares among those moving points, every goal's samples)"
         )
+        print(
+            "  (walks sd: the spread of the walks' own shares over resamplings of the start's walks; points:"
+            " walking points per walk / per sample of its goal)"
+        )
         header = ("start", "walks", "walk>0.2", "walk>0.4", "pred>0.2", "pred>0.4", "all goals", "moving", "mov.walk")
         print(f"  {header[0]:>14} {header[1]:>5} " + " ".join(f"{h:>9}" for h in header[2:6]), end="")
-        print(" " + " ".join(f"{h:>11}" for h in header[6:]) + f" {'mov.pred':>11}")
-        for r in turn_shares(field, room, goal_xy, test, free_space, timeline, generator):
-            pairs = (
-                f"{r['pred>0.2']:.1f}/{r['pred>0.4']:.1f}",
-                f"{r['walk_moving_fraction']:.2f}/{r['pred_moving_fraction']:.2f}",
-                f"{r['walk_moving>0.2']:.1f}/{r['walk_moving>0.4']:.1f}",
-                f"{r['pred_moving>0.2']:.1f}/{r['pred_moving>0.4']:.1f}",
-            )
-            shares = " ".join(f"{r[k]:>9.1f}" for k in ("walk>0.2", "walk>0.4", "pred_goal>0.2", "pred_goal>0.4"))
-            print(f"  {r['start']:>14} {r['walks']:>5} {shares} " + " ".join(f"{p:>11}" for p in pairs))
+        print(" " + " ".join(f"{h:>11}" for h in header[6:]) + f" {'mov.pred':>11} {'walks sd':>11} {'points':>11}")
+        print_turn_shares(turn_shares(field, room, goal_xy, test, free_space, timeline, generator))
+        print(
+            "  the same from the training walks (their steps taught the motion model; four times the walks pin"
+            " the walks' own shares down more closely):"
+        )
+        print_turn_shares(turn_shares(field, room, goal_xy, train, free_space, timeline, generator))
         settings = {"free_space": free_space, "cv_variance_lead": cv[1], "activities": timeline}
         settings["goal_jitter"] = generator.jitter
         print("  held-out split of the training style:")

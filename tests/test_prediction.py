@@ -338,6 +338,10 @@ def test_evaluate_prediction_across_datasets(dataset, bed_r_fields, tmp_path, ca
             if column.startswith("coverage50"):
                 assert float(row[column]) <= float(row[column.replace("50", "90")]) + 1e-9
         assert np.isfinite(float(row["nll_2s"])) and np.isfinite(float(row["nll_2s_cv"]))
+        assert 0.0 <= float(row["arrived_2s"]) <= 1.0 and 0.0 <= float(row["arrived_2s_predicted"]) <= 1.0 + 1e-9
+    # more walks have ended 2 s ahead of 90 % of their walk than of 10 %, and the samples say so too
+    for column in ("arrived_2s", "arrived_2s_predicted"):
+        assert float(rows[-1][column]) > float(rows[0][column]) + 0.3
 
 
 def test_calibration_on_held_out_walks(dataset, goal_xy, tmp_path):
@@ -458,6 +462,35 @@ def test_sampled_deviations_decay_as_the_goal_nears():
     assert sideways([0.3, 0.0], constant)[0] == pytest.approx(0.5, abs=0.12)
 
 
+def test_a_sample_at_its_arrival_point_has_finished():
+    """walk_state at step 4 of four samples: one still walking, one whose last step ends at step 4 (its
+    arrival point, a walking point of the timeline, where it then stands), one that pauses at step 4
+    and walks on, one that has stood at its goal since step 2. The arrival point counts as finished,
+    as the patient whose walk ends there counts as arrived."""
+    from fallplan.fallrisk import STANDING, WALKING
+    from fallplan.prediction.evaluation import WALK_STATES, walk_state
+    from fallplan.prediction.sampler import Prediction
+
+    W, S = WALKING, STANDING
+    activities = np.array(
+        [[W, W, W, W, W, W, W], [W, W, W, W, W, S, S], [W, W, W, S, S, W, W], [W, W, S, S, S, S, S]], dtype=np.int8
+    )
+    zeros = np.zeros((4, 7))
+    prediction = Prediction(
+        np.zeros((4, 7, 2)),
+        0.5 * np.arange(7),
+        np.full(4, 0.25),
+        np.zeros(4, dtype=int),
+        ("G",),
+        zeros,
+        zeros,
+        zeros,
+        activities,
+    )
+    states = [WALK_STATES[k] for k in walk_state(prediction, 4)]
+    assert states == ["walking", "finished", "standing on the way", "finished"]
+
+
 def test_samples_standing_at_their_goal_keep_a_density_of_their_own():
     """15 samples stand at the goal, 5 are still on their way: split by what they do, the density
     is higher at the goal and lower between them than one Gaussian over all 20."""
@@ -503,11 +536,13 @@ def test_a_student_t_density_is_normalised_heavier_tailed_and_its_regions_hold_t
     np.testing.assert_allclose(inside.mean(axis=0), [0.5, 0.9], atol=0.03)
 
 
-def test_the_density_of_a_position_is_learned_on_held_out_walks(dataset, room2, tmp_path):
+def test_the_density_of_a_position_is_learned_on_held_out_walks(dataset, room2, tmp_path, bed_r_fields):
     """train_models with the room learns the predictive density's scale, floor and degrees of freedom on
     the held-out walks (maximum likelihood); unseen walks' positions 2 s ahead are then likelier than
     under the samples' own spread with the fixed 1e-4 m^2 (the NLL, a proper score; the coverage of
-    these 28 walks moves by single windows, bench_prediction measures it on 64 and 101)."""
+    these 16 walks moves by single windows, bench_prediction measures it on 64 and 101). The unseen
+    walks are the 4 of the test split and the 12 unaided walks of bed_r_fields' dataset (the same
+    pairs, another seed): on the 4 alone, either density wins by the draw of a few windows."""
     from fallplan.prediction.evaluation import constant_velocity_noise, evaluate
     from fallplan.prediction.motion_model import POSITION_FLOOR_M2
     from fallplan.prediction.sampler import ActivityTimeline
@@ -517,21 +552,32 @@ def test_the_density_of_a_position_is_learned_on_held_out_walks(dataset, room2, 
     train_models(dataset, goal_xy, tmp_path, validation_fraction=0.5, bounds=room2.bounds, room=room2)
     _, models = load_models(tmp_path)
     model = models["unaided"]
-    learned = model.position_floor_m2_, model.position_scale_, model.position_dof_, model.position_floor_finished_m2_
+    learned = (
+        model.position_floor_m2_,
+        model.position_scale_,
+        model.position_dof_,
+        model.position_floor_finished_m2_,
+        model.position_floor_finished_slope_m2_,
+    )
     assert learned[:2] != (POSITION_FLOOR_M2, 1.0) and 2 < learned[2] <= 1000
     field = CachedField(model, *room2.bounds, 0.05)
-    assert (field.position_floor, field.position_scale, field.position_dof, field.position_floor_finished) == learned
-    test = dataset.trajectories(split="test")
+    names = ("position_floor", "position_scale", "position_dof", "position_floor_finished")
+    names += ("position_floor_finished_slope",)
+    assert tuple(getattr(field, name) for name in names) == learned and learned[-1] > 0
+    test = dataset.trajectories(split="test") + load_dataset(bed_r_fields[0].parent / "data").trajectories(aided=False)
     cv = constant_velocity_noise(dataset.trajectories(split="train"))
     # predicted as at training: the room rule and the generator's timeline (pauses, arrival)
     generator = dataset.manifest["generator"]
     timeline = ActivityTimeline.from_generator(generator, room2)
     settings = {"free_space": room2, "activities": timeline, "goal_jitter": float(generator["jitter"])}
     scores = {}
-    for name, density in (("learned", learned), ("fixed", (POSITION_FLOOR_M2, 1.0, np.inf, POSITION_FLOOR_M2))):
-        field.position_floor, field.position_scale, field.position_dof, field.position_floor_finished = density
+    fixed = (POSITION_FLOOR_M2, 1.0, np.inf, POSITION_FLOOR_M2, None)  # the finished samples' spread + 1e-4
+    for name, density in (("learned", learned), ("fixed", fixed)):
+        for attribute, value in zip(names, density):
+            setattr(field, attribute, value)
         rows = [r for r in evaluate(field, test, room2.goal_sets, goal_xy, cv, **settings) if r["fraction"] >= 0.3]
         scores[name] = np.mean([r["nll_2s"] for r in rows])
+    print("DEBUG", learned, scores)
     assert scores["learned"] < scores["fixed"], scores
 
 
@@ -656,7 +702,11 @@ def test_a_model_trained_on_walks_that_pause_at_a_place_predicts_pauses_there_an
     prediction = sampler.sample(np.array([1.0, 0.8]), {"G": 1.0}, seed=0, previous_xy=np.array([1.0, 0.5]))
     standing = prediction.activities == STANDING
     walked_on = np.flip(np.logical_or.accumulate(np.flip(prediction.activities == WALKING, 1), 1), 1)
-    paused = standing & walked_on  # standing between walking points
+    still = np.zeros_like(standing)
+    still[:, 1:] = np.all(prediction.positions[:, 1:] == prediction.positions[:, :-1], axis=-1)
+    # standing still between walking points (a point that creeps, less than MIN_STEP_M each way, stands
+    # too, by the generator's rule, but moves)
+    paused = standing & walked_on & still
     assert 0.3 < paused.any(axis=1).mean() < 0.7
     assert np.all(np.abs(prediction.positions[paused][:, 1] - 2.0) < 0.4)
     assert set(paused.sum(axis=1)) == {0, 3}
@@ -674,7 +724,10 @@ def test_a_model_trained_on_walks_that_pause_at_a_place_predicts_pauses_there_an
     plain = TrajectorySampler(field, {"G": np.array([1.0, 4.1])}, 200, 16, activities=timeline)
     samples = plain.sample(np.array([1.0, 0.8]), {"G": 1.0}, seed=0, previous_xy=np.array([1.0, 0.5]))
     stand = samples.activities == STANDING
-    assert not np.any(stand & np.flip(np.logical_or.accumulate(np.flip(samples.activities == WALKING, 1), 1), 1))
+    stand[:, 1:] &= np.all(samples.positions[:, 1:] == samples.positions[:, :-1], axis=-1)
+    assert not np.any(
+        stand[:, 1:] & np.flip(np.logical_or.accumulate(np.flip(samples.activities == WALKING, 1), 1), 1)[:, 1:]
+    )
 
 
 def test_the_arrival_point_teaches_no_step_and_samples_arrive_when_the_walks_do():
@@ -733,7 +786,7 @@ def test_finished_samples_get_a_floor_of_their_own():
             truth = radius * np.array([np.cos(angle), np.sin(angle)])
             state = np.full(20, finished)
         cases.append((positions, np.zeros(20, dtype=int), np.full(20, 0.05), state, truth))
-    scale, floor, dof, floor_finished = fit_position_density(cases)
+    scale, floor, dof, floor_finished, _ = fit_position_density(cases)  # no distances: the slope is not learned
     assert floor_finished == pytest.approx(0.05**2 / 4, rel=0.5)
     assert abs(np.log(floor / floor_finished)) > 0.5 and 0.8 < scale < 1.5 and 2 < dof <= 1000
     positions = np.array([[0.0, 0.0], [0.0, 0.0], [1.0, 0.0], [1.2, 0.0]])
@@ -743,3 +796,35 @@ def test_finished_samples_get_a_floor_of_their_own():
     )
     np.testing.assert_allclose(np.diag(covariances[0]), [0.02 + 1e-4, 1e-4])  # walking: x spread 0.02 + its floor
     np.testing.assert_allclose(np.diag(covariances[1]), [1e-2, 1e-2])  # finished: its own floor
+
+
+def test_where_patients_stop_scatters_more_the_farther_they_are_from_the_goal():
+    """Finished samples all stand at the goal while the patients stop about it with a variance per axis of
+    3e-4 m^2 plus 5e-3 m^2 per metre of their distance from the goal when predicted (0-1 m), beside
+    walking cases: maximum likelihood finds both (fit_position_density), and goal_mixture makes the
+    finished components that variance alone, whatever the finished samples' own spread."""
+    from fallplan.prediction.evaluation import WALK_STATES, finished_variance, fit_position_density, goal_mixture
+
+    rng = np.random.default_rng(1)
+    finished = WALK_STATES.index("finished")
+    cases = []
+    for k in range(400):
+        distance = rng.uniform(0.0, 1.0)
+        if k % 4 == 0:
+            spread = rng.uniform(0.03, 0.2)
+            positions, truth = rng.normal(0.0, spread, (20, 2)), rng.normal(0.0, spread, 2)
+            state = np.zeros(20, dtype=int)
+        else:
+            positions = rng.normal(0.0, 1e-3, (20, 2))
+            truth = rng.normal(0.0, np.sqrt(3e-4 + 5e-3 * distance), 2)
+            state = np.full(20, finished)
+        cases.append((positions, np.zeros(20, dtype=int), np.full(20, 0.05), state, truth, np.array([distance])))
+    scale, _, _, floor_finished, slope = fit_position_density(cases)
+    assert floor_finished == pytest.approx(3e-4, rel=0.6) and slope == pytest.approx(5e-3, rel=0.3)
+    assert 0.7 < scale < 1.5
+    positions = np.array([[0.0, 0.0], [0.1, 0.0], [1.0, 0.0], [1.2, 0.0]])
+    state = np.array([finished, finished, 0, 0])
+    variance = finished_variance(np.array([0.5]), 3e-4, 5e-3)
+    _, _, covariances = goal_mixture(positions, np.zeros(4, dtype=int), np.full(4, 0.25), 1e-4, 1.0, state, variance)
+    np.testing.assert_allclose(np.diag(covariances[0]), [0.02 + 1e-4, 1e-4])  # walking: its spread + its floor
+    np.testing.assert_allclose(covariances[1], (3e-4 + 2.5e-3) * np.eye(2))  # finished: that variance alone
