@@ -111,3 +111,43 @@ def test_clearance_constraint_in_a_mathematical_program(room2):
     assert result.is_success(), result.GetInfeasibleConstraintNames(program)
     solution = result.GetSolution(point)
     assert geometry.min_signed_distance(solution[None])[0] == pytest.approx(clearance, abs=1e-6)
+
+
+def _inside_by_winding(polygon, point):
+    """Reference: strictly inside by the winding number, boundary points (within 1e-12) excluded."""
+    winding = 0
+    for a, b in zip(polygon, np.roll(polygon, -1, axis=0)):
+        edge, relative = b - a, point - a
+        t = np.clip(relative @ edge / (edge @ edge), 0.0, 1.0)
+        if np.linalg.norm(relative - t * edge) <= 1e-12:
+            return False
+        cross = edge[0] * relative[1] - edge[1] * relative[0]
+        if a[1] <= point[1] < b[1] and cross > 0:
+            winding += 1
+        elif b[1] <= point[1] < a[1] and cross < 0:
+            winding -= 1
+    return winding != 0
+
+
+def test_polygon_containment_is_strict_and_handles_concave_polygons():
+    from fallplan.room import polygons
+
+    l_shape = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 1.0], [1.0, 1.0], [1.0, 2.0], [0.0, 2.0]])
+    grid = np.stack(np.meshgrid(np.linspace(-0.5, 2.5, 31), np.linspace(-0.5, 2.5, 31)), -1).reshape(-1, 2)
+    rng = np.random.default_rng(5)
+    points = np.vstack([grid, rng.uniform(-0.5, 2.5, (500, 2)), l_shape, [[1.5, 1.0 + 1e-13], [1.0 - 1e-9, 1.5]]])
+    expected = np.array([_inside_by_winding(l_shape, p) for p in points])
+    np.testing.assert_array_equal(polygons.contains(l_shape, points), expected)
+    assert not polygons.contains(l_shape, [[1.5, 1.5]])[0]  # the notch
+    assert polygons.contains(l_shape, [[0.5, 1.5]])[0]
+
+
+def test_distances_without_the_gradient_equal_signed_distances(room2):
+    geometry = RoomGeometry(room2)
+    lower, upper = room2.bounds
+    points = np.random.default_rng(11).uniform(lower - 0.3, upper + 0.3, size=(2000, 2))
+    distance, _ = geometry.signed_distances(points)
+    fast = geometry.obstacles.distances(points)
+    np.testing.assert_allclose(fast, distance, rtol=0, atol=1e-12)
+    assert (fast < 0).any() and (fast > 0).any()
+    np.testing.assert_array_equal(geometry.obstacles.subset([2]).distances(points)[:, 0], fast[:, 2])

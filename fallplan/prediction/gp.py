@@ -14,7 +14,6 @@ import inspect
 
 import numpy as np
 from scipy.linalg import cho_solve, lapack, solve_triangular
-from scipy.optimize import minimize
 
 from fallplan.errors import ConfigError, FallplanError
 from fallplan.prediction.blas_threads import single_threaded_blas
@@ -217,6 +216,8 @@ class ExactGP:
         return self
 
     def _optimize(self, theta0: np.ndarray, X: np.ndarray, y: np.ndarray) -> np.ndarray:
+        from scipy.optimize import minimize  # fitting only: prediction does not pay for the import
+
         bounds = self._log_bounds(X.shape[1])
         rng = np.random.default_rng(self.random_state)
         starts = [np.clip(theta0, bounds[:, 0], bounds[:, 1])]

@@ -56,12 +56,19 @@ class Rectangles:
     def distances(self, points: np.ndarray) -> np.ndarray:
         """Signed distance (P, M) from every point to every rectangle, without the gradient."""
         points = np.asarray(points, dtype=float).reshape(-1, 2)
-        dx = points[:, 0, None] - self.centers[None, :, 0]
-        dy = points[:, 1, None] - self.centers[None, :, 1]
-        ex = np.abs(dx * self.rotations[:, 0, 0] + dy * self.rotations[:, 1, 0]) - self.half_sizes[:, 0]
-        ey = np.abs(dx * self.rotations[:, 0, 1] + dy * self.rotations[:, 1, 1]) - self.half_sizes[:, 1]
-        outside = np.hypot(np.maximum(ex, 0.0), np.maximum(ey, 0.0))
-        return np.where(outside > 0, outside, np.maximum(ex, ey))
+        rotations = self.rotations
+        dx = np.subtract.outer(points[:, 0], self.centers[:, 0])
+        dy = np.subtract.outer(points[:, 1], self.centers[:, 1])
+        ex = _abs_sum_of_products(dx, rotations[:, 0, 0], dy, rotations[:, 1, 0], out=None)
+        ex -= self.half_sizes[:, 0]
+        ey = _abs_sum_of_products(dx, rotations[:, 0, 1], dy, rotations[:, 1, 1], out=dx)  # dx is spent
+        ey -= self.half_sizes[:, 1]
+        # Beyond a corner (both excesses positive) the distance is the corner's; elsewhere it is the
+        # larger excess: the distance past one side, or minus the depth inside.
+        beyond_corner = np.greater(ex, 0.0, out=np.empty(ex.shape, dtype=bool))
+        beyond_corner &= ey > 0.0
+        distance = np.maximum(ex, ey, out=dy)
+        return np.hypot(ex, ey, out=distance, where=beyond_corner)
 
     def signed_distances(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Signed distance from every point to every rectangle, and its gradient.
@@ -155,6 +162,14 @@ class RoomGeometry:
         for area in self.room.areas:
             result |= polygons.contains(area.polygon, points)
         return result
+
+
+def _abs_sum_of_products(a, u, b, v, out):
+    """``|a u + b v|`` elementwise, into ``out`` (which may be ``a``) or a new array."""
+    product = b * v
+    out = np.multiply(a, u, out=out)
+    out += product
+    return np.abs(out, out=out)
 
 
 def _autodiff_min_distance(obstacles: Rectangles, points: np.ndarray) -> np.ndarray:

@@ -10,6 +10,10 @@ import numpy as np
 #: Points closer than this to an edge count as on the boundary (not strictly inside).
 BOUNDARY_TOLERANCE_M = 1e-12
 
+#: Points farther than this outside an edge's bounding box are farther than the tolerance from the edge,
+#: with room for rounding, so the boundary test skips them.
+_BOX_SLACK_M = 1e-9
+
 
 def signed_area(vertices: np.ndarray) -> float:
     """Shoelace area: positive for counter-clockwise vertices."""
@@ -53,27 +57,46 @@ def contains(polygon: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Whether each point (P, 2) lies strictly inside the polygon (boundary points do not)."""
     points = np.asarray(points, dtype=float).reshape(-1, 2)
     inside = np.zeros(len(points), dtype=bool)
+    polygon = np.asarray(polygon, dtype=float)
     lower, upper = polygon.min(axis=0), polygon.max(axis=0)
-    candidates = np.flatnonzero(np.all((points > lower) & (points < upper), axis=1))
+    x, y = points[:, 0], points[:, 1]
+    candidates = np.flatnonzero((x > lower[0]) & (x < upper[0]) & (y > lower[1]) & (y < upper[1]))
     if len(candidates) == 0:
         return inside
-    x, y = points[candidates, 0][:, None], points[candidates, 1][:, None]
-    a = polygon[None]
-    b = np.concatenate([polygon[1:], polygon[:1]])[None]
-    ax, ay, bx, by = a[..., 0], a[..., 1], b[..., 0], b[..., 1]
-    straddles = (ay > y) != (by > y)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        x_cross = ax + (y - ay) * (bx - ax) / (by - ay)
-    odd = np.count_nonzero(straddles & (x < x_cross), axis=1) % 2 == 1
+    x, y = x[candidates], y[candidates]
+    edges = list(zip(polygon, np.roll(polygon, -1, axis=0)))
+    odd = np.zeros(len(candidates), dtype=bool)
+    for (ax, ay), (bx, by) in edges:  # even-odd rule: crossings of a ray towards +x
+        straddles = np.flatnonzero((y < ay) != (y < by))
+        if len(straddles):
+            y_s = y[straddles]
+            odd[straddles] ^= x[straddles] < ax + (y_s - ay) * (bx - ax) / (by - ay)
     hits = candidates[odd]
     if len(hits):
-        edge = b - a
-        relative = points[hits][:, None, :] - a
-        t = np.clip(np.sum(relative * edge, axis=-1) / np.sum(edge * edge, axis=-1), 0.0, 1.0)
-        offset = relative - t[..., None] * edge
-        on_edge = np.any(np.sqrt(np.sum(offset * offset, axis=-1)) <= BOUNDARY_TOLERANCE_M, axis=1)
-        inside[hits[~on_edge]] = True
+        inside[hits[~_on_boundary(polygon, edges, points[hits])]] = True
     return inside
+
+
+def _on_boundary(polygon, edges, points) -> np.ndarray:
+    """Whether each point (P, 2) lies within ``BOUNDARY_TOLERANCE_M`` of an edge of the polygon."""
+    near = np.zeros(len(points), dtype=bool)
+    x, y = points[:, 0], points[:, 1]
+    slack = _BOX_SLACK_M
+    for (ax, ay), (bx, by) in edges:
+        rows = np.flatnonzero(
+            (x >= min(ax, bx) - slack)
+            & (x <= max(ax, bx) + slack)
+            & (y >= min(ay, by) - slack)
+            & (y <= max(ay, by) + slack)
+        )
+        if len(rows) == 0:
+            continue
+        ex, ey = bx - ax, by - ay
+        rx, ry = x[rows] - ax, y[rows] - ay
+        t = np.clip((rx * ex + ry * ey) / (ex * ex + ey * ey), 0.0, 1.0)
+        ox, oy = rx - t * ex, ry - t * ey
+        near[rows] |= np.sqrt(ox * ox + oy * oy) <= BOUNDARY_TOLERANCE_M
+    return near
 
 
 def box_corners(center, size, yaw: float) -> np.ndarray:
