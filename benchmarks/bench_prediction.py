@@ -14,13 +14,15 @@ the training split of a dataset folder, or loads it from ``--models``, and measu
   above 0.2 and 0.4 rad/s in the walks (over the prediction horizon) and in the predicted samples
   of the same start and goal, per start, beside every goal's samples, a decomposition (the
   fraction of walking points that move, the shares among those) and the walks' own bootstrap
-  spread; and the same from the training walks (four times as many);
+  spread; and the same from the training walks (four times as many) and from the walks of ``--fresh``;
 - the evaluation table (intent, ADE/FDE, NLL, coverage of the 50 % and 90 % regions of the next
   step and of the position 2 s ahead, NLL 2 s ahead, the share of walks ended 2 s ahead beside the
   predicted probability of it) on the held-out split, beside the constant-velocity baseline, and
-  the same on ``--other`` (all its walks: a style not trained on).
+  the same on ``--fresh`` (all walks of another dataset of the training style, generated with another
+  seed: more walks per fraction, so that a miss of the held-out split can be told from chance) and on
+  ``--other`` (all its walks: a style not trained on).
 
-Run: ``python benchmarks/bench_prediction.py DATASET_DIR [--models MODELS] [--other DATASET]``
+Run: ``python benchmarks/bench_prediction.py DATASET_DIR [--models MODELS] [--fresh DATASET] [--other DATASET]``
 (``--timing`` with ``--models``: the two timings only).
 """
 
@@ -364,6 +366,11 @@ def main():
     parser.add_argument("dataset")
     parser.add_argument("--models", help="a model folder (fallplan train) instead of training here")
     parser.add_argument("--other", help="a dataset of the same room in another walking style")
+    parser.add_argument(
+        "--fresh",
+        help="another dataset of the training style (another seed): all its walks, never seen by the models, give a"
+        " table with more walks per fraction than the held-out split, to tell chance from a miss",
+    )
     parser.add_argument("--prior-means", nargs="+", default=["zero"], choices=("zero", "goal_directed"))
     parser.add_argument("--timing", action="store_true", help="only the two timings (needs --models)")
     args = parser.parse_args()
@@ -471,10 +478,17 @@ def main():
             " the walks' own shares down more closely):"
         )
         print_turn_shares(turn_shares(field, room, goal_xy, train, free_space, timeline, generator))
+        fresh = load_dataset(args.fresh).trajectories(aided=False) if args.fresh else []
+        if fresh:
+            print(f"  the same from {args.fresh} (the training style, {len(fresh)} walks the model never saw):")
+            print_turn_shares(turn_shares(field, room, goal_xy, fresh, free_space, timeline, generator))
         settings = {"free_space": free_space, "cv_variance_lead": cv[1], "activities": timeline}
         settings["goal_jitter"] = generator.jitter
         print("  held-out split of the training style:")
         print_table(evaluate(field, test, room.goal_sets, goal_xy, cv[0], **settings))
+        if fresh:
+            print(f"  {args.fresh} (all {len(fresh)} unaided walks; the training style, walks the model never saw):")
+            print_table(evaluate(field, fresh, room.goal_sets, goal_xy, cv[0], **settings))
         if args.other:
             walks = load_dataset(args.other).trajectories(aided=False)
             print(f"  {args.other} (all {len(walks)} unaided walks; a style the model was not trained on):")
