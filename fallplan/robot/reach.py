@@ -121,12 +121,19 @@ class ConfigurationSpace:
         obstacles = self.geometry.obstacles
         near = obstacles.distances(cells) <= reach + self.margin if len(obstacles) else np.zeros((len(cells), 0), bool)
         on_floor_whatever_heading = _deep_inside(cells, [area.polygon for area in self.geometry.room.areas], reach)
+        # At each heading the footprint lies in a smaller disc about its own centre, which prunes further.
+        centre = 0.5 * (body.min(axis=0) + body.max(axis=0))
+        radius = float(np.linalg.norm(body - centre, axis=1).max()) + 1e-9
         for k, theta in enumerate(self.headings):
             c, s = np.cos(theta), np.sin(theta)
-            points = cells[:, None, :] + (body @ np.array([[c, s], [-s, c]]))[None]
+            rotation = np.array([[c, s], [-s, c]])
+            points = cells[:, None, :] + (body @ rotation)[None]
+            near_here = near.copy()
+            rows = np.flatnonzero(near.any(axis=1))
+            near_here[rows] &= obstacles.distances(cells[rows] + centre @ rotation) <= radius + self.margin
             ok = np.ones(len(cells), dtype=bool)
             for m in range(near.shape[1]):
-                rows = np.flatnonzero(near[:, m] & ok)
+                rows = np.flatnonzero(near_here[:, m] & ok)
                 if len(rows):
                     distance = obstacles.subset([m]).distances(points[rows].reshape(-1, 2))
                     ok[rows] = distance.reshape(len(rows), -1).min(axis=1) >= self.margin
