@@ -190,3 +190,14 @@ def test_mutated_room_files_never_crash(tmp_path, capsys, text):
     code, _out, err = run_cli(capsys, "room", "check", str(path))
     if code != 0:
         assert_one_error_line(code, err)
+
+
+def test_the_simulate_path_does_not_import_what_only_training_needs():
+    """What ``fallplan simulate`` imports to build a scenario runner leaves SciPy's optimizers out (start-up time)."""
+    probe = (
+        "import sys, fallplan.cli, fallplan.sim.experiment, fallplan.sim.scenario, fallplan.patient, "
+        "fallplan.prediction.training, fallplan.robot; "
+        "print(sorted(m for m in ('scipy.optimize', 'scipy.spatial', 'fallplan.viz') if m in sys.modules))"
+    )
+    result = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
+    assert result.stdout.strip() == "[]", result.stdout + result.stderr
