@@ -12,7 +12,7 @@ define run_bench
 	@$(PYTHON) benchmarks/figures.py $(BENCH)/$(1).json $(BENCH)/$(1).prev.json
 endef
 
-.PHONY: demo test bench bench-prediction bench-replan
+.PHONY: demo test bench bench-prediction bench-replan bench-systems
 
 demo:
 	python3 quickstart.py demo
@@ -30,10 +30,13 @@ $(DATA)/trajectories.npz:
 		--seed 0 --workers 2 --out $(DATA)
 
 bench-prediction: $(DATA)/trajectories.npz
-	$(PYTHON) benchmarks/bench_prediction.py $(DATA)
+	$(call run_bench,bench_prediction,$(DATA))
 
 $(DATA)-models/models.yaml: $(DATA)/trajectories.npz
 	$(FALLPLAN) train $(DATA) --out $(DATA)-models
 
 bench-replan: $(DATA)-models/models.yaml
 	$(call run_bench,bench_replan,$(DATA)-models)
+
+bench-systems: $(DATA)-models/models.yaml
+	$(call run_bench,bench_systems,$(DATA)-models)

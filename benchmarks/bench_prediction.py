@@ -23,13 +23,17 @@ the training split of a dataset folder, or loads it from ``--models``, and measu
   ``--other`` (all its walks: a style not trained on).
 
 Run: ``python benchmarks/bench_prediction.py DATASET_DIR [--models MODELS] [--fresh DATASET] [--other DATASET]``
-(``--timing`` with ``--models``: the two timings only).
+(``--timing`` with ``--models``: the two timings only; ``--json FILE`` also writes the figures, see
+``benchmarks/figures.py``: the timings, the room rule's counts, each start's turn-share gaps and, per
+table and fraction, the 90 % coverage's distance from 0.9 and the NLL 2 s ahead).
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -45,6 +49,9 @@ from fallplan.prediction.free_space import FreeSpace
 from fallplan.prediction.sampler import ActivityTimeline
 from fallplan.prediction.training import load_models
 from fallplan.room import RoomGeometry, load_room
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from figures import Figures, json_argument
 
 
 def field_accuracy(model, field, room, steps, rng):
@@ -332,7 +339,7 @@ def print_table(rows):
         print("  " + " ".join(f"{row[c]:>13.3f}" if isinstance(row[c], float) else f"{row[c]:>13}" for c in COLUMNS))
 
 
-def timings_only(dataset_dir, models_dir):
+def timings_only(dataset_dir, models_dir, figures: Figures):
     """The sampling and hand-off timings of ``main`` alone, from a model folder."""
     dataset = load_dataset(dataset_dir)
     room = load_room(dataset.manifest["room_file"])
@@ -342,9 +349,39 @@ def timings_only(dataset_dir, models_dir):
     field, aided_field = (CachedField(models[mode], lower, upper, resolution=0.05) for mode in ("unaided", "aided"))
     timeline = ActivityTimeline.from_generator(dataset.manifest["generator"], room)
     jitter = float(dataset.manifest["generator"].get("jitter", 0.0))
-    print_sampling_times(replan_prediction_times(field, room, goal_xy, free_space, timeline, jitter), indent="")
+    times = replan_prediction_times(field, room, goal_xy, free_space, timeline, jitter)
+    print_sampling_times(times, indent="")
     plain, ruled = continuation_times(field, aided_field, room, goal_xy, free_space)
     print(f"one replan's hand-off scores: p50 {plain:.2f} ms without the room rule, {ruled:.2f} ms with it")
+    record_times(figures, times, (plain, ruled))
+
+
+def record_times(figures: Figures, sampling, continuations=None) -> None:
+    """The timings of :func:`replan_prediction_times` (and :func:`continuation_times`) as figures."""
+    for name, (p50, p95) in zip(("without the room rule", "with the room rule", "as the Replanner samples"), sampling):
+        figures.add(f"intent + 5 x 20 x 20 samples, {name}, p50", p50, "ms")
+        figures.add(f"intent + 5 x 20 x 20 samples, {name}, p95", p95, "ms")
+    if continuations is not None:
+        figures.add("hand-off scores of one replan, without the room rule, p50", continuations[0], "ms")
+        figures.add("hand-off scores of one replan, with the room rule, p50", continuations[1], "ms")
+
+
+def record_turn_shares(figures: Figures, rows, walks: str) -> None:
+    """Each start's gap (points) between the predicted and the walks' shares above 0.2 and 0.4 rad/s."""
+    for r in rows:
+        for threshold in ("0.2", "0.4"):
+            gap = abs(r[f"pred_goal>{threshold}"] - r[f"walk>{threshold}"])
+            figures.add(f"turn share gap > {threshold} rad/s, {r['start']}, {walks}", gap, "points")
+
+
+def record_table(figures: Figures, rows, table: str) -> None:
+    """Per fraction: the 90 % coverage's distance from 0.9 and the NLL of the position 2 s ahead."""
+    for row in rows:
+        fraction = f"{row['fraction']:.1f}"
+        figures.add(
+            f"{table}, fraction {fraction}: 90 % coverage 2 s ahead, distance from 0.9", abs(row["coverage90_2s"] - 0.9)
+        )
+        figures.add(f"{table}, fraction {fraction}: NLL 2 s ahead", row["nll_2s"], "nats")
 
 
 def print_sampling_times(times, indent="  "):
@@ -373,9 +410,13 @@ def main():
     )
     parser.add_argument("--prior-means", nargs="+", default=["zero"], choices=("zero", "goal_directed"))
     parser.add_argument("--timing", action="store_true", help="only the two timings (needs --models)")
+    json_argument(parser)
     args = parser.parse_args()
+    figures = Figures("bench_prediction")
     if args.timing:
-        return timings_only(args.dataset, args.models)
+        timings_only(args.dataset, args.models, figures)
+        figures.write(args.json)
+        return
     dataset = load_dataset(args.dataset)
     room = load_room(dataset.manifest["room_file"])
     free_space = FreeSpace(room)
@@ -394,11 +435,17 @@ def main():
 
     print("\nroom rule, a step model that ignores the room (futures, inside, crossing, stuck samples):")
     for name in ("room2", "outboard"):
-        for rule, figures in room_rule_adversarial(load_room(room_path(name))).items():
+        by_rule = room_rule_adversarial(load_room(room_path(name)))
+        for rule, counts in by_rule.items():
             print(
-                f"  {name:>9} {rule:>17}: {figures[0]} futures, {figures[1]} inside, {figures[2]} crossing"
-                f", {figures[3]} stuck"
+                f"  {name:>9} {rule:>17}: {counts[0]} futures, {counts[1]} inside, {counts[2]} crossing"
+                f", {counts[3]} stuck"
             )
+        futures, inside, crossing, _ = by_rule["with the rule"]
+        figures.add(f"{name}, a step model ignoring the room, with the rule: futures inside", inside, f"of {futures}")
+        figures.add(
+            f"{name}, a step model ignoring the room, with the rule: futures crossing", crossing, f"of {futures}"
+        )
 
     for prior_mean in args.prior_means:
         if args.models and prior_mean == "zero":
@@ -444,19 +491,27 @@ def main():
             f"median step ({np.median(steps):.3f} m); variance error {100 * variance_error:.2f} % relative"
         )
         jitter = float(dataset.manifest["generator"].get("jitter", 0.0))
-        print_sampling_times(replan_prediction_times(field, room, goal_xy, free_space, timeline, jitter))
+        times = replan_prediction_times(field, room, goal_xy, free_space, timeline, jitter)
+        print_sampling_times(times)
+        continuations = None
         if args.models and prior_mean == "zero" and "aided" in load_models(args.models)[1]:
             aided_field = CachedField(load_models(args.models)[1]["aided"], lower, upper, resolution=0.05)
-            plain, ruled = continuation_times(field, aided_field, room, goal_xy, free_space)
+            continuations = plain, ruled = continuation_times(field, aided_field, room, goal_xy, free_space)
             print(
                 f"  one replan's hand-off scores (continuations from 100 samples x 21 steps): p50 {plain:.2f} ms "
                 f"without the room rule, {ruled:.2f} ms with it"
             )
-        for rule, figures in room_rule_on_held_out(field, room, goal_xy, test, free_space).items():
+        recorded = figures if prior_mean == args.prior_means[0] else Figures("unrecorded")  # one model's figures
+        record_times(recorded, times, continuations)
+        by_rule = room_rule_on_held_out(field, room, goal_xy, test, free_space)
+        for rule, counts in by_rule.items():
             print(
-                f"  from held-out points, {rule}: {figures[0]} futures, {figures[1]} with a position inside "
-                f"furniture/a wall/off the floor, {figures[2]} touching or crossing one along a step"
+                f"  from held-out points, {rule}: {counts[0]} futures, {counts[1]} with a position inside "
+                f"furniture/a wall/off the floor, {counts[2]} touching or crossing one along a step"
             )
+        futures, inside, crossing = by_rule["with the rule"][:3]
+        recorded.add("held-out points, with the rule: futures inside", inside, f"of {futures}")
+        recorded.add("held-out points, with the rule: futures crossing", crossing, f"of {futures}")
         print(
             "  turn rates, walking points from a third of the way along the held-out walks (% above 0.2 / 0.4 rad/s):"
         )
@@ -472,7 +527,9 @@ def main():
         header = ("start", "walks", "walk>0.2", "walk>0.4", "pred>0.2", "pred>0.4", "all goals", "moving", "mov.walk")
         print(f"  {header[0]:>14} {header[1]:>5} " + " ".join(f"{h:>9}" for h in header[2:6]), end="")
         print(" " + " ".join(f"{h:>11}" for h in header[6:]) + f" {'mov.pred':>11} {'walks sd':>11} {'points':>11}")
-        print_turn_shares(turn_shares(field, room, goal_xy, test, free_space, timeline, generator))
+        shares = turn_shares(field, room, goal_xy, test, free_space, timeline, generator)
+        print_turn_shares(shares)
+        record_turn_shares(recorded, shares, "held-out split")
         print(
             "  the same from the training walks (their steps taught the motion model; four times the walks pin"
             " the walks' own shares down more closely):"
@@ -481,18 +538,25 @@ def main():
         fresh = load_dataset(args.fresh).trajectories(aided=False) if args.fresh else []
         if fresh:
             print(f"  the same from {args.fresh} (the training style, {len(fresh)} walks the model never saw):")
-            print_turn_shares(turn_shares(field, room, goal_xy, fresh, free_space, timeline, generator))
+            shares = turn_shares(field, room, goal_xy, fresh, free_space, timeline, generator)
+            print_turn_shares(shares)
+            record_turn_shares(recorded, shares, "fresh walks")
         settings = {"free_space": free_space, "cv_variance_lead": cv[1], "activities": timeline}
         settings["goal_jitter"] = generator.jitter
-        print("  held-out split of the training style:")
-        print_table(evaluate(field, test, room.goal_sets, goal_xy, cv[0], **settings))
+        tables = [("held-out split", "  held-out split of the training style:", test)]
         if fresh:
-            print(f"  {args.fresh} (all {len(fresh)} unaided walks; the training style, walks the model never saw):")
-            print_table(evaluate(field, fresh, room.goal_sets, goal_xy, cv[0], **settings))
+            title = f"  {args.fresh} (all {len(fresh)} unaided walks; the training style, walks the model never saw):"
+            tables.append(("fresh walks", title, fresh))
         if args.other:
             walks = load_dataset(args.other).trajectories(aided=False)
-            print(f"  {args.other} (all {len(walks)} unaided walks; a style the model was not trained on):")
-            print_table(evaluate(field, walks, room.goal_sets, goal_xy, cv[0], **settings))
+            title = f"  {args.other} (all {len(walks)} unaided walks; a style the model was not trained on):"
+            tables.append(("other style", title, walks))
+        for table, title, walks in tables:
+            print(title)
+            rows = evaluate(field, walks, room.goal_sets, goal_xy, cv[0], **settings)
+            print_table(rows)
+            record_table(recorded, rows, table)
+    figures.write(args.json)
 
 
 if __name__ == "__main__":

@@ -7,15 +7,18 @@ to a fresh Context for each run. Every run's result is checked against the loop'
 but the stage timings). Prints the median and spread of the wall times and the Diagram's extra
 cost in per cent, and the machine's load (``os.getloadavg``) before and after.
 
-Run: ``python benchmarks/bench_systems.py MODEL_DIR [--start Bed_R --method mean_cvar --repeat 5]``
-(MODEL_DIR from ``fallplan train``; the dataset it names supplies the patient).
+Run: ``python benchmarks/bench_systems.py MODEL_DIR [--start Bed_R --method mean_cvar --repeat 5] [--json FILE]``
+(MODEL_DIR from ``fallplan train``; the dataset it names supplies the patient; ``--json``: the
+medians and the Diagrams' extra costs as figures, see ``benchmarks/figures.py``).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
@@ -24,6 +27,9 @@ from pydrake.systems.framework import DiagramBuilder
 from fallplan.sim.experiment import make_runner
 from fallplan.sim.scenario import ScenarioConfig
 from fallplan.sim.systems import build_closed_loop, run_scenario, simulate
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from figures import Figures, json_argument
 
 
 def _same(a, b) -> bool:
@@ -47,9 +53,9 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--cem", default="robust")
     parser.add_argument("--repeat", type=int, default=5)
+    json_argument(parser)
     args = parser.parse_args()
-
-    from pathlib import Path
+    figures = Figures("bench_systems")
 
     import yaml
 
@@ -100,7 +106,11 @@ def main() -> None:
             f"  {name:26s} median {np.median(values):7.3f} s  (min {values.min():.3f}, max {values.max():.3f})"
             + ("" if name == "loop" else f"  {extra:+.1f} % against the loop")
         )
+        figures.add(f"{name}: median", np.median(values), "s")
+        if name != "loop":
+            figures.add(f"{name}: extra against the loop", extra, "%")
     print(f"  identical results in every run; load average before {load_before}, after {load_after}")
+    figures.write(args.json)
 
 
 if __name__ == "__main__":
