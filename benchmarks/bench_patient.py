@@ -159,10 +159,16 @@ def time_solvers(room, n_seeds, figures):
 
 
 def recheck(dataset, room, config):
-    """Independent dense checks of stored trajectories: collisions and motion limits."""
+    """Independent dense checks of stored trajectories: collisions and motion limits.
+
+    Returns the trajectories with a collision, those over the speed or acceleration limit on the
+    way, those whose stop at the end is harder than the acceleration limit (the generator leaves
+    that stop unchecked, see :data:`fallplan.patient.activities.MIN_STEP_M`), and the smallest clearance.
+    """
     checker = SceneGraphClearance(room)
-    collisions = limit_violations = 0
+    collisions = limit_violations = hard_stops = 0
     worst_clearance = np.inf
+    limit = config.max_acceleration * (1 + 1e-4) + 1e-6
     for k in range(len(dataset)):
         trajectory = dataset.trajectory(k)
         walking = trajectory.activity == WALKING
@@ -173,11 +179,13 @@ def recheck(dataset, room, config):
         collisions += bool(np.any(distance <= 0))
         speed = np.linalg.norm(steps, axis=1) / config.dt
         velocity = np.vstack([np.zeros((1, 2)), steps / config.dt])
-        acceleration = np.linalg.norm(np.diff(velocity, axis=0), axis=1) / config.dt
+        acceleration = np.linalg.norm(np.diff(velocity, axis=0), axis=1) / config.dt  # at waypoints 0..n-2
+        stop = np.flatnonzero(walking)[-1] if walking.any() else len(xy) - 1  # the last walking waypoint
         over_speed = speed[walking[1:]].max(initial=0) > trajectory.metadata["max_speed"] * (1 + 1e-4) + 1e-6
-        over_acceleration = acceleration.max(initial=0) > config.max_acceleration * (1 + 1e-4) + 1e-6
-        limit_violations += bool(over_speed or over_acceleration)
-    return collisions, limit_violations, worst_clearance
+        on_the_way = np.arange(len(acceleration)) != stop
+        limit_violations += bool(over_speed or acceleration[on_the_way].max(initial=0) > limit)
+        hard_stops += bool(stop + 1 < len(xy) and acceleration[stop] > limit)
+    return collisions, limit_violations, hard_stops, worst_clearance
 
 
 def full_dataset(room_file, per_pair, workers, out):
@@ -214,14 +222,16 @@ def main():
         print(
             f"   all: {counts['solved']}/{counts['requested']} ({100 * counts['solved'] / counts['requested']:.1f} %)"
         )
-        collisions, violations, worst = recheck(load_dataset(work / "full"), room, GeneratorConfig())
+        collisions, violations, hard_stops, worst = recheck(load_dataset(work / "full"), room, GeneratorConfig())
         figures.add("dataset time on 2 workers", seconds, "s")
         figures.add("dataset solved", 100 * counts["solved"] / counts["requested"], "%", lower_is_better=False)
         figures.add("dataset trajectories with a collision", collisions)
         figures.add("dataset trajectories over a limit", violations)
+        figures.add("dataset trajectories stopping harder than the acceleration limit", hard_stops)
         print(
             f"   dense re-check against SceneGraph: {collisions} trajectories with a collision, "
-            f"{violations} over a speed or acceleration limit; smallest clearance {worst:.3f} m"
+            f"{violations} over a speed or acceleration limit on the way, {hard_stops} stopping at the end harder "
+            f"than the acceleration limit (not checked by the generator); smallest clearance {worst:.3f} m"
         )
         for failure in manifest["failures"][:10]:
             print(
