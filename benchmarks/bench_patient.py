@@ -162,8 +162,8 @@ def recheck(dataset, room, config):
     """Independent dense checks of stored trajectories: collisions and motion limits.
 
     Returns the trajectories with a collision, those over the speed or acceleration limit on the
-    way, those whose stop at the end is harder than the acceleration limit (the generator leaves
-    that stop unchecked, see :data:`fallplan.patient.activities.MIN_STEP_M`), and the smallest clearance.
+    way, those whose stop at the end is harder than the acceleration limit (the generator ends a
+    walk where it can stop, see :func:`fallplan.patient.activities.arrive`), and the smallest clearance.
     """
     checker = SceneGraphClearance(room)
     collisions = limit_violations = hard_stops = 0
@@ -231,7 +231,7 @@ def main():
         print(
             f"   dense re-check against SceneGraph: {collisions} trajectories with a collision, "
             f"{violations} over a speed or acceleration limit on the way, {hard_stops} stopping at the end harder "
-            f"than the acceleration limit (not checked by the generator); smallest clearance {worst:.3f} m"
+            f"than the acceleration limit; smallest clearance {worst:.3f} m"
         )
         for failure in manifest["failures"][:10]:
             print(

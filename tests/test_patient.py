@@ -53,7 +53,9 @@ def test_walking_part_keeps_clearance_away_from_the_ends(generator, clearance_ch
 
 
 def test_a_walking_point_has_a_step_of_the_arrival_length_beside_it(generator):
-    """No generated walking point has both adjacent steps under MIN_STEP_M; the walk ends at its last such step."""
+    """No generated walking point has both adjacent steps under MIN_STEP_M; the walk ends at its last such step
+    (a creep shorter than that may follow where holding it would stop too hard), and the patient stops
+    there within the acceleration limit."""
     for k, (start, goal) in enumerate((("Bed_R", "Toilet"), ("Main Door", "Bed_R"), ("Sink-Bath", "Bed_L"))):
         trajectory = generator.generate(start, goal, seed=k)
         step = np.linalg.norm(np.diff(trajectory.xy, axis=0), axis=1)
@@ -61,7 +63,10 @@ def test_a_walking_point_has_a_step_of_the_arrival_length_beside_it(generator):
         walking = np.flatnonzero(trajectory.activity == WALKING)
         assert np.all((before[walking] >= activities.MIN_STEP_M) | (after[walking] >= activities.MIN_STEP_M))
         assert before[walking[-1]] >= activities.MIN_STEP_M  # arrived by a full step
-        assert np.all(step[walking[-1] :] == 0)  # then still: turning and sitting down where it arrived
+        assert np.all(step[walking[-1] :] < activities.MIN_STEP_M)  # then at most a creep: turning and sitting down
+        velocity = np.diff(trajectory.xy, axis=0) / generator.config.dt
+        stop = np.linalg.norm(np.diff(velocity[walking[-1] - 1 :], axis=0), axis=1) / generator.config.dt
+        assert stop.max() <= generator.config.max_acceleration * (1 + 1e-4) + 1e-6
 
 
 def test_arrival_holds_creeping_steps_and_ends_at_the_last_full_step():
@@ -81,6 +86,37 @@ def test_arrival_holds_creeping_steps_and_ends_at_the_last_full_step():
     passing = np.array([[0.0, 0], [0.3, 0], [0.6, 0], [0.82, 0.0], [0.9, 0.13], [0.9, 0.13], [0.9, 0.0]])
     np.testing.assert_array_equal(activities.arrive(passing, radius=activities.arrival_radius(0.05)), passing[:4])
     assert len(activities.arrive(passing)) == len(passing)  # not within MIN_STEP_M before the end
+
+
+def test_a_walk_that_arrives_at_speed_walks_on_until_it_can_stop():
+    """At the arrival radius the patient steps 0.21 m per 0.5 s, a stop of 0.84 m/s^2 (limit 0.6): the walk
+    follows the solver's slowing-down 5 cm past the goal (x = 1.0) to its 0.09 m step (a stop of 0.36 m/s^2),
+    and the creep and the way back after it are not walked."""
+    passing = np.array(
+        [[0.0, 0], [0.15, 0], [0.45, 0], [0.75, 0], [0.96, 0], [1.05, 0], [1.08, 0], [1.04, 0], [1.0, 0]]
+    )
+    stop = activities.stop_step(0.6, 0.5)
+    assert stop == pytest.approx(0.15)
+    np.testing.assert_array_equal(activities.arrive(passing), passing[:5])  # without a stop limit: at the radius
+    walk = activities.arrive(passing, stop=stop)
+    np.testing.assert_array_equal(walk, passing[:6])
+    assert np.linalg.norm(walk[-1] - walk[-2]) <= stop
+    # Where the step at the radius is short enough already, the walk ends there as before.
+    slow = np.array([[0.0, 0], [0.15, 0], [0.3, 0], [0.45, 0], [0.57, 0], [0.6, 0]])
+    np.testing.assert_array_equal(activities.arrive(slow, stop=stop), activities.arrive(slow))
+
+
+def test_the_post_check_counts_the_stop_after_the_last_waypoint(room2):
+    """A walk cut off at speed stops harder than the acceleration limit: check_walk rejects it."""
+    generator = PatientMotionGenerator(room2, check_with_scenegraph=False)
+    problem, start_clearance, goal_clearance = captured_problem(generator, "Bed_R", "Toilet", seed=1)
+    waypoints = optimization.solve_walk(problem, start_clearance, goal_clearance)
+    generator.check_walk(waypoints, problem, start_clearance, goal_clearance)  # the solver stops at its goal
+    steps = np.linalg.norm(np.diff(waypoints, axis=0), axis=1)
+    fast = int(np.argmax(steps)) + 1  # the end of the longest step
+    assert steps[fast - 1] > activities.stop_step(problem.max_acceleration, problem.dt)
+    with pytest.raises(InfeasibleError, match="acceleration"):
+        generator.check_walk(waypoints[: fast + 1], problem, start_clearance, goal_clearance)
 
 
 def test_same_seed_same_trajectory(generator):

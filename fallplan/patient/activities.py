@@ -21,8 +21,9 @@ from fallplan.trajectory import Trajectory, rising_samples, sitting_samples, tur
 #:   at least this length; shorter steps are held
 #:   still (the patient stands, then takes one longer step) where the limits allow it; and a
 #:   waypoint whose steps before and after are both shorter than this is standing, not walking
-#:   (:func:`walking_points`). The stop at the end is not acceleration-checked: where the solver
-#:   passes its goal at speed, the patient stops there;
+#:   (:func:`walking_points`). The walk ends where the patient can stand still within the
+#:   acceleration limit (its last step at most :func:`stop_step`): where the solver reaches the
+#:   arrival radius at speed, the walk follows its slowing-down (past the goal, typically) to there;
 #: - the sampler (:mod:`fallplan.prediction.sampler`): a sample's heading follows its path, smoothed
 #:   at the scale of a step, by :func:`step_headings`, held where a step is shorter than this, and
 #:   a sample stops where it has first come within :func:`arrival_radius` of its goal.
@@ -38,16 +39,33 @@ def arrival_radius(goal_jitter: float) -> float:
     return float(goal_jitter) + MIN_STEP_M
 
 
-def arrive(waypoints: np.ndarray, hold: float = MIN_STEP_M, radius: float = MIN_STEP_M) -> np.ndarray:
-    """The walk as the patient walks it: short steps held still, ending where it has arrived.
+def stop_step(max_acceleration: float, dt: float) -> float:
+    """Longest step (m) after which the patient can stand still within ``max_acceleration``.
+
+    From a step of ``s`` metres per ``dt`` to standing the patient decelerates by ``s / dt**2``:
+    the walk's last step must be no longer than ``max_acceleration * dt**2`` (0.15 m for the
+    default 0.6 m/s^2 and 0.5 s).
+    """
+    return float(max_acceleration) * float(dt) ** 2
+
+
+def arrive(
+    waypoints: np.ndarray, hold: float = MIN_STEP_M, radius: float = MIN_STEP_M, stop: float = np.inf
+) -> np.ndarray:
+    """The walk as the patient walks it: short steps held still, ending where it has arrived and can stop.
 
     Each waypoint closer than ``hold`` (m) to the position held so far stays there (with the
     default, every step of the result is 0 or at least ``MIN_STEP_M`` long). The patient has
     arrived at the first waypoint within ``radius`` (m, at least ``MIN_STEP_M``;
-    :func:`arrival_radius`) of the goal, the last of ``waypoints``: what the solver does after
-    that (it waits by a support and steps back, or creeps the last centimetres, until its fixed
-    horizon requires the exact goal) is not walked. The walk ends at the end of its last step of
-    at least ``MIN_STEP_M`` up to there.
+    :func:`arrival_radius`) of the goal, the last of ``waypoints``. The walk ends at the first
+    waypoint from there on whose last step is at most ``stop`` (m, :func:`stop_step`): the
+    patient stands still after it within the acceleration limit, and where it arrives at speed it
+    walks on along the solver's slowing-down (which passes the goal, typically) until it can. It
+    ends at the end of its last step of at least ``MIN_STEP_M`` up to there where that step is at
+    most ``stop`` too (the creep after it is not walked), else at its last step that moves. What
+    the solver does after that (it waits by a support and steps back, or creeps the last
+    centimetres, until its fixed horizon requires the exact goal) is not walked. Without a
+    ``stop`` the walk ends where it has arrived (the stop is not limited).
     """
     held = np.array(waypoints, dtype=float)
     for k in range(1, len(held)):
@@ -55,9 +73,17 @@ def arrive(waypoints: np.ndarray, hold: float = MIN_STEP_M, radius: float = MIN_
             held[k] = held[k - 1]
     radius = max(radius, MIN_STEP_M)  # the last waypoint is within MIN_STEP_M of the goal
     near = np.linalg.norm(held[1:] - np.asarray(waypoints[-1], dtype=float), axis=1) < radius
-    held = held[: int(np.argmax(near)) + 2]
-    stepped = np.flatnonzero(np.linalg.norm(np.diff(held, axis=0), axis=1) >= MIN_STEP_M)
-    return held[: stepped[-1] + 2] if len(stepped) else held
+    arrival = int(np.argmax(near)) + 1
+    step = np.append(0.0, np.linalg.norm(np.diff(held, axis=0), axis=1))  # step[k]: the step into waypoint k
+    for end in range(arrival, len(held)):
+        stepped = np.flatnonzero(step[1 : end + 1] >= MIN_STEP_M)
+        moved = np.flatnonzero(step[1 : end + 1] > 0)
+        for last in (stepped, moved):
+            if len(last) and step[last[-1] + 1] <= stop:
+                return held[: last[-1] + 2]
+        if not len(moved):
+            return held[: end + 1]
+    return held
 
 
 def walking_points(waypoints: np.ndarray) -> np.ndarray:

@@ -110,7 +110,8 @@ class PatientMotionGenerator:
         """Solve for walking waypoints from ``start_xy`` to ``goal_xy``, as the patient walks them.
 
         The solver's waypoints with their short steps held still, ending where the walk has
-        arrived (within ``activities.arrival_radius`` of ``goal_xy``; see :func:`activities.arrive`). With
+        arrived (within ``activities.arrival_radius`` of ``goal_xy``) and the patient can stand still
+        within the acceleration limit (see :func:`activities.arrive`). With
         ``style_rng``, the walk is re-timed in the configured walking style (its draws come from
         ``style_rng``) and checked again; without it, or in the default style, it is not.
 
@@ -158,13 +159,15 @@ class PatientMotionGenerator:
     def _arrived(self, waypoints, problem: WalkProblem, start_clearance, goal_clearance) -> np.ndarray:
         """The solved walk as the patient walks it (:func:`activities.arrive`), checked.
 
-        When holding the short steps moves a step onto a limit (a stop harder than the
-        acceleration limit, typically), only the millimetre steps are held, else none; the other
+        The walk ends where the patient can stand still within the acceleration limit
+        (:func:`activities.stop_step`). When holding the short steps moves a step onto a limit,
+        only the millimetre steps are held, else none; the other
         short steps are then standing points by :func:`activities.walking_points`, not walking.
         """
         radius = activities.arrival_radius(self.config.jitter)
+        stop = activities.stop_step(problem.max_acceleration, problem.dt)
         for hold in (activities.MIN_STEP_M, STANDING_STEP_M, 0.0):
-            candidate = activities.arrive(waypoints, hold, radius)
+            candidate = activities.arrive(waypoints, hold, radius, stop)
             try:
                 self.check_walk(candidate, problem, start_clearance, goal_clearance)
                 return candidate
@@ -300,15 +303,18 @@ class PatientMotionGenerator:
     def check_walk(
         self, waypoints: np.ndarray, problem: WalkProblem, start_clearance: float, goal_clearance: float
     ) -> None:
-        """Dense post-check of limits and clearance; :class:`InfeasibleError` on any violation."""
+        """Dense post-check of limits and clearance; :class:`InfeasibleError` on any violation.
+
+        The acceleration is checked from the start velocity to the stop after the last waypoint,
+        where the patient stands (or turns and sits down) still.
+        """
         dt = problem.dt
         steps = np.diff(waypoints, axis=0)
         speed = np.linalg.norm(steps, axis=1) / dt
         if speed.max() > problem.max_speed * (1 + 1e-4) + 1e-6:
             raise InfeasibleError(f"post-check: speed {speed.max():.4f} m/s over the limit {problem.max_speed:.4f}")
-        velocity = np.vstack(
-            [np.zeros((1, 2)) if problem.start_velocity is None else problem.start_velocity[None], steps / dt]
-        )
+        start_velocity = np.zeros((1, 2)) if problem.start_velocity is None else problem.start_velocity[None]
+        velocity = np.vstack([start_velocity, steps / dt, np.zeros((1, 2))])
         acceleration = np.linalg.norm(np.diff(velocity, axis=0), axis=1) / dt
         if acceleration.max() > problem.max_acceleration * (1 + 1e-4) + 1e-6:
             raise InfeasibleError(f"post-check: acceleration {acceleration.max():.4f} m/s^2 over the limit")
