@@ -453,8 +453,6 @@ POSITION_FLOOR_BOUNDS_M2 = (COVARIANCE_FLOOR_M2, 1.0)
 POSITION_DOF_BOUNDS = (2.1, 1000.0)
 #: Bounds of the growth of the finished components' variance with the distance from the goal (m^2 per m).
 POSITION_FLOOR_SLOPE_BOUNDS_M2 = (1e-6, 1.0)
-#: The learned density's parameters, in the order :func:`calibrate_position_density` returns them.
-DENSITY_PARAMETERS = ("scale", "floor", "dof", "floor_finished", "floor_finished_slope")
 
 
 def calibrate_position_density(
@@ -495,8 +493,8 @@ def calibrate_position_density(
     them at 90 % of the walk, validation and test) and those still far outside them (0.3-0.45 at
     30-60 %, of the few that arrive within 2 s from there). The samples run ``horizon`` steps,
     as :func:`evaluate`'s do, so that a pause is told from an arrival (:func:`walk_state`) alike.
-    Returns (scale, floor, dof, floor_finished, floor_finished_slope) (``DENSITY_PARAMETERS``), or
-    None with fewer than 20 predicted positions.
+    Returns (scale, floor, dof, floor_finished, floor_finished_slope), or None with fewer than 20
+    predicted positions.
     """
     cases = _held_out_cases(
         field,

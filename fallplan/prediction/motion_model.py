@@ -28,13 +28,14 @@ all learned on the same held-out walks by maximum likelihood of their positions 
 (:func:`fallplan.prediction.evaluation.calibrate_position_density`): the scale is how much wider
 patients spread than the samples, the floor what the samples cannot represent; the samples that
 have finished their walk have a floor of their own, ``position_floor_finished_m2_``, the scatter of
-where patients stop about the goal (the generator's goal jitter; paper5: 8.7e-4 m^2 against
-1.2e-4 m^2 on the way), and ``position_floor_finished_slope_m2_`` its growth per metre of the
-patient's distance from the goal: the finished samples' components are that variance alone, not
-their spread (:func:`fallplan.prediction.evaluation.finished_variance`; None in model folders from
-before it, whose finished components are their spread plus the floor). ``pauses_`` is where the training walks stop
-mid-walk (:class:`fallplan.prediction.pauses.PauseModel`, on the walks the GPs learn from), which
-the sampler replays.
+where patients stop about the goal (the generator's goal jitter), and
+``position_floor_finished_slope_m2_`` its growth per metre of the patient's distance from the goal
+(paper5: 3.6e-4 m^2 + 4.9e-3 m^2 per m, against 1.5e-4 m^2 on the way): the finished
+samples' components are that variance alone, not their spread
+(:func:`fallplan.prediction.evaluation.finished_variance`; None in model folders from before it,
+whose finished components are their spread plus the floor). ``pauses_`` is where the training
+walks stop mid-walk (:class:`fallplan.prediction.pauses.PauseModel`, on the walks the GPs learn
+from), which the sampler replays.
 """
 
 from __future__ import annotations
@@ -117,6 +118,9 @@ class MotionModel:
         components' degrees of freedom (infinite: Gaussians) and the floor of the samples that have
         finished their walk (see the module docstring; set by
         :func:`fallplan.prediction.training.train_models` when it has a room to sample in).
+    position_floor_finished_slope_m2_ : float or None
+        The growth of the finished samples' variance per metre of the patient's distance from the
+        goal (None: the finished components are their spread plus the floor).
     pauses_ : PauseModel or None
         Where and for how long the training walks (those the GPs learn from) pause mid-walk.
     validation_walks_ : dict goal -> list of Trajectory

@@ -73,12 +73,12 @@ def contains(polygon: np.ndarray, points: np.ndarray) -> np.ndarray:
             odd[straddles] ^= x[straddles] < ax + (y_s - ay) * (bx - ax) / (by - ay)
     hits = candidates[odd]
     if len(hits):
-        inside[hits[~_on_boundary(polygon, edges, points[hits])]] = True
+        inside[hits[~_on_boundary(edges, points[hits])]] = True
     return inside
 
 
-def _on_boundary(polygon, edges, points) -> np.ndarray:
-    """Whether each point (P, 2) lies within ``BOUNDARY_TOLERANCE_M`` of an edge of the polygon."""
+def _on_boundary(edges, points) -> np.ndarray:
+    """Whether each point (P, 2) lies within ``BOUNDARY_TOLERANCE_M`` of one of the polygon's ``edges``."""
     near = np.zeros(len(points), dtype=bool)
     x, y = points[:, 0], points[:, 1]
     slack = _BOX_SLACK_M
