@@ -89,3 +89,81 @@ def test_a_sample_that_creeps_stands_and_turns_on_the_spot_as_the_walks_do():
     assert np.allclose(turning[creeping], rate)  # on the spot, at the generator's rate
     assert np.all(turning[activities == WALKING] < 1.2)  # the generator's max_turn_rate
     assert abs(wrap_angle(prediction.headings[0, -1] - np.pi / 2)) < 0.01
+
+
+class _Corner:
+    """A step model of one goal: 0.25 m steps along x up to x = 2 m, then along y (a right angle); no
+    noise to speak of."""
+
+    goals_ = ("G",)
+
+    def predict_step(self, goal, xy):
+        step = np.where(xy[:, :1] < 2.0, [0.25, 0.0], [0.0, 0.25])
+        return step, np.full((len(xy), 2), 1e-4)
+
+
+class _TurnBack:
+    """A step model of one goal behind the patient: 0.25 m steps along x up to x = 2 m, there a step back
+    (166 degrees from the way it came), and back along -x once off the line y = 0."""
+
+    goals_ = ("G",)
+
+    def predict_step(self, goal, xy):
+        x, y = xy[:, :1], xy[:, 1:]
+        step = np.where(y > 0.03, [-0.25, 0.0], np.where(x < 2.0, [0.25, 0.0], [-0.25, 0.06]))
+        return step, np.full((len(xy), 2), 1e-4)
+
+
+def _turns_between_steps(positions):
+    """Angles (S, H-1) between consecutive steps, and whether both are longer than MIN_STEP_M."""
+    steps = np.diff(positions, axis=1)
+    direction = np.arctan2(steps[..., 1], steps[..., 0])
+    long_enough = np.linalg.norm(steps, axis=2) > MIN_STEP_M
+    return np.abs(wrap_angle(np.diff(direction, axis=1))), long_enough[:, 1:] & long_enough[:, :-1]
+
+
+def test_a_sample_walks_round_a_right_angle_at_the_generators_turn_limit():
+    """The generator's walks never turn more than max_turn_rate * dt between two steps longer than
+    MIN_STEP_M (its turn-rate constraint); a sample's steps obey the same limit: where its field turns a
+    right angle it walks round the corner at the limit (the nearest step the limit allows), and no
+    walking point turns faster than max_turn_rate. Before, the sample turned the corner in one step
+    (pi / 2 between two 0.25 m steps), its heading at 1.85 rad/s."""
+    field = CachedField(_Corner(), (-1.0, -1.0), (5.0, 5.0), 0.01)
+    max_turn_rate, dt = 1.2, 0.5
+    timeline = ActivityTimeline(2.0, 2.0, 0.8, {"G": 0.0}, frozenset(), max_turn_rate)
+    sampler = TrajectorySampler(field, {"G": np.array([2.3, 4.5])}, 5, 16, activities=timeline)
+    prediction = sampler.sample(np.array([1.0, 0.0]), {"G": 1.0}, seed=0, previous_xy=np.array([0.75, 0.0]))
+    turns, between_steps = _turns_between_steps(prediction.positions)
+    assert between_steps.sum() > 50 and np.all(turns[between_steps] <= max_turn_rate * dt + 1e-9)
+    walking = prediction.activities == WALKING
+    assert np.all(np.abs(prediction.turn_rates[walking]) <= max_turn_rate + 1e-9)
+    assert np.all(prediction.activities[:, 1:12] == WALKING)  # it walks round without stopping
+    assert np.all(prediction.positions[:, -1, 1] > 1.5)  # and on up the y leg
+    assert np.allclose(wrap_angle(prediction.headings[:, 12] - np.pi / 2), 0.0, atol=0.02)
+
+
+def test_a_sample_that_turns_back_stops_and_turns_on_the_spot():
+    """A step that turns back further than the limit can bend (more than a right angle beyond it) is a
+    stop: the sample stands where it is and turns on the spot at the generator's turn_in_place_rate for
+    as long as the turn takes (turn_samples, as at the start and the goal), the rest of the walk that much
+    later, and walks back from there: the standing points are the generator's (walking_points), the turn
+    on the spot its turn_while_standing, and no walking point turns faster than max_turn_rate. Before, the
+    sample walked straight back, its heading turning 2.8 rad in one walking step (5.6 rad/s)."""
+    field = CachedField(_TurnBack(), (-1.0, -1.0), (5.0, 3.0), 0.01)
+    rate, max_turn_rate = 0.8, 1.2
+    timeline = ActivityTimeline(2.0, 2.0, rate, {"G": 0.0}, frozenset(), max_turn_rate)
+    sampler = TrajectorySampler(field, {"G": np.array([-0.5, 0.06])}, 3, 20, activities=timeline)
+    prediction = sampler.sample(np.array([1.0, 0.0]), {"G": 1.0}, seed=0, previous_xy=np.array([0.75, 0.0]))
+    for positions, activities, rates, headings in zip(
+        prediction.positions, prediction.activities, prediction.turn_rates, prediction.headings
+    ):
+        standing = np.flatnonzero(activities == STANDING)
+        turn = np.ceil(abs(wrap_angle(np.pi - np.arctan2(0.06, 0.25))) / (rate * 0.5) - 1e-9)
+        assert len(standing) == turn and np.all(np.diff(standing) == 1)  # one run, as long as the turn
+        assert np.all(np.linalg.norm(positions[standing] - positions[standing[0] - 1], axis=1) < 1e-12)
+        assert np.allclose(np.abs(rates[standing[:-1]]), rate)  # on the spot, at the rate
+        assert 0 < abs(rates[standing[-1]]) <= rate + 1e-9  # the rest of the turn
+        walking = activities == WALKING
+        assert walking[standing[-1] + 1 :].all() and positions[-1, 0] < 1.0  # then it walks back
+        assert np.all(np.abs(rates[walking]) <= max_turn_rate + 1e-9)
+        assert abs(wrap_angle(headings[-1] - np.pi)) < 0.01

@@ -38,6 +38,24 @@ under the probability that a training walk passing there paused, it stands for a
 drawn from the goal's pauses, turning on the spot towards its next step at the generator's rate,
 and walks on from there, the rest of the walk that much later (at most one pause per sample).
 
+Turning.  With the timeline, a sample turns as the generator lets its walks turn: by its turn-rate
+constraint, two consecutive steps longer than ``MIN_STEP_M`` differ in direction by at most the
+generator's ``max_turn_rate`` times dt (0.6 rad), and a sharper turn needs a stop. A drawn step that
+turns more sharply from the sample's step before (the observed one before the first; none at the
+start, where the sample turns on the spot anyway) is replaced by the nearest step the limit allows,
+its projection onto the direction turned the limit from the step before: a turn a little too sharp
+is walked round at the limit with a shorter step, as the walks round a corner (walks of seed 1 from
+Main Door to the Toilet turn 0.4-0.6 rad at 95 % of their steps through their U-turn, never more,
+while 46 % of the unlimited samples' steps there turned more than 0.6 rad, and 23-35 % from every
+start); a step that turns back (about 112 degrees or more for a 0.25 m step) shrinks to a stop, no
+longer than ``MIN_STEP_M``, and the sample stands there for as long as the turn its draw asked for
+takes on the spot at the generator's ``turn_in_place_rate`` (:func:`fallplan.trajectory.turn_samples`,
+as at the start and the goal), the rest of the walk that much later; its next step may face
+anywhere, as after a walk's stop. The deviation that persists into the next step is the draw's (the
+patient's own pace and drift), not the limit's bend of it. The limit applies to each draw before the
+room rule, which has the last word (a refused step's redraws and its slide along a boundary may turn
+further); it is not a tuned factor: both numbers are the generator's configuration.
+
 Headings and walking.  With the timeline, a sample's points walk, stand and turn by the
 generator's rules (:mod:`fallplan.patient.activities`, one source), applied to the sample's own
 steps: a point walks unless its steps before and after are both shorter than ``MIN_STEP_M``
@@ -50,8 +68,12 @@ the sampled path smoothed at the scale of a step: each step averaged with its ne
 1/2, 1/4 (``_path_headings``), so that the noise of a single step, which no patient steers, does
 not turn the body, while turns over two steps and more stay; whether a step turns the body at all
 is its own length, so that a point where the sample stops, arrives or creeps keeps its heading as
-a walk's does. Standing points turn on the spot at the generator's ``turn_in_place_rate`` (the
-start, a pause, a sitting goal).
+a walk's does. Smoothing a path that turns at the limit with steps of different lengths can turn
+a heading faster than the limit: between two steps longer than ``MIN_STEP_M`` the heading turns at
+most ``max_turn_rate`` times dt, the rest of a sharper turn over the next points, so that no walking
+point turns faster than the walks do between two steps (only the first after a stop may, as in the
+walks). Standing points turn on the spot at the generator's ``turn_in_place_rate`` (the start, a
+pause, a stop of the turn limit, a sitting goal).
 """
 
 from __future__ import annotations
@@ -121,6 +143,7 @@ class ActivityTimeline:
     turn_in_place_rate: float
     goal_headings: dict  # goal -> heading at the goal (rad)
     sitting_goals: frozenset
+    max_turn_rate: float = np.inf  # rad/s while walking (the generator's; inf: no limit)
 
     @staticmethod
     def from_generator(config, room: Room) -> ActivityTimeline:
@@ -128,7 +151,7 @@ class ActivityTimeline:
         values = config if isinstance(config, dict) else config.to_dict()
         try:
             durations = [float(values[k]) for k in ("sit_to_stand_duration", "stand_to_sit_duration")]
-            rate = float(values["turn_in_place_rate"])
+            rate, max_turn_rate = (float(values[k]) for k in ("turn_in_place_rate", "max_turn_rate"))
         except (KeyError, TypeError, ValueError) as error:
             raise ConfigError(f"activity timeline: the generator configuration lacks {error}") from None
         goals = [p for p in room.places if p.goal is not None]
@@ -137,6 +160,7 @@ class ActivityTimeline:
             rate,
             {p.name: float(p.goal.pose.heading) for p in goals},
             frozenset(p.name for p in goals if p.is_sitting_goal),
+            max_turn_rate,
         )
 
 
@@ -170,7 +194,8 @@ class TrajectorySampler:
         samples ignore the room, which only suits tests of the motion model itself.
     activities : ActivityTimeline, optional
         Rising, turning and sitting around the walk, samples that stop where the walks do, headings
-        facing the next step (the generator's timeline). Without it a sample stops within
+        facing the next step, steps and headings within the generator's turn limit (the generator's
+        timeline). Without it a sample stops within
         ``goal_radius`` of its goal, every point walks or stands, and headings, speeds and turn
         rates come from the step that led to a point.
     step_correlation : float, optional
@@ -214,6 +239,9 @@ class TrajectorySampler:
         self.goal_radius = goal_radius
         self.free_space = FreeSpace(free_space) if isinstance(free_space, Room) else free_space
         self.activities = activities
+        limit = np.inf if activities is None else activities.max_turn_rate * dt
+        # the generator's turn limit on the samples' steps and headings (None: no limit)
+        self._turn_limit = None if limit >= np.pi else _TurnLimit(limit, activities.turn_in_place_rate, dt)
         self.step_correlation = rho
         # rho by the distance from the goal (None: ``step_correlation`` everywhere)
         self._correlation_table = (distances, rhos) if len(rhos) > 1 and np.ptp(rhos) > 0 else None
@@ -308,11 +336,20 @@ class TrajectorySampler:
             bound = np.repeat(free.start_bound(xy[None]), S)
             required = free.required_clearance(bound[0])  # the same for all: they start at xy
         corners = self.field.corner_rows(goal_of_sample)
+        limit = self._turn_limit
+        if limit is not None:  # the step before the first: the observed one (none at the start)
+            previous = np.zeros((S, 2)) if previous_xy is None else np.tile(xy - np.asarray(previous_xy, float), (S, 1))
+            standing = np.zeros(S, dtype=int)  # further steps a sample stands, turning on the spot
         for h in range(H):
             here = path[h]
             mean, variance = self.field.interpolate(corners, here)
             std = np.sqrt(variance, out=variance)
             moving = ~arrived[h]
+            if limit is not None:
+                limited = limit.after(previous)
+                if standing.any():
+                    moving &= standing == 0
+                    np.subtract(standing, 1, out=standing, where=standing > 0)
             if by_distance is not None:  # the deviation decays as the goal nears
                 rho = np.interp(distance, *by_distance)[:, None]
                 innovation = np.sqrt(1.0 - rho * rho)
@@ -320,17 +357,31 @@ class TrajectorySampler:
             if free is None:
                 deviation = persistent + innovation * rng.standard_normal((S, 2))
                 step = np.where(moving[:, None], mean + std * deviation, 0.0)
+                if limit is not None:
+                    step = limited.limit_steps(step)
             else:
                 propose = (
                     _correlated_steps(mean, std, persistent, innovation, rng)
                     if correlated
                     else gaussian_steps(mean, std, rng)
                 )
+                if limit is not None:
+                    propose = limited.proposing(propose)
                 step, refused, bound = free.advance(here, bound, required, propose, moving)
                 refusals[h] = refused
                 if correlated:  # the deviations carry over only with a correlation
                     deviation = (step - mean) / std
                     np.copyto(deviation, 0.0, where=(refused | ~moving)[:, None])
+            if limit is not None:
+                previous = step
+                taken = limited.taken(step)
+                if taken is not None:
+                    rows, drawn, turns, stopped = taken
+                    if correlated and free is not None:  # the patient's own pace and drift persist, not the bend
+                        own = ~refused[rows]
+                        deviation[rows[own]] = (drawn[own] - mean[rows[own]]) / std[rows[own]]
+                    if stopped.any():
+                        standing[rows[stopped]] = limit.turn_on_the_spot(turns[stopped])
             there = np.add(here, step, out=path[h + 1])
             distance = _row_norm(there - target)
             np.logical_or(arrived[h], distance < finish, out=arrived[h + 1])
@@ -366,7 +417,7 @@ class TrajectorySampler:
         plan = self.activities
         walks = walking_points(walk)  # (S, H+1), the generator's rule on the sample's steps
         walk_headings = turn_while_standing(
-            _path_headings(walk, observed, heading), walks, plan.turn_in_place_rate, self.dt
+            _path_headings(walk, observed, heading, self._turn_limit), walks, plan.turn_in_place_rate, self.dt
         )
         arrival = np.where(arrived.any(axis=1), np.argmax(arrived, axis=1), H1)  # walk index of arrival
         j = np.arange(H1)[None, :]
@@ -505,6 +556,108 @@ def _correlated_steps(mean, std, persistent, innovation, rng):
     return propose
 
 
+class _TurnLimit:
+    """The generator's turn limit while walking, ``angle`` (rad per step), on a sample's steps and headings,
+    and its turn on the spot at ``turn_in_place_rate`` (rad/s, steps of ``dt``) where the limit stops a
+    sample (see the module docstring, "Turning")."""
+
+    def __init__(self, angle: float, turn_in_place_rate: float, dt: float):
+        self.angle = float(angle)
+        self.cos, self.tan = float(np.cos(self.angle)), float(np.tan(min(self.angle, np.pi / 2)))
+        self.turns = np.exp(1j * self.angle * np.array([-1.0, 1.0]))  # the rotations by -+ the angle
+        self.turn_in_place_rate, self.dt = float(turn_in_place_rate), float(dt)
+
+    def after(self, previous: np.ndarray) -> _LimitedSteps:
+        """The limit on the steps after ``previous`` (N, 2), the steps just taken."""
+        return _LimitedSteps(self, previous)
+
+    def turn_on_the_spot(self, turns: np.ndarray) -> np.ndarray:
+        """Standing points (R,) of turns on the spot through ``turns`` (R,) at the generator's rate."""
+        return turn_samples(turns, self.turn_in_place_rate, self.dt)
+
+    def headings(self, headings: np.ndarray, bounded: np.ndarray) -> np.ndarray:
+        """``headings`` (S, n) with point k of ``bounded`` (S, n - 1; point k + 1) turning at most the angle
+        from point k - 1 (k >= 1): a sharper turn is taken at the limit and the rest over the next
+        points, as far as they turn at most the angle too; points not bounded take their own heading."""
+        over = bounded & (np.abs(wrap_angle(np.diff(headings, axis=1))) > self.angle + 1e-12)
+        rows = np.flatnonzero(over.any(axis=1))
+        if not len(rows):
+            return headings
+        wanted, bounded = headings[rows], bounded[rows]
+        limited = wanted.copy()
+        for k in range(int(np.argmax(over[rows].any(axis=0))) + 1, headings.shape[1]):
+            turn = np.clip(wrap_angle(wanted[:, k] - limited[:, k - 1]), -self.angle, self.angle)
+            limited[:, k] = np.where(bounded[:, k - 1], limited[:, k - 1] + turn, wanted[:, k])
+        result = headings.copy()
+        result[rows] = limited
+        return result
+
+
+class _LimitedSteps:
+    """The turn limit on one step of every sample after ``previous`` (N, 2): :meth:`limit_steps` the draws,
+    :meth:`proposing` a room rule's ``propose``, then :meth:`taken` for what the limit did to the steps taken."""
+
+    def __init__(self, limit: _TurnLimit, previous: np.ndarray):
+        self.limit = limit
+        self.before = _as_complex(previous)
+        self.against = self.before.conj()
+        self.bounded = np.abs(self.before) > MIN_STEP_M  # a step after a stop, or none, turns freely
+        self.changed = None  # of the draws: rows, draws, limited steps, turns asked for
+
+    def limit_steps(self, steps: np.ndarray) -> np.ndarray:
+        """``steps`` (N, 2): a step longer than ``MIN_STEP_M`` that turns more than the angle from a previous
+        step longer than ``MIN_STEP_M`` is replaced by its projection onto the ray turned the angle from the
+        previous step towards it (zero where it points away from that ray: a stop). ``steps`` itself where
+        no step changes, else a new array."""
+        z = _as_complex(steps)
+        relative = z * self.against  # |z| |before| exp(i (turn from before))
+        if self.limit.angle < np.pi / 2:  # sharper: |Im| > tan(angle) Re, without the modulus
+            sharp = np.abs(relative.imag) > self.limit.tan * relative.real
+        else:
+            sharp = relative.real < self.limit.cos * np.abs(relative)
+        sharp &= self.bounded
+        sharp = np.flatnonzero(sharp)
+        if len(sharp):
+            step = z[sharp]
+            long_enough = np.abs(step) > MIN_STEP_M
+            sharp, step = sharp[long_enough], step[long_enough]
+        if not len(sharp):
+            return steps
+        turn = relative[sharp]
+        back = self.before[sharp]
+        ray = back / np.abs(back) * self.limit.turns[(turn.imag >= 0).view(np.int8)]
+        limited = z.copy()
+        limited[sharp] = np.maximum((step * ray.conj()).real, 0.0) * ray
+        self.changed = (sharp, step, limited[sharp], turn)
+        return limited.view(np.float64).reshape(steps.shape)
+
+    def proposing(self, propose):
+        """A ``propose`` for :meth:`FreeSpace.advance` whose draws obey the limit (the redraws of a refused
+        step are the room rule's own, as its slide along a boundary is)."""
+
+        def limited(rows=None, count=1):
+            steps = propose(rows, count)
+            return self.limit_steps(steps) if rows is None else steps
+
+        return limited
+
+    def taken(self, steps: np.ndarray):
+        """Of the first draws the limit changed, those whose step taken (``steps``, (N, 2)) is the limited
+        one (the room rule may take another): rows (R,), the draws (R, 2) and the turns they asked for
+        (R,), and which of them the limit stopped (R,; a step no longer than ``MIN_STEP_M``)."""
+        if self.changed is None:
+            return None
+        rows, drawn, limited, turn = self.changed
+        kept = _as_complex(steps)[rows] == limited
+        stopped = np.abs(limited[kept]) <= MIN_STEP_M
+        return rows[kept], drawn[kept].view(np.float64).reshape(-1, 2), np.abs(np.angle(turn[kept])), stopped
+
+
+def _as_complex(vectors: np.ndarray) -> np.ndarray:
+    """Vectors (..., 2) as complex numbers (N,), flattened (a view where they are C-contiguous)."""
+    return np.ascontiguousarray(vectors).view(np.complex128).reshape(-1)
+
+
 def _held_for(refused: np.ndarray, steps: int) -> np.ndarray:
     """(S,) whether each sample was refused (H, S) at ``steps`` consecutive steps or more."""
     H = len(refused)
@@ -516,7 +669,7 @@ def _held_for(refused: np.ndarray, steps: int) -> np.ndarray:
     return run.any(axis=0)
 
 
-def _path_headings(walk: np.ndarray, observed, heading: float | None) -> np.ndarray:
+def _path_headings(walk: np.ndarray, observed, heading: float | None, limit=None) -> np.ndarray:
     """Heading of each point (S, H+1) by the generator's rule
     (:func:`fallplan.patient.activities.step_headings`) applied to the sampled path smoothed at the
     scale of a step: step k taken as (s_{k-1} + 2 s_k + s_{k+1}) / 4.
@@ -527,7 +680,9 @@ def _path_headings(walk: np.ndarray, observed, heading: float | None) -> np.ndar
     first step again without it), after the last step the last again. A point whose own next step
     is no longer than ``MIN_STEP_M`` keeps the heading it had, ``heading`` (the patient's, or the
     first step's direction) before any, as a walk's point does: the smoothed direction of a step
-    not taken (where the sample has arrived, stopped or creeps) is its neighbours'.
+    not taken (where the sample has arrived, stopped or creeps) is its neighbours'. With a
+    :class:`_TurnLimit`, a point between two steps longer than ``MIN_STEP_M`` turns at most its angle
+    (:meth:`_TurnLimit.headings`).
     """
     steps = np.diff(walk, axis=1)
     S, H = steps.shape[:2]
@@ -541,6 +696,9 @@ def _path_headings(walk: np.ndarray, observed, heading: float | None) -> np.ndar
         heading = step_headings(smooth[:, ::-1], 0.0, taken[:, ::-1])[:, -1]
     headings = np.empty((S, H + 1))
     headings[:, :H] = step_headings(smooth, heading, taken)
+    if limit is not None:
+        length = _row_norm(steps)
+        headings[:, :H] = limit.headings(headings[:, :H], (length[:, 1:] > MIN_STEP_M) & (length[:, :-1] > MIN_STEP_M))
     headings[:, H] = headings[:, H - 1]
     return headings
 
