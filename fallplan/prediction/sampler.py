@@ -575,19 +575,21 @@ class _TurnLimit:
         """Standing points (R,) of turns on the spot through ``turns`` (R,) at the generator's rate."""
         return turn_samples(turns, self.turn_in_place_rate, self.dt)
 
-    def headings(self, headings: np.ndarray, bounded: np.ndarray) -> np.ndarray:
+    def headings(self, headings: np.ndarray, bounded: np.ndarray, held: np.ndarray) -> np.ndarray:
         """``headings`` (S, n) with point k of ``bounded`` (S, n - 1; point k + 1) turning at most the angle
         from point k - 1 (k >= 1): a sharper turn is taken at the limit and the rest over the next
-        points, as far as they turn at most the angle too; points not bounded take their own heading."""
+        points, as far as they turn at most the angle too; a point of ``held`` (S, n - 1; its own step is
+        not taken) keeps the heading before it, and the others take their own."""
         over = bounded & (np.abs(wrap_angle(np.diff(headings, axis=1))) > self.angle + 1e-12)
         rows = np.flatnonzero(over.any(axis=1))
         if not len(rows):
             return headings
-        wanted, bounded = headings[rows], bounded[rows]
+        wanted, bounded, held = headings[rows], bounded[rows], held[rows]
         limited = wanted.copy()
         for k in range(int(np.argmax(over[rows].any(axis=0))) + 1, headings.shape[1]):
             turn = np.clip(wrap_angle(wanted[:, k] - limited[:, k - 1]), -self.angle, self.angle)
-            limited[:, k] = np.where(bounded[:, k - 1], limited[:, k - 1] + turn, wanted[:, k])
+            turn[~bounded[:, k - 1]] = 0.0
+            limited[:, k] = np.where(bounded[:, k - 1] | held[:, k - 1], limited[:, k - 1] + turn, wanted[:, k])
         result = headings.copy()
         result[rows] = limited
         return result
@@ -698,7 +700,8 @@ def _path_headings(walk: np.ndarray, observed, heading: float | None, limit=None
     headings[:, :H] = step_headings(smooth, heading, taken)
     if limit is not None:
         length = _row_norm(steps)
-        headings[:, :H] = limit.headings(headings[:, :H], (length[:, 1:] > MIN_STEP_M) & (length[:, :-1] > MIN_STEP_M))
+        bounded = (length[:, 1:] > MIN_STEP_M) & (length[:, :-1] > MIN_STEP_M)
+        headings[:, :H] = limit.headings(headings[:, :H], bounded, ~taken[:, 1:])
     headings[:, H] = headings[:, H - 1]
     return headings
 
