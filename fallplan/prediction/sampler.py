@@ -572,24 +572,35 @@ class _TurnLimit:
         return _LimitedSteps(self, previous)
 
     def turn_on_the_spot(self, turns: np.ndarray) -> np.ndarray:
-        """Standing points (R,) of turns on the spot through ``turns`` (R,) at the generator's rate."""
-        return turn_samples(turns, self.turn_in_place_rate, self.dt)
+        """Standing points (R,) of turns on the spot through ``turns`` (R,, in [0, pi]) at the generator's rate
+        (:func:`fallplan.trajectory.turn_samples`, whose wrap they need not)."""
+        return np.ceil(turns / (self.turn_in_place_rate * self.dt) - 1e-9).astype(int)
 
     def headings(self, headings: np.ndarray, bounded: np.ndarray, held: np.ndarray) -> np.ndarray:
         """``headings`` (S, n) with point k of ``bounded`` (S, n - 1; point k + 1) turning at most the angle
         from point k - 1 (k >= 1): a sharper turn is taken at the limit and the rest over the next
         points, as far as they turn at most the angle too; a point of ``held`` (S, n - 1; its own step is
         not taken) keeps the heading before it, and the others take their own."""
-        over = bounded & (np.abs(wrap_angle(np.diff(headings, axis=1))) > self.angle + 1e-12)
+        wanted_turns = wrap_angle(np.diff(headings, axis=1))
+        over = bounded & (np.abs(wanted_turns) > self.angle + 1e-12)
         rows = np.flatnonzero(over.any(axis=1))
         if not len(rows):
             return headings
-        wanted, bounded, held = headings[rows], bounded[rows], held[rows]
-        limited = wanted.copy()
-        for k in range(int(np.argmax(over[rows].any(axis=0))) + 1, headings.shape[1]):
-            turn = np.clip(wrap_angle(wanted[:, k] - limited[:, k - 1]), -self.angle, self.angle)
-            turn[~bounded[:, k - 1]] = 0.0
-            limited[:, k] = np.where(bounded[:, k - 1] | held[:, k - 1], limited[:, k - 1] + turn, wanted[:, k])
+        # The lag of each heading behind the wanted one: a bounded point turns the lag plus its wanted
+        # turn, at most the angle; a held point turns not at all; any other point turns freely (no lag).
+        turns, bounded, held, over = wanted_turns[rows], bounded[rows], held[rows], over[rows]
+        violated = over.any(axis=0)
+        lags = np.zeros((len(rows), headings.shape[1]))
+        lag, lagging = np.zeros(len(rows)), False
+        for k in range(headings.shape[1] - 1):
+            if not lagging and not violated[k]:
+                continue
+            wanted = wrap_angle(lag + turns[:, k])
+            beyond = np.abs(wanted) - self.angle
+            lag = np.where(bounded[:, k], np.sign(wanted) * np.maximum(beyond, 0.0), np.where(held[:, k], wanted, 0.0))
+            lags[:, k + 1] = lag
+            lagging = bool(lag.any())
+        limited = headings[rows] - lags
         result = headings.copy()
         result[rows] = limited
         return result
