@@ -86,7 +86,7 @@ from fallplan.errors import ConfigError
 from fallplan.fallrisk import SIT_TO_STAND, STAND_TO_SIT, STANDING, WALKING
 from fallplan.patient.activities import MIN_STEP_M, arrival_radius, step_headings, turn_while_standing, walking_points
 from fallplan.prediction.field import CachedField
-from fallplan.prediction.free_space import FreeSpace, _row_norm, gaussian_steps, redrawn_steps
+from fallplan.prediction.free_space import FreeSpace, _as_pairs, _as_rows, _row_norm, gaussian_steps, redrawn_steps
 from fallplan.room.spec import Room
 from fallplan.trajectory import rising_samples, sitting_samples, turn_samples, wrap_angle
 
@@ -572,9 +572,8 @@ class _TurnLimit:
         return _LimitedSteps(self, previous)
 
     def turn_on_the_spot(self, turns: np.ndarray) -> np.ndarray:
-        """Standing points (R,) of turns on the spot through ``turns`` (R,, in [0, pi]) at the generator's rate
-        (:func:`fallplan.trajectory.turn_samples`, whose wrap they need not)."""
-        return np.ceil(turns / (self.turn_in_place_rate * self.dt) - 1e-9).astype(int)
+        """Standing points (R,) of turns on the spot through ``turns`` (R,, rad) at the generator's rate."""
+        return turn_samples(turns, self.turn_in_place_rate, self.dt)
 
     def headings(self, headings: np.ndarray, bounded: np.ndarray, held: np.ndarray) -> np.ndarray:
         """``headings`` (S, n) with point k of ``bounded`` (S, n - 1; point k + 1) turning at most the angle
@@ -612,7 +611,7 @@ class _LimitedSteps:
 
     def __init__(self, limit: _TurnLimit, previous: np.ndarray):
         self.limit = limit
-        self.before = _as_complex(previous)
+        self.before = _as_pairs(np.ascontiguousarray(previous))
         self.against = self.before.conj()
         self.bounded = np.abs(self.before) > MIN_STEP_M  # a step after a stop, or none, turns freely
         self.changed = None  # of the draws: rows, draws, limited steps, turns asked for
@@ -622,7 +621,7 @@ class _LimitedSteps:
         step longer than ``MIN_STEP_M`` is replaced by its projection onto the ray turned the angle from the
         previous step towards it (zero where it points away from that ray: a stop). ``steps`` itself where
         no step changes, else a new array."""
-        z = _as_complex(steps)
+        z = _as_pairs(np.ascontiguousarray(steps))
         relative = z * self.against  # |z| |before| exp(i (turn from before))
         if self.limit.angle < np.pi / 2:  # sharper: |Im| > tan(angle) Re, without the modulus
             sharp = np.abs(relative.imag) > self.limit.tan * relative.real
@@ -642,7 +641,7 @@ class _LimitedSteps:
         limited = z.copy()
         limited[sharp] = np.maximum((step * ray.conj()).real, 0.0) * ray
         self.changed = (sharp, step, limited[sharp], turn)
-        return limited.view(np.float64).reshape(steps.shape)
+        return _as_rows(limited)
 
     def proposing(self, propose):
         """A ``propose`` for :meth:`FreeSpace.advance` whose draws obey the limit (the redraws of a refused
@@ -661,14 +660,9 @@ class _LimitedSteps:
         if self.changed is None:
             return None
         rows, drawn, limited, turn = self.changed
-        kept = _as_complex(steps)[rows] == limited
+        kept = _as_pairs(np.ascontiguousarray(steps))[rows] == limited
         stopped = np.abs(limited[kept]) <= MIN_STEP_M
-        return rows[kept], drawn[kept].view(np.float64).reshape(-1, 2), np.abs(np.angle(turn[kept])), stopped
-
-
-def _as_complex(vectors: np.ndarray) -> np.ndarray:
-    """Vectors (..., 2) as complex numbers (N,), flattened (a view where they are C-contiguous)."""
-    return np.ascontiguousarray(vectors).view(np.complex128).reshape(-1)
+        return rows[kept], _as_rows(drawn[kept]), np.abs(np.angle(turn[kept])), stopped
 
 
 def _held_for(refused: np.ndarray, steps: int) -> np.ndarray:
