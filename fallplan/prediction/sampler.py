@@ -698,14 +698,14 @@ def _path_headings(walk: np.ndarray, observed, heading: float | None, limit=None
     padded[:, 0] = steps[:, 0] if observed is None else observed
     padded[:, -1] = steps[:, -1]
     smooth = 0.25 * padded[:, :-2] + 0.5 * padded[:, 1:-1] + 0.25 * padded[:, 2:]
-    taken = (_row_norm(steps) > MIN_STEP_M) & (_row_norm(smooth) > MIN_STEP_M)
+    long_steps = _row_norm(steps) > MIN_STEP_M
+    taken = long_steps & (_row_norm(smooth) > MIN_STEP_M)
     if heading is None:  # the earliest step taken, reversed
         heading = step_headings(smooth[:, ::-1], 0.0, taken[:, ::-1])[:, -1]
     headings = np.empty((S, H + 1))
     headings[:, :H] = step_headings(smooth, heading, taken)
     if limit is not None:
-        length = _row_norm(steps)
-        bounded = (length[:, 1:] > MIN_STEP_M) & (length[:, :-1] > MIN_STEP_M)
+        bounded = long_steps[:, 1:] & long_steps[:, :-1]
         headings[:, :H] = limit.headings(headings[:, :H], bounded, ~taken[:, 1:])
     headings[:, H] = headings[:, H - 1]
     return headings
