@@ -5,7 +5,8 @@ import numpy as np
 from fallplan.fallrisk import STANDING, WALKING
 from fallplan.patient.activities import MIN_STEP_M, motion_headings, step_headings, walking_points
 from fallplan.prediction import CachedField, TrajectorySampler
-from fallplan.prediction.sampler import ActivityTimeline
+from fallplan.prediction.motion_model import _step_changes
+from fallplan.prediction.sampler import ActivityTimeline, _course_steps
 from fallplan.trajectory import wrap_angle
 
 
@@ -167,3 +168,74 @@ def test_a_sample_that_turns_back_stops_and_turns_on_the_spot():
         assert walking[standing[-1] + 1 :].all() and positions[-1, 0] < 1.0  # then it walks back
         assert np.all(np.abs(rates[walking]) <= max_turn_rate + 1e-9)
         assert abs(wrap_angle(headings[-1] - np.pi)) < 0.01
+
+
+class _BrakingOnALine:
+    """A motion model of one goal at (3, 0): steps along x, 0.25 m up to 1.3 m from the goal, then shorter
+    by the distance to 0.08 m at 0.3 m (the patient brakes on one line into the goal), with 0.04 m of
+    independent noise per axis; its held-out walks changed their steps by 0.03 m along and 0.02 m
+    across their travel (``step_changes_``)."""
+
+    goals_ = ("G",)
+    step_correlation_ = 0.0
+    step_correlations_ = np.zeros(2)
+    variance_distances_ = np.array([0.5, 2.0])
+    step_changes_ = np.array([[0.03, 0.02], [0.03, 0.02]])
+
+    def predict_step(self, goal, xy):
+        length = np.clip(0.08 + 0.17 * (3.0 - xy[:, :1] - 0.3), 0.08, 0.25)
+        return np.hstack([length, np.zeros_like(length)]), np.full((len(xy), 2), 0.04)
+
+
+def test_slow_steps_on_one_line_keep_the_heading_however_noisy_each_step():
+    """A walk is one smooth path whose step changes little from one step to the next (the walks' own
+    changes, ``step_changes_``), and a sampled step is such a steered step plus the field's noise: where
+    the noise is large against those changes, the slow steps of a braking approach face the line they
+    walk on, and few of their points turn faster than 0.2 rad/s (with the three-step smoothing of the
+    sampled path, about half of them did: 0.04 m of noise turns a 0.1 m step by 0.4 rad)."""
+    field = CachedField(_BrakingOnALine(), (-1.0, -2.0), (4.0, 2.0), 0.05)
+    assert field.step_changes is not None
+    timeline = ActivityTimeline(2.0, 2.0, 0.8, {"G": 0.0}, frozenset())
+    sampler = TrajectorySampler(field, {"G": np.array([3.0, 0.0])}, 200, 16, activities=timeline)
+    prediction = sampler.sample(np.array([1.2, 0.0]), {"G": 1.0}, seed=0, previous_xy=np.array([0.95, 0.0]))
+    steps = np.linalg.norm(np.diff(prediction.positions, axis=1), axis=2)
+    slow = (prediction.activities[:, 1:] == WALKING) & (steps < 0.15) & (prediction.positions[:, 1:, 0] > 1.8)
+    assert slow.sum() > 500
+    assert np.mean(np.abs(prediction.turn_rates[:, 1:][slow]) > 0.2) < 0.3
+    assert np.median(np.abs(wrap_angle(prediction.headings[:, 1:][slow]))) < 0.15
+
+
+def test_the_course_is_each_step_where_the_walks_change_their_steps_by_more_than_the_noise():
+    """The course estimate follows steps whose noise is small against the walks' changes of step (a
+    corner walked at speed is turned where it is walked) and is one line through steps whose noise is
+    large against them."""
+    rng = np.random.default_rng(3)
+    angles = np.concatenate([np.zeros(6), np.linspace(0.3, np.pi / 2, 5), np.full(6, np.pi / 2)])
+    corner = 0.25 * np.stack([np.cos(angles), np.sin(angles)], axis=-1)[None]
+    shape = corner.shape[:2]
+    followed = _course_steps(
+        corner, None, corner, np.full(corner.shape, 1e-8), np.full(shape, 0.1), np.full(shape, 0.1)
+    )
+    np.testing.assert_allclose(followed, corner, atol=1e-3)
+    line = np.tile([0.1, 0.0], (50, 12, 1)) + rng.normal(0.0, 0.04, (50, 12, 2))
+    mean = np.tile([0.1, 0.0], (50, 12, 1))
+    course = _course_steps(
+        line, None, mean, np.full(line.shape, 0.04**2), np.full((50, 12), 0.01), np.full((50, 12), 0.01)
+    )
+    turns = np.abs(np.diff(np.arctan2(course[..., 1], course[..., 0]), axis=1))
+    raw = np.abs(wrap_angle(np.diff(np.arctan2(line[..., 1], line[..., 0]), axis=1)))
+    assert np.median(turns) < 0.1 * np.median(raw)
+
+
+def test_the_walks_changes_of_step_are_measured_along_and_across_their_travel():
+    """A walk of 0.2 m steps that turns 0.3 rad at each step changes its step by 0.2 (cos 0.3 - 1) m along
+    its travel and 0.2 sin 0.3 m across it; a pause (a walking point that is not where the step before
+    ends) breaks the pair around it."""
+    angles = 0.3 * np.arange(8)
+    steps = 0.2 * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    xy = np.concatenate([np.zeros((1, 2)), np.cumsum(steps, axis=0)[:-1]])
+    xy[5:] += [0.5, 0.0]  # the walk stood between its points 4 and 5 and went on elsewhere
+    changes = _step_changes(xy, steps, np.arange(8.0))
+    np.testing.assert_array_equal(changes[:, 0], [1, 2, 3, 4, 6, 7])
+    np.testing.assert_allclose(changes[:, 1], 0.2 * (np.cos(0.3) - 1))
+    np.testing.assert_allclose(changes[:, 2], 0.2 * np.sin(0.3))

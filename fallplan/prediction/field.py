@@ -37,6 +37,8 @@ class CachedField:
         self.step_correlations = np.asarray(getattr(model, "step_correlations_", [self.step_correlation]), dtype=float)
         if len(self.step_correlations) != len(self.correlation_distances):
             self.correlation_distances, self.step_correlations = np.zeros(1), np.array([self.step_correlation])
+        # how a walk's step changes along and across its travel at those distances (None: models from before it)
+        self.step_changes = _step_changes(getattr(model, "step_changes_", None), self.correlation_distances)
         self.position_floor = float(getattr(model, "position_floor_m2_", POSITION_FLOOR_M2))  # the density's floor
         self.position_scale = float(getattr(model, "position_scale_", 1.0))  # and the scale of its samples' spread
         self.position_dof = float(getattr(model, "position_dof_", np.inf))  # and its tails (inf: Gaussian)
@@ -75,6 +77,7 @@ class CachedField:
             "step_correlation": np.array(self.step_correlation),
             "correlation_distances": self.correlation_distances,
             "step_correlations": self.step_correlations,
+            **({} if getattr(self, "step_changes", None) is None else {"step_changes": self.step_changes}),
             "position_floor": np.array(self.position_floor),
             "position_scale": np.array(self.position_scale),
             "position_dof": np.array(self.position_dof),
@@ -106,6 +109,7 @@ class CachedField:
             field.step_correlation = float(arrays["step_correlation"]) if "step_correlation" in arrays else 0.0
             field.correlation_distances = arrays.get("correlation_distances", np.zeros(1)).astype(float)
             field.step_correlations = arrays.get("step_correlations", np.array([field.step_correlation])).astype(float)
+            field.step_changes = _step_changes(arrays.get("step_changes"), field.correlation_distances)
             field.position_floor = float(arrays.get("position_floor", POSITION_FLOOR_M2))
             field.position_scale = float(arrays.get("position_scale", 1.0))
             field.position_dof = float(arrays.get("position_dof", np.inf))
@@ -192,3 +196,11 @@ class CachedField:
 
 def _optional_float(value) -> float | None:
     return None if value is None else float(value)
+
+
+def _step_changes(value, distances: np.ndarray) -> np.ndarray | None:
+    """A motion model's ``step_changes_`` as (len(distances), 2) floats, or None (none, or not a pair per distance)."""
+    if value is None:
+        return None
+    changes = np.asarray(value, dtype=float)
+    return changes if changes.shape == (len(distances), 2) else None

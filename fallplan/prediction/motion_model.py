@@ -35,7 +35,11 @@ samples' components are that variance alone, not their spread
 (:func:`fallplan.prediction.evaluation.finished_variance`; None in model folders from before it,
 whose finished components are their spread plus the floor). ``pauses_`` is where the training
 walks stop mid-walk (:class:`fallplan.prediction.pauses.PauseModel`, on the walks the GPs learn
-from), which the sampler replays.
+from), which the sampler replays. ``step_changes_`` is how much a walk's step changes from one step
+to the next, along its direction of travel and across it (the root mean square per distance group,
+learned on the held-out walks; paper10: across 0.03 m within 0.2 m of the goal, where the walks
+brake on their final approach, about 0.06-0.07 m beyond), with which the sampler tells a sample's
+steady course from its step noise when it takes its headings (see :mod:`fallplan.prediction.sampler`).
 """
 
 from __future__ import annotations
@@ -190,6 +194,7 @@ class MotionModel:
         self.variance_distances_, self.variance_scales_ = np.zeros(1), np.ones(1)
         self.position_floor_m2_, self.position_scale_, self.position_dof_ = POSITION_FLOOR_M2, 1.0, np.inf
         self.position_floor_finished_m2_, self.position_floor_finished_slope_m2_ = POSITION_FLOOR_M2, None
+        self.step_changes_ = None
         self.pauses_ = PauseModel().fit(training, self.goals_)
         self.validation_walks_ = validation
         self.calibrate(validation)
@@ -211,15 +216,19 @@ class MotionModel:
         ahead matches unseen walks; a lag-1 estimate misses that a patient's deviation, such as
         walking faster than most, lasts longer than one AR(1) decay). ``step_correlations_`` is that
         rho of the windows that start in each distance group (``step_correlation_`` for a group of
-        fewer than 20). Leaves all as they are when the walks have fewer than 20 such windows.
+        fewer than 20). ``step_changes_`` (groups, 2) is the root mean square of the change from one
+        step of a walk to its next, along the first step's direction and across it, of the pairs of
+        steps around a point in each distance group (see :func:`_step_changes_by_distance`). Leaves all
+        as they are when the walks have fewer than 20 such windows.
         """
         lead = self.CALIBRATION_LEAD
-        residuals, distances = [], []
+        residuals, distances, changes = [], [], []
         for goal, walks in trajectories_by_goal.items():
             for walk in walks:
                 xy, steps = walk_steps(walk)
                 if len(xy) < lead:
                     continue
+                changes.append(_step_changes(xy, steps, self._goal_distance(goal, xy)))
                 mean, std = self._predict_uncalibrated(goal, xy)
                 residuals.append((steps - mean) / std)
                 distances.append(self._goal_distance(goal, xy))
@@ -239,6 +248,7 @@ class MotionModel:
         self.step_correlations_ = _correlations_by_distance(
             sums, _distance_group(all_distances, starts), len(self.variance_distances_), lead, self.step_correlation_
         )
+        self.step_changes_ = _step_changes_by_distance(np.concatenate(changes), all_distances)
         return self
 
     def _goal_distance(self, goal: str, xy: np.ndarray) -> np.ndarray:
@@ -318,6 +328,7 @@ class MotionModel:
             "position_scale": getattr(self, "position_scale_", 1.0),
             "position_dof": float(getattr(self, "position_dof_", np.inf)),
             "position_floor_finished_slope_m2": getattr(self, "position_floor_finished_slope_m2_", None),
+            "step_changes": None if getattr(self, "step_changes_", None) is None else self.step_changes_.tolist(),
             **(extra or {}),
         }
         with atomic_path(directory / f"{name}.npz") as temporary, open(temporary, "wb") as handle:
@@ -370,6 +381,14 @@ class MotionModel:
         # model folders from before the growth with the distance: the finished samples' spread plus the floor
         slope = description.get("position_floor_finished_slope_m2")
         model.position_floor_finished_slope_m2_ = None if slope is None else float(slope)
+        # model folders from before the step changes: the sampler smooths its headings as it did before them
+        changes = description.get("step_changes")
+        model.step_changes_ = None if changes is None else np.array(changes, dtype=float)
+        if model.step_changes_ is not None and model.step_changes_.shape != (len(model.variance_distances_), 2):
+            raise ConfigError(
+                f"step_changes has shape {list(model.step_changes_.shape)} for"
+                f" {len(model.variance_distances_)} variance_distances (want one along and one across each)"
+            )
         model.position_scale_ = float(description.get("position_scale", 1.0))
         model.position_dof_ = float(description.get("position_dof", np.inf))  # Gaussians before it
         model.goals_ = list(description["goals"])
@@ -405,6 +424,37 @@ def _distance_group(distances: np.ndarray, query: np.ndarray, groups: int = VARI
     parts = np.array_split(np.sort(distances), min(groups, len(distances)))
     upper = np.array([part[-1] for part in parts[:-1]])
     return np.searchsorted(upper, query, side="left")
+
+
+def _step_changes(xy: np.ndarray, steps: np.ndarray, distances: np.ndarray) -> np.ndarray:
+    """(M, 3) of a walk's walking points ``xy`` (n, 2) and their ``steps`` (n, 2) (:func:`walk_steps`): for
+    each pair of consecutive steps (the second taken from where the first ends; a pause between them
+    breaks the pair), the distance from the goal (``distances`` (n,)) of the point between them, and
+    the change from the first step to the second along the first's direction and across it (m)."""
+    first, second = steps[:-1], steps[1:]
+    consecutive = np.all(np.abs(xy[:-1] + first - xy[1:]) < 1e-9, axis=1)
+    length = np.linalg.norm(first, axis=1)
+    keep = consecutive & (length > 0)
+    direction = first[keep] / length[keep, None]
+    change = second[keep] - first[keep]
+    along = np.sum(change * direction, axis=1)
+    across = direction[:, 0] * change[:, 1] - direction[:, 1] * change[:, 0]
+    return np.column_stack([distances[1:][keep], along, across])
+
+
+def _step_changes_by_distance(changes: np.ndarray, distances: np.ndarray, least: int = 20) -> np.ndarray:
+    """(groups, 2) root mean square change along and across (:func:`_step_changes` rows ``changes``) per
+    distance group of :func:`_scales_by_distance` (of ``distances``); all pairs' for a group of fewer
+    than ``least``."""
+    groups = min(VARIANCE_DISTANCE_GROUPS, len(distances))
+    group = _distance_group(distances, changes[:, 0], groups)
+    overall = np.sqrt(np.mean(changes[:, 1:] ** 2, axis=0))
+    result = np.tile(overall, (groups, 1))
+    for g in range(groups):
+        mine = changes[group == g, 1:]
+        if len(mine) >= least:
+            result[g] = np.sqrt(np.mean(mine**2, axis=0))
+    return result
 
 
 def _correlations_by_distance(sums, group, groups: int, lead: int, overall: float, least: int = 20) -> np.ndarray:

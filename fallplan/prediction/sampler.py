@@ -64,9 +64,28 @@ where that step is no longer than ``MIN_STEP_M`` (:func:`~fallplan.patient.activ
 and a run of standing points between two walking ones turns on the spot towards the next walking
 heading at the generator's ``turn_in_place_rate``
 (:func:`~fallplan.patient.activities.turn_while_standing`). The direction a step faces is that of
-the sampled path smoothed at the scale of a step: each step averaged with its neighbours, 1/4,
-1/2, 1/4 (``_path_headings``), so that the noise of a single step, which no patient steers, does
-not turn the body, while turns over two steps and more stay; whether a step turns the body at all
+the sample's course, the step the patient steers, told apart from the step noise, which no patient
+steers, as the walks are made: a walk is one smooth path, its step changing from one step to the
+next by a little (at most the generator's acceleration limit), and a sampled step is such a
+steered step plus the field's step noise. The course is the Kalman (Rauch-Tung-Striebel) smoother's
+estimate of the steered steps from the sampled ones (``_course_steps``): the steered step changes
+by a random change whose spread along and across the direction of travel (the field's mean step)
+is the walks' own, learned on held-out walks by the distance from the goal
+(:attr:`fallplan.prediction.MotionModel.step_changes_`; paper10: across 0.05 m within about 0.45 m
+of the goal, 0.07-0.08 m beyond, along 0.09 m near the goal, where the walks brake, to 0.02 m far
+from it), and a sampled step deviates from it by the field's step variance there. So where a step's
+noise is large against how much the walks change their steps (the slow steps of the approach to the
+goal, which the walks take on one line), the course is the steady line through several steps and
+the heading holds; where the walks change their steps by more than the noise (a corner walked at
+speed), the course follows each step and the corner is turned as the mean path turns it
+(the fresh walks of seed 1, 4 seeds: the shares of walking points turning faster than 0.2 / 0.4
+rad/s are within 5 points of the walks' at 5 of 6 starts, against 4 with the three-step
+smoothing, which also smoothed the mean path's corners away: Main Door -8.2/-6.6 to -2.4/-2.4).
+Within 0.4 m of the goal the samples still turn more than the walks (Bed_R 41 % of the walking
+points above 0.2 rad/s against the walks' 31 %): there the field's mean step itself bends along
+the samples' paths (its direction alone turns 50 % of them), which no heading rule can remove.
+Models from before ``step_changes_`` keep the older rule: each step averaged with its neighbours,
+1/4, 1/2, 1/4. In both, whether a step turns the body at all
 is its own length, so that a point where the sample stops, arrives or creeps keeps its heading as
 a walk's does. Smoothing a path that turns at the limit with steps of different lengths can turn
 a heading faster than the limit: between two steps longer than ``MIN_STEP_M`` the heading turns at
@@ -242,6 +261,10 @@ class TrajectorySampler:
         limit = np.inf if activities is None else activities.max_turn_rate * dt
         # the generator's turn limit on the samples' steps and headings (None: no limit)
         self._turn_limit = None if limit >= np.pi else _TurnLimit(limit, activities.turn_in_place_rate, dt)
+        changes = getattr(field, "step_changes", None)
+        # how the walks' steps change along and across their travel by the distance from the goal, for the
+        # headings' course (None: the headings of the path smoothed over three steps)
+        self._step_changes = None if activities is None or changes is None else (field.correlation_distances, changes)
         self.step_correlation = rho
         # rho by the distance from the goal (None: ``step_correlation`` everywhere)
         self._correlation_table = (distances, rhos) if len(rhos) > 1 and np.ptp(rhos) > 0 else None
@@ -416,8 +439,9 @@ class TrajectorySampler:
         S, H1 = arrived.shape
         plan = self.activities
         walks = walking_points(walk)  # (S, H+1), the generator's rule on the sample's steps
+        course = None if self._step_changes is None else self._course_model(walk, goal_of_sample)
         walk_headings = turn_while_standing(
-            _path_headings(walk, observed, heading, self._turn_limit), walks, plan.turn_in_place_rate, self.dt
+            _path_headings(walk, observed, heading, self._turn_limit, course), walks, plan.turn_in_place_rate, self.dt
         )
         arrival = np.where(arrived.any(axis=1), np.argmax(arrived, axis=1), H1)  # walk index of arrival
         j = np.arange(H1)[None, :]
@@ -470,6 +494,18 @@ class TrajectorySampler:
                 headings, activities, w, arrival, goal_of_sample, goal_names, j, offset + pause_length
             )
         return positions, headings, activities
+
+    def _course_model(self, walk, goal_of_sample):
+        """What :func:`_course_steps` needs of each step (S, H) of the walks ``walk`` (S, H+1, 2): the field's
+        mean step and variance (S, H, 2) where it starts, and the walks' changes of step along and across
+        their travel (S, H) at its distance from the goal."""
+        S, H = walk.shape[0], walk.shape[1] - 1
+        starts = walk[:, :-1].reshape(-1, 2)
+        mean, variance = self.field.interpolate(self.field.corner_rows(np.repeat(goal_of_sample, H)), starts)
+        distance = _row_norm(starts - np.repeat(self.goal_xy[goal_of_sample], H, axis=0))
+        distances, changes = self._step_changes
+        along, across = (np.interp(distance, distances, changes[:, k]).reshape(S, H) for k in range(2))
+        return mean.reshape(S, H, 2), variance.reshape(S, H, 2), along, across
 
     def _pauses(self, walk, arrival, goal_of_sample, rng):
         """Where each sample pauses (S,; the walk index of its last point before the pause, H+1 for
@@ -676,28 +712,31 @@ def _held_for(refused: np.ndarray, steps: int) -> np.ndarray:
     return run.any(axis=0)
 
 
-def _path_headings(walk: np.ndarray, observed, heading: float | None, limit=None) -> np.ndarray:
+def _path_headings(walk: np.ndarray, observed, heading: float | None, limit=None, course=None) -> np.ndarray:
     """Heading of each point (S, H+1) by the generator's rule
-    (:func:`fallplan.patient.activities.step_headings`) applied to the sampled path smoothed at the
-    scale of a step: step k taken as (s_{k-1} + 2 s_k + s_{k+1}) / 4.
+    (:func:`fallplan.patient.activities.step_headings`) applied to the sample's course: with ``course``
+    (:meth:`TrajectorySampler._course_model`), the steps :func:`_course_steps` estimates; without it, the
+    sampled path smoothed at the scale of a step, step k taken as (s_{k-1} + 2 s_k + s_{k+1}) / 4.
 
     Each sampled step carries its own noise, which no patient steers (the headings of the raw
-    steps turn more than the walks); the weighted mean of a step and its two neighbours keeps the
-    path's turns over two steps and more. Before the first step the observed one counts (the
+    steps turn more than the walks). Before the first step the observed one counts (the
     first step again without it), after the last step the last again. A point whose own next step
     is no longer than ``MIN_STEP_M`` keeps the heading it had, ``heading`` (the patient's, or the
-    first step's direction) before any, as a walk's point does: the smoothed direction of a step
+    first step's direction) before any, as a walk's point does: the course of a step
     not taken (where the sample has arrived, stopped or creeps) is its neighbours'. With a
     :class:`_TurnLimit`, a point between two steps longer than ``MIN_STEP_M`` turns at most its angle
     (:meth:`_TurnLimit.headings`).
     """
     steps = np.diff(walk, axis=1)
     S, H = steps.shape[:2]
-    padded = np.empty((S, H + 2, 2))
-    padded[:, 1:-1] = steps
-    padded[:, 0] = steps[:, 0] if observed is None else observed
-    padded[:, -1] = steps[:, -1]
-    smooth = 0.25 * padded[:, :-2] + 0.5 * padded[:, 1:-1] + 0.25 * padded[:, 2:]
+    if course is None:
+        padded = np.empty((S, H + 2, 2))
+        padded[:, 1:-1] = steps
+        padded[:, 0] = steps[:, 0] if observed is None else observed
+        padded[:, -1] = steps[:, -1]
+        smooth = 0.25 * padded[:, :-2] + 0.5 * padded[:, 1:-1] + 0.25 * padded[:, 2:]
+    else:
+        smooth = _course_steps(steps, observed, *course)
     long_steps = _row_norm(steps) > MIN_STEP_M
     taken = long_steps & (_row_norm(smooth) > MIN_STEP_M)
     if heading is None:  # the earliest step taken, reversed
@@ -709,6 +748,60 @@ def _path_headings(walk: np.ndarray, observed, heading: float | None, limit=None
         headings[:, :H] = limit.headings(headings[:, :H], bounded, ~taken[:, 1:])
     headings[:, H] = headings[:, H - 1]
     return headings
+
+
+def _course_steps(steps, observed, mean, variance, along, across) -> np.ndarray:
+    """The sample's course (S, H, 2): the steps the patient steers, estimated from the sampled ``steps``
+    (S, H, 2) by a Kalman smoother (Rauch-Tung-Striebel) with the walks' own two noises.
+
+    The steered step changes from one step to the next as the walks' steps do: by a random change with
+    the standard deviations ``along`` and ``across`` (S, H; m) the direction of travel, the field's
+    ``mean`` step (S, H, 2) there (the walks' root mean square changes, learned on held-out walks,
+    ``MotionModel.step_changes_``). A sampled step is the steered one plus the field's step noise, its
+    ``variance`` (S, H, 2; m^2 per axis). ``observed`` (2,), the patient's last step, is the steered
+    step before the first, seen through the first step's noise; without it the first step starts
+    unknown. Where the step noise is large against how much the walks change their steps (a slow
+    approach to the goal, where the walks brake and hardly turn), the course is the steady line
+    through several steps; where the walks change their steps by more than the noise (a corner walked
+    at speed), it follows each step.
+    """
+    S, H = steps.shape[:2]
+    # step-major (H, S) components: a step's course (x, y), its uncertainty [[a, b], [b, c]]
+    sx, sy = steps[..., 0].T, steps[..., 1].T
+    rx, ry = variance[..., 0].T, variance[..., 1].T
+    length = np.maximum(np.hypot(mean[..., 0], mean[..., 1]), 1e-12).T
+    ux, uy = mean[..., 0].T / length, mean[..., 1].T / length
+    qa, qc = (along * along).T, (across * across).T
+    qxx, qyy, qxy = qa * ux * ux + qc * uy * uy, qa * uy * uy + qc * ux * ux, (qa - qc) * ux * uy
+    if observed is None:
+        mx, my, a, b, c = sx[0].copy(), sy[0].copy(), 1e6 * rx[0], np.zeros(S), 1e6 * ry[0]
+    else:
+        mx, my = np.full(S, float(observed[0])), np.full(S, float(observed[1]))
+        a, b, c = rx[0].copy(), np.zeros(S), ry[0].copy()
+    filtered = np.empty((5, H, S))  # x, y, a, b, c after each step
+    predicted = np.empty((3, H, S))  # a, b, c before it
+    for k in range(H):
+        a, b, c = a + qxx[k], b + qxy[k], c + qyy[k]
+        predicted[:, k] = a, b, c
+        sa, sc = a + rx[k], c + ry[k]
+        det = sa * sc - b * b
+        k11, k12 = (a * sc - b * b) / det, b * (sa - a) / det
+        k21, k22 = b * (sc - c) / det, (c * sa - b * b) / det
+        ex, ey = sx[k] - mx, sy[k] - my
+        mx, my = mx + k11 * ex + k12 * ey, my + k21 * ex + k22 * ey
+        a, b, c = a - k11 * a - k12 * b, b - k11 * b - k12 * c, c - k21 * b - k22 * c
+        filtered[:, k] = mx, my, a, b, c
+    course = np.empty((H, S, 2))
+    course[H - 1, :, 0], course[H - 1, :, 1] = filtered[0, H - 1], filtered[1, H - 1]
+    for k in range(H - 2, -1, -1):
+        fx, fy, fa, fb, fc = filtered[:, k]
+        pa, pb, pc = predicted[:, k + 1]
+        det = pa * pc - pb * pb
+        c11, c12 = (fa * pc - fb * pb) / det, (fb * pa - fa * pb) / det
+        c21, c22 = (fb * pc - fc * pb) / det, (fc * pa - fb * pb) / det
+        dx, dy = course[k + 1, :, 0] - fx, course[k + 1, :, 1] - fy
+        course[k, :, 0], course[k, :, 1] = fx + c11 * dx + c12 * dy, fy + c21 * dx + c22 * dy
+    return course.transpose(1, 0, 2)
 
 
 def _hold_last(values: np.ndarray, valid: np.ndarray, initial: np.ndarray) -> np.ndarray:
