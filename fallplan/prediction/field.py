@@ -145,7 +145,9 @@ class CachedField:
         np.maximum(u, 0.0, out=u)
         np.minimum(u, last[: len(u)], out=u)
         i0 = np.floor(u)  # the cells' corners (u >= 0)
-        cell = (i0 @ strides).astype(np.intp)
+        cell = i0[:, 0] * strides[0]  # row-major, exact in floating point
+        cell += i0[:, 1]
+        cell = cell.astype(np.intp)
         # The four corners of every cell, mean and variance together, in one gather; corner-major
         # (4, N, 2, 2), and the weights (4, N), so that every operation runs along the N points.
         values = np.take(table, corner_rows + cell, axis=0)

@@ -180,7 +180,7 @@ class FreeSpace:
         self._scale = 1.0 / resolution
         self._offset = 1.5 - self.lower * self._scale  # +1 for the border, +0.5 to round by truncation
         self._last_cell = self._padded_shape - 1.0
-        self._strides = np.array([self._padded_shape[1], 1], dtype=float)
+        self._row_stride = float(self._padded_shape[1])
         self._cell_rows = RepeatedRows(self._offset, self._last_cell)
 
     def exact_clearance(self, points) -> np.ndarray:
@@ -217,9 +217,12 @@ class FreeSpace:
         cell += offset[: len(cell)]
         np.maximum(cell, 0.0, out=cell)
         np.minimum(cell, last[: len(cell)], out=cell)
-        # Row-major flat index of the (non-negative) cells, exact in floating point, then to integers.
+        # Row-major flat index of the (non-negative) cells, exact in floating point, then to integers
+        # (a product and a sum of two columns: a matrix product of so few columns costs more).
         np.floor(cell, out=cell)
-        return (cell @ self._strides).astype(np.intp).reshape(points.shape[:-1])
+        flat = cell[:, 0] * self._row_stride
+        flat += cell[:, 1]
+        return flat.astype(np.intp).reshape(points.shape[:-1])
 
     def lower_bound(self, points) -> np.ndarray:
         """b(p) <= c(p) for points (..., 2); -inf beyond the grid."""

@@ -444,12 +444,13 @@ class TrajectorySampler:
         w = np.clip(
             np.where(after_pause, np.maximum(shifted - pause_length[:, None], pause_at[:, None]), shifted), 0, H1 - 1
         )
-        rows = np.arange(S)[:, None]
-        positions = walk[rows, w]
-        headings = walk_headings[rows, w]
+        # Each sample's points of its walk at w, as flat gathers (faster than indexing by rows and w).
+        flat = w + np.arange(0, S * H1, H1)[:, None]
+        positions = _as_rows(_as_pairs(walk.reshape(-1, 2))[flat.ravel()]).reshape(S, H1, 2)
+        headings = walk_headings.ravel()[flat]
         # Walking up to and including the arrival point where the sample steps (the current point
         # walks unless it has arrived).
-        stepping = walks[rows, w] | (j == 0)
+        stepping = walks.ravel()[flat] | (j == 0)
         walking = ((w < arrival[:, None]) | ((w == arrival[:, None]) & (j > 0))) & stepping
         activities = np.where(walking, WALKING, STANDING)
         if plan is not None and pause_length.any():
@@ -512,14 +513,22 @@ class TrajectorySampler:
         headings = np.where(pausing, turning, headings)
         return np.where((shifted == pause_at[:, None]) & (pause_at[:, None] < H1), incoming[:, None], headings)
 
+    def _goal_tables(self, goal_names) -> tuple[np.ndarray, np.ndarray]:
+        """Per goal of ``goal_names``: whether it is a sitting goal, and its heading (0 without one), built once."""
+        plan, cached = self.activities, self.__dict__.get("_goal_table")
+        if cached is None or cached[0] is not plan or cached[1] != goal_names:
+            sitting = np.array([g in plan.sitting_goals for g in goal_names], dtype=bool)
+            heading = np.array([plan.goal_headings.get(g, 0.0) for g in goal_names], dtype=float)
+            cached = self._goal_table = (plan, goal_names, sitting, heading)
+        return cached[2], cached[3]
+
     def _sit_down(self, headings, activities, w, arrival, goal_of_sample, goal_names, j, offset):
         """After arriving at a sitting goal: turn to the goal's heading, then stand-to-sit (``offset``
         (S,): the timeline's index of the walk's index 0 at the arrival, the start and a pause counted)."""
         plan = self.activities
-        names = np.array(goal_names)[goal_of_sample]
-        sitting = np.isin(names, list(plan.sitting_goals))
-        goal_heading = np.array([plan.goal_headings.get(n, 0.0) for n in names])
-        rows = np.arange(len(names))
+        sitting_goal, heading_of_goal = self._goal_tables(goal_names)
+        sitting, goal_heading = sitting_goal[goal_of_sample], heading_of_goal[goal_of_sample]
+        rows = np.arange(len(goal_of_sample))
         arrival_heading = headings[rows, np.clip(arrival + offset, 0, headings.shape[1] - 1)]
         delta = wrap_angle(goal_heading - arrival_heading)
         turn = turn_samples(delta, plan.turn_in_place_rate, self.dt)
@@ -628,7 +637,7 @@ class _LimitedSteps:
         else:
             sharp = relative.real < self.limit.cos * np.abs(relative)
         sharp &= self.bounded
-        sharp = np.flatnonzero(sharp)
+        sharp = sharp.nonzero()[0]
         if len(sharp):
             step = z[sharp]
             long_enough = np.abs(step) > MIN_STEP_M
@@ -662,7 +671,8 @@ class _LimitedSteps:
         rows, drawn, limited, turn = self.changed
         kept = _as_pairs(np.ascontiguousarray(steps))[rows] == limited
         stopped = np.abs(limited[kept]) <= MIN_STEP_M
-        return rows[kept], _as_rows(drawn[kept]), np.abs(np.angle(turn[kept])), stopped
+        turn = turn[kept]
+        return rows[kept], _as_rows(drawn[kept]), np.abs(np.arctan2(turn.imag, turn.real)), stopped
 
 
 def _held_for(refused: np.ndarray, steps: int) -> np.ndarray:
