@@ -368,6 +368,7 @@ def test_calibration_on_held_out_walks(dataset, goal_xy, tmp_path):
     # a model saved before the distance groups: one scale everywhere
     description = yaml.safe_load((tmp_path / "m.yaml").read_text())
     del description["variance_distances"], description["variance_scales"], description["step_correlations"]
+    del description["step_changes"]  # learned by the same distance groups, later
     (tmp_path / "m.yaml").write_text(yaml.safe_dump(description))
     older = MotionModel.load(tmp_path, "m")
     np.testing.assert_allclose(older.predict_step(goal, points)[1], raw * np.sqrt(model.variance_scale_))
