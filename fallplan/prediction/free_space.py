@@ -42,8 +42,6 @@ _MARGIN_M = 0.3
 #: Largest piece (m) between two checkpoints of a step; the test stays sound for any value.
 _CHECKPOINT_SPACING_M = 0.1
 _MAX_CHECKPOINTS = 12
-#: Up to this many steps, the checkpoint test runs on all of them rather than pick out those it decides.
-_SMALL_BATCH = 256
 #: The interior checkpoints' fractions (1, pieces - 1, 1) of a step split into ``pieces`` pieces.
 _FRACTIONS = {n: (np.arange(1, n) / n)[:, None, None] for n in range(2, _MAX_CHECKPOINTS + 1)}
 
@@ -266,10 +264,11 @@ class FreeSpace:
         if count == 0:
             return allowed, end_bound
         # All steps split at the spacing the longest of those steps needs (a step the end discs
-        # clear keeps that verdict); only those steps when they are a few of many.
-        longest = float(np.maximum.reduce(length, where=finer, initial=0.0))
+        # clear keeps that verdict); only those steps when they are a few of many (their
+        # checkpoints would otherwise be most of the work: the longest often needs 4-7 pieces).
+        longest = float(length[finer].max())
         pieces = min(max(math.ceil(longest / _CHECKPOINT_SPACING_M), 2), _MAX_CHECKPOINTS)
-        if len(length) > _SMALL_BATCH and 4 * count < len(length):
+        if 4 * count < len(length):
             finer = finer.nonzero()[0]
             allowed[finer] = self._pieces_free(
                 _gather_rows(start, finer),
@@ -332,10 +331,10 @@ class FreeSpace:
         points[0] = position
         end = np.add(position, proposal, out=points[1])
         nodes = self._flat_node(points)
-        ok, bound = self._step_test(position, end, position_bound, required, nodes[1])
+        refused, bound = self._step_test(position, end, position_bound, required, nodes[1])
+        np.logical_not(refused, out=refused)
         if moving is not None:
-            ok |= ~moving
-        refused = np.logical_not(ok, out=ok)
+            refused &= moving
         rows = refused.nonzero()[0]
         if not len(rows):
             return proposal, refused, bound
