@@ -135,7 +135,8 @@ class CachedField:
 
     def interpolate(self, corner_rows: np.ndarray, xy) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`lookup` at positions xy (N, 2) of the goals whose :meth:`corner_rows` are given."""
-        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        if not (type(xy) is np.ndarray and xy.ndim == 2 and xy.shape[1] == 2 and xy.dtype == np.float64):
+            xy = np.asarray(xy, dtype=float).reshape(-1, 2)
         table, _, rows, strides, _ = self._table()
         u = xy * (1.0 / self.resolution)
         if len(u) > rows.capacity:
@@ -145,9 +146,7 @@ class CachedField:
         np.maximum(u, 0.0, out=u)
         np.minimum(u, last[: len(u)], out=u)
         i0 = np.floor(u)  # the cells' corners (u >= 0)
-        cell = i0[:, 0] * strides[0]  # row-major, exact in floating point
-        cell += i0[:, 1]
-        cell = cell.astype(np.intp)
+        cell = (i0 @ strides).astype(np.intp)
         # The four corners of every cell, mean and variance together, in one gather; corner-major
         # (4, N, 2, 2), and the weights (4, N), so that every operation runs along the N points.
         values = np.take(table, corner_rows + cell, axis=0)

@@ -178,7 +178,7 @@ class FreeSpace:
         self._scale = 1.0 / resolution
         self._offset = 1.5 - self.lower * self._scale  # +1 for the border, +0.5 to round by truncation
         self._last_cell = self._padded_shape - 1.0
-        self._row_stride = float(self._padded_shape[1])
+        self._strides = np.array([self._padded_shape[1], 1], dtype=float)
         self._cell_rows = RepeatedRows(self._offset, self._last_cell)
 
     def exact_clearance(self, points) -> np.ndarray:
@@ -215,12 +215,10 @@ class FreeSpace:
         cell += offset[: len(cell)]
         np.maximum(cell, 0.0, out=cell)
         np.minimum(cell, last[: len(cell)], out=cell)
-        # Row-major flat index of the (non-negative) cells, exact in floating point, then to integers
-        # (a product and a sum of two columns: a matrix product of so few columns costs more).
+        # Row-major flat index of the (non-negative) cells, exact in floating point, then to integers.
         np.floor(cell, out=cell)
-        flat = cell[:, 0] * self._row_stride
-        flat += cell[:, 1]
-        return flat.astype(np.intp).reshape(points.shape[:-1])
+        flat = (cell @ self._strides).astype(np.intp)
+        return flat if points.ndim == 2 else flat.reshape(points.shape[:-1])
 
     def lower_bound(self, points) -> np.ndarray:
         """b(p) <= c(p) for points (..., 2); -inf beyond the grid."""
@@ -260,22 +258,21 @@ class FreeSpace:
         # One piece first (the two end discs); only steps it cannot clear get more checkpoints.
         finer = start_bound + end_bound <= length
         finer &= allowed
-        count = np.count_nonzero(finer)
-        if count == 0:
+        rows = finer.nonzero()[0]
+        if not len(rows):
             return allowed, end_bound
         # All steps split at the spacing the longest of those steps needs (a step the end discs
         # clear keeps that verdict); only those steps when they are a few of many (their
         # checkpoints would otherwise be most of the work: the longest often needs 4-7 pieces).
-        longest = float(length[finer].max())
-        pieces = min(max(math.ceil(longest / _CHECKPOINT_SPACING_M), 2), _MAX_CHECKPOINTS)
-        if 4 * count < len(length):
-            finer = finer.nonzero()[0]
-            allowed[finer] = self._pieces_free(
-                _gather_rows(start, finer),
-                _gather_rows(delta, finer),
-                length[finer] / pieces,
-                start_bound[finer],
-                end_bound[finer],
+        finer_length = length[rows]
+        pieces = min(max(math.ceil(float(finer_length.max()) / _CHECKPOINT_SPACING_M), 2), _MAX_CHECKPOINTS)
+        if 4 * len(rows) < len(length):
+            allowed[rows] = self._pieces_free(
+                _gather_rows(start, rows),
+                _gather_rows(delta, rows),
+                finer_length / pieces,
+                start_bound[rows],
+                end_bound[rows],
                 pieces,
             )
             return allowed, end_bound

@@ -379,7 +379,8 @@ class TrajectorySampler:
                     rows, drawn, turns, stopped = taken
                     if correlated and free is not None:  # the patient's own pace and drift persist, not the bend
                         own = ~refused[rows]
-                        deviation[rows[own]] = (drawn[own] - mean[rows[own]]) / std[rows[own]]
+                        kept = rows[own]
+                        deviation[kept] = (drawn[own] - mean[kept]) / std[kept]
                     if stopped.any():
                         standing[rows[stopped]] = limit.turn_on_the_spot(turns[stopped])
             there = np.add(here, step, out=path[h + 1])
