@@ -483,6 +483,7 @@ def main():
         )
         print(
             f"  density of a position: samples' covariance x {field.position_scale:.3f}"
+            f" x (distance from the goal, m)^{getattr(field, 'position_scale_exponent', 0.0):.2f}"
             f" + {field.position_floor:.5f} m^2 (finished samples: {finished})"
             f", Student t with {field.position_dof:.1f} degrees of freedom"
         )

@@ -482,7 +482,8 @@ def build_parser() -> argparse.ArgumentParser:
         type=_fraction,
         default=0.2,
         help="share of each goal's walks held out to calibrate the variance, the step correlation and the"
-        " predictive density's scale and floor (default 0.2; 0: no calibration)",
+        " predictive density's scale and floor (the density also on the cross-fitted rest of the walks;"
+        " default 0.2; 0: no calibration)",
     )
     train.add_argument("--seed", type=_seed, default=0)
     train.add_argument("--out", required=True, help="model folder")

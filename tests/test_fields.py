@@ -62,6 +62,8 @@ def test_the_density_of_a_position_is_saved_with_the_field(tmp_path, bed_r_field
     assert field.position_floor_finished_slope is None  # bed_r_fields is trained without the room
     density = {"position_floor": 2e-4, "position_scale": 0.9, "position_dof": 5.5}
     density |= {"position_floor_finished": 4e-4, "position_floor_finished_slope": 5e-3}
+    density |= {"position_scale_exponent": 0.5}
+    assert field.position_scale_exponent == 0.0  # one scale everywhere until it is learned
     for name, value in density.items():
         setattr(field, name, value)
     field.save(tmp_path / "learned.npz")

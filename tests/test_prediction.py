@@ -537,12 +537,14 @@ def test_a_student_t_density_is_normalised_heavier_tailed_and_its_regions_hold_t
 
 
 def test_the_density_of_a_position_is_learned_on_held_out_walks(dataset, room2, tmp_path, bed_r_fields):
-    """train_models with the room learns the predictive density's scale, floor and degrees of freedom on
-    the held-out walks (maximum likelihood); unseen walks' positions 2 s ahead are then likelier than
-    under the samples' own spread with the fixed 1e-4 m^2 (the NLL, a proper score; the coverage of
-    these 16 walks moves by single windows, bench_prediction measures it on 64 and 101). The unseen
-    walks are the 4 of the test split and the 12 unaided walks of bed_r_fields' dataset (the same
-    pairs, another seed): on the 4 alone, either density wins by the draw of a few windows."""
+    """train_models with the room learns the predictive density (its scale and the scale's exponent, floors
+    and degrees of freedom) on walks its GPs have not seen, and the field carries it; on unseen walks the
+    learned scale is where the NLL of their positions 2 s ahead (a proper score) is lowest by a margin:
+    the same density with the samples' spread 4 times narrower or 4 times wider is worse by more than
+    0.03 (by 0.055-0.14 wider and 0.24-0.82 narrower over three trainings (seeds 0-2) times two draws
+    of the samples). The unseen walks are the 4 of the test split and the 12 unaided walks of
+    bed_r_fields' dataset (the same pairs, another seed). Against the samples' own spread with a fixed
+    1e-4 m^2 the learned density won 5 of those 6 draws: on 16 walks that is the draw's, not a test."""
     from fallplan.prediction.evaluation import constant_velocity_noise, evaluate
     from fallplan.prediction.motion_model import POSITION_FLOOR_M2
     from fallplan.prediction.sampler import ActivityTimeline
@@ -558,12 +560,13 @@ def test_the_density_of_a_position_is_learned_on_held_out_walks(dataset, room2, 
         model.position_dof_,
         model.position_floor_finished_m2_,
         model.position_floor_finished_slope_m2_,
+        model.position_scale_exponent_,
     )
     assert learned[:2] != (POSITION_FLOOR_M2, 1.0) and 2 < learned[2] <= 1000
     field = CachedField(model, *room2.bounds, 0.05)
     names = ("position_floor", "position_scale", "position_dof", "position_floor_finished")
-    names += ("position_floor_finished_slope",)
-    assert tuple(getattr(field, name) for name in names) == learned and learned[-1] > 0
+    names += ("position_floor_finished_slope", "position_scale_exponent")
+    assert tuple(getattr(field, name) for name in names) == learned and learned[-2] > 0
     test = dataset.trajectories(split="test") + load_dataset(bed_r_fields[0].parent / "data").trajectories(aided=False)
     cv = constant_velocity_noise(dataset.trajectories(split="train"))
     # predicted as at training: the room rule and the generator's timeline (pauses, arrival)
@@ -571,14 +574,68 @@ def test_the_density_of_a_position_is_learned_on_held_out_walks(dataset, room2, 
     timeline = ActivityTimeline.from_generator(generator, room2)
     settings = {"free_space": room2, "activities": timeline, "goal_jitter": float(generator["jitter"])}
     scores = {}
-    fixed = (POSITION_FLOOR_M2, 1.0, np.inf, POSITION_FLOOR_M2, None)  # the finished samples' spread + 1e-4
-    for name, density in (("learned", learned), ("fixed", fixed)):
-        for attribute, value in zip(names, density):
-            setattr(field, attribute, value)
+    for factor in (1.0, 0.25, 4.0):
+        field.position_scale = learned[1] * factor
         rows = [r for r in evaluate(field, test, room2.goal_sets, goal_xy, cv, **settings) if r["fraction"] >= 0.3]
-        scores[name] = np.mean([r["nll_2s"] for r in rows])
-    print("DEBUG", learned, scores)
-    assert scores["learned"] < scores["fixed"], scores
+        scores[factor] = np.mean([r["nll_2s"] for r in rows])
+    assert scores[1.0] < min(scores[0.25], scores[4.0]) - 0.03, scores
+
+
+def test_every_training_walk_is_predicted_once_by_a_model_that_has_not_seen_it(dataset, goal_xy):
+    """cross_fitted_folds splits the walks outside the validation split into folds; each fold's model learns
+    from all of the goal's walks but that fold (so that the density of a position has every training walk
+    to learn from, not the validation split alone), with the main model's settings and its own step noise."""
+    from fallplan.prediction.motion_model import walking_transitions
+    from fallplan.prediction.training import cross_fitted_folds
+
+    by_goal = {g: dataset.trajectories(split="train", goal=g) for g in GOALS}
+    model = MotionModel(seed=3, validation_fraction=0.25).fit(by_goal, goal_xy)
+    folds = cross_fitted_folds(model, by_goal, goal_xy)
+    assert len(folds) == 3  # round(1 / 0.25) - 1 beside the validation split
+    for goal, walks in by_goal.items():
+        held = [model.validation_walks_[goal]] + [unseen.get(goal, []) for _, unseen in folds]
+        counts = [sum(w is v for part in held for v in part) for w in walks]
+        assert counts == [1] * len(walks), goal  # each walk in exactly one of them
+    for fold_model, unseen in folds:
+        assert fold_model.prior_mean == model.prior_mean and fold_model.max_points == model.max_points
+        assert fold_model.variance_scale_ != 1.0  # calibrated on the fold it leaves out
+        for goal, walks in unseen.items():
+            seen = fold_model.gps_[goal][0].X_train_
+            for point in walking_transitions(walks)[0]:
+                assert not np.any(np.all(seen == point, axis=1))
+
+
+def test_the_spread_of_the_samples_scales_with_the_patients_distance_from_the_goal():
+    """With a scale exponent, goal_mixture multiplies each goal's samples' covariance by spread_scale at the
+    patient's distance from that goal, held at POSITION_SCALE_MIN_DISTANCE_M nearer than that; and the
+    maximum likelihood finds an exponent that the cases have (walks spreading 1.5 times the samples' variance
+    2 m from the goal and half of it 0.5 m from it: an exponent of log(3) / log(4))."""
+    from fallplan.prediction.evaluation import (
+        POSITION_SCALE_MIN_DISTANCE_M,
+        fit_position_density,
+        goal_mixture,
+        spread_scale,
+    )
+
+    scales = spread_scale(np.array([0.1, 1.0, 2.0]), 0.8, 0.5)
+    np.testing.assert_allclose(scales, 0.8 * np.sqrt([POSITION_SCALE_MIN_DISTANCE_M, 1.0, 2.0]))
+    positions = np.array([[0.0, 0.0], [0.2, 0.0], [1.0, 1.0], [1.0, 1.4]])
+    _, _, covariances = goal_mixture(positions, np.array([0, 0, 1, 1]), np.full(4, 0.25), 1e-4, scales[1:])
+    np.testing.assert_allclose(np.diag(covariances[0]), [0.02 * scales[1] + 1e-4, 1e-4])
+    np.testing.assert_allclose(np.diag(covariances[1]), [1e-4, 0.08 * scales[2] + 1e-4])
+    rng = np.random.default_rng(4)
+    cases = []
+    for k in range(600):
+        distance, spread = (2.0 if k % 2 else 0.5), rng.uniform(0.05, 0.2)
+        positions = rng.normal(0.0, 1.0, (20, 2))
+        positions = (positions - positions.mean(axis=0)) / positions.std(axis=0, ddof=1) * spread
+        truth = rng.normal(0.0, spread * np.sqrt(1.5 if k % 2 else 0.5), 2)
+        cases.append(
+            (positions, np.zeros(20, dtype=int), np.full(20, 0.05), np.zeros(20, dtype=int), truth, [distance])
+        )
+    scale, _, dof, _, _, exponent = fit_position_density(cases)
+    assert exponent == pytest.approx(np.log(3) / np.log(4), abs=0.2) and dof > 20
+    assert scale * 2.0**exponent == pytest.approx(1.5, rel=0.2)
 
 
 def test_creeping_steps_do_not_turn_the_heading():
@@ -786,7 +843,7 @@ def test_finished_samples_get_a_floor_of_their_own():
             truth = radius * np.array([np.cos(angle), np.sin(angle)])
             state = np.full(20, finished)
         cases.append((positions, np.zeros(20, dtype=int), np.full(20, 0.05), state, truth))
-    scale, floor, dof, floor_finished, _ = fit_position_density(cases)  # no distances: the slope is not learned
+    scale, floor, dof, floor_finished, _, _ = fit_position_density(cases)  # no distances: the slope is not learned
     assert floor_finished == pytest.approx(0.05**2 / 4, rel=0.5)
     assert abs(np.log(floor / floor_finished)) > 0.5 and 0.8 < scale < 1.5 and 2 < dof <= 1000
     positions = np.array([[0.0, 0.0], [0.0, 0.0], [1.0, 0.0], [1.2, 0.0]])
@@ -819,7 +876,7 @@ def test_where_patients_stop_scatters_more_the_farther_they_are_from_the_goal():
             truth = rng.normal(0.0, np.sqrt(3e-4 + 5e-3 * distance), 2)
             state = np.full(20, finished)
         cases.append((positions, np.zeros(20, dtype=int), np.full(20, 0.05), state, truth, np.array([distance])))
-    scale, _, _, floor_finished, slope = fit_position_density(cases)
+    scale, _, _, floor_finished, slope, _ = fit_position_density(cases)
     assert floor_finished == pytest.approx(3e-4, rel=0.6) and slope == pytest.approx(5e-3, rel=0.3)
     assert 0.7 < scale < 1.5
     positions = np.array([[0.0, 0.0], [0.1, 0.0], [1.0, 0.0], [1.2, 0.0]])

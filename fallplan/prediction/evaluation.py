@@ -17,13 +17,15 @@ positions inside the 50 % and 90 % regions (a calibrated model has 0.5 and 0.9) 
 the true position, each beside the constant-velocity baseline (an isotropic Gaussian around the
 extrapolated position whose variance at each lead is fitted on the training walks). Every goal's
 Gaussian is the motion model's density of a position: the samples' covariance times
-``CachedField.position_scale`` plus ``CachedField.position_floor`` (m^2 per axis; for the samples
-that have finished their walk, ``CachedField.position_floor_finished`` plus
-``CachedField.position_floor_finished_slope`` per metre of the patient's distance from their goal,
-:func:`finished_variance`, instead of their spread), and a Student t
-with ``CachedField.position_dof`` degrees of freedom rather than a Gaussian (the patients'
-deviations are heavy-tailed), all learned on held-out walks by
-:func:`calibrate_position_density` (1, 1e-4 m^2 and a Gaussian for an uncalibrated model).
+``CachedField.position_scale`` (times the patient's distance from the goal to the power
+``CachedField.position_scale_exponent``, :func:`spread_scale`) plus ``CachedField.position_floor``
+(m^2 per axis; for the samples that have finished their walk, ``CachedField.position_floor_finished``
+plus ``CachedField.position_floor_finished_slope`` per metre of the patient's distance from their
+goal, :func:`finished_variance`, instead of their spread), and a Student t with
+``CachedField.position_dof`` degrees of freedom rather than a Gaussian (the patients' deviations are
+heavy-tailed), all learned on held-out walks (the validation split and the cross-fitted folds of the
+other training walks) by :func:`calibrate_position_density` (1, 1e-4 m^2 and a Gaussian for an
+uncalibrated model).
 ``arrived_2s`` is the share of the windows whose walk has ended ``LEAD_STEPS`` ahead and
 ``arrived_2s_predicted`` the predicted probability of it (the weight of the samples that have
 finished by then): where the two differ, the mixture puts the wrong weight on its finished
@@ -104,7 +106,8 @@ def goal_mixture(
 ):
     """A Gaussian per goal from samples (S, 2): (weights (G,), means (G, 2), covariances (G, 2, 2)).
 
-    Each covariance is the samples' times ``scale``, with ``floor`` (m^2) added to its diagonal.
+    Each covariance is the samples' times ``scale`` (one value, or one per goal index:
+    :func:`spread_scale`), with ``floor`` (m^2) added to its diagonal.
     With ``state`` (S,; :func:`walk_state`), the samples still walking, those that pause on the
     way and those that stand where they have arrived make one Gaussian each per goal (weighted by
     their share): a few samples still on their way do not spread the density of the many that
@@ -115,7 +118,9 @@ def goal_mixture(
     """
     weights_, means, covariances, states, goals = _components(positions, goal_index, weights, state)
     floors = np.broadcast_to(np.asarray(floor, dtype=float), (len(WALK_STATES),))[states]
-    covariances = scale * covariances + floors[:, None, None] * np.eye(2)
+    scales = np.asarray(scale, dtype=float)
+    scales = scales[goals] if scales.ndim else np.full(len(goals), float(scales))
+    covariances = scales[:, None, None] * covariances + floors[:, None, None] * np.eye(2)
     if variance_finished is not None and state is not None:
         done = states == WALK_STATES.index("finished")
         covariances[done] = np.asarray(variance_finished, dtype=float)[goals[done], None, None] * np.eye(2)
@@ -134,6 +139,25 @@ def finished_variance(distance, floor_finished: float, slope: float) -> np.ndarr
     5.3 cm 0.5 m from it, by maximum likelihood in :func:`fit_position_density`).
     """
     return floor_finished + slope * np.asarray(distance, dtype=float)
+
+
+#: Nearer to its goal than this (m, about a step), the patient's distance scales the samples' spread as at it.
+POSITION_SCALE_MIN_DISTANCE_M = 0.25
+
+
+def spread_scale(distance, scale: float, exponent: float) -> np.ndarray:
+    """The factor of the samples' covariance (one per goal) with the patient ``distance`` (m) from each goal:
+    ``scale * max(distance, POSITION_SCALE_MIN_DISTANCE_M) ** exponent``.
+
+    The samples 2 s ahead spread about as much as the patients do, but not equally along the walk:
+    far from the goal the patients spread wider than the samples (the routes they take differ more
+    than the step noise draws), near it narrower (they steer into the goal, the samples' noise does
+    not). One scale was the compromise: on paper9's held-out walks with paper10's models, the
+    patients still walking at 10-50 % of their walk fell inside the 50 % region 0.48 of the time,
+    those at 60-90 % 0.66. The exponent is learned with the scale (:func:`fit_position_density`).
+    """
+    distance = np.maximum(np.asarray(distance, dtype=float), POSITION_SCALE_MIN_DISTANCE_M)
+    return scale * distance**exponent
 
 
 def _components(positions, goal_index, weights, state=None):
@@ -380,10 +404,11 @@ def _heading_of(step) -> float | None:
     return float(np.arctan2(step[1], step[0])) if np.linalg.norm(step) > 1e-3 else None
 
 
-def _density_of(field) -> tuple[np.ndarray, float, float, tuple[float, float] | None]:
+def _density_of(field) -> tuple[np.ndarray, float, float, tuple[float, float] | None, float]:
     """(floor per ``WALK_STATES``, scale, degrees of freedom, (floor_finished, slope) of
-    :func:`finished_variance` or None) of the field's density of a position (None: a field from before
-    the slope, whose finished components are their samples' spread plus ``floor_finished``)."""
+    :func:`finished_variance` or None, the scale's exponent of :func:`spread_scale`) of the field's
+    density of a position (None: a field from before the slope, whose finished components are their
+    samples' spread plus ``floor_finished``; exponent 0: one scale, as in fields from before it)."""
     floor = float(getattr(field, "position_floor", COVARIANCE_FLOOR_M2))
     finished = float(getattr(field, "position_floor_finished", floor))
     slope = getattr(field, "position_floor_finished_slope", None)
@@ -392,6 +417,7 @@ def _density_of(field) -> tuple[np.ndarray, float, float, tuple[float, float] | 
         float(getattr(field, "position_scale", 1.0)),
         float(getattr(field, "position_dof", np.inf)),
         None if slope is None else (finished, float(slope)),
+        float(getattr(field, "position_scale_exponent", 0.0)),
     )
 
 
@@ -403,7 +429,7 @@ def _calibration_one(
     velocity_step,
     cv_variances,
     rng,
-    density=(COVARIANCE_FLOOR_M2, 1.0, np.inf, None),
+    density=(COVARIANCE_FLOOR_M2, 1.0, np.inf, None, 0.0),
     goal_xy=None,
 ):
     """Coverage of the 50 % and 90 % regions and NLL, next step and LEAD_STEPS ahead, model and baseline,
@@ -411,12 +437,17 @@ def _calibration_one(
     ``xy``) beside the predicted probability of it (the weight of the finished samples, :func:`walk_state`).
 
     ``density`` is the (floor, or floor per ``WALK_STATES``, scale) of :func:`goal_mixture`, the
-    components' degrees of freedom and the (floor_finished, slope) of :func:`finished_variance` (or
-    None), at the patient's distances from ``goal_xy`` (the positions of ``prediction.goals``).
+    components' degrees of freedom, the (floor_finished, slope) of :func:`finished_variance` (or
+    None) and the scale's exponent of :func:`spread_scale` (optional, 0 without it), at the patient's
+    distances from ``goal_xy`` (the positions of ``prediction.goals``).
     """
-    floor, scale, dof, at_goal = density
+    floor, scale, dof, at_goal = density[:4]
+    exponent = density[4] if len(density) > 4 else 0.0
     finished = WALK_STATES.index("finished")
-    variance = None if at_goal is None else finished_variance(np.linalg.norm(goal_xy - xy[index], axis=1), *at_goal)
+    distance = None if goal_xy is None else np.linalg.norm(goal_xy - xy[index], axis=1)
+    variance = None if at_goal is None else finished_variance(distance, *at_goal)
+    if exponent and distance is not None:
+        scale = spread_scale(distance, scale, exponent)
     scores = {}
     for lead, name, cv_variance in ((1, "next", cv_variances[0]), (LEAD_STEPS, "2s", cv_variances[1])):
         truth = xy[min(index + lead, len(xy) - 1)]
@@ -444,8 +475,8 @@ def _calibration_one(
     return scores
 
 
-#: Fractions of a walk at which :func:`calibrate_position_density` predicts (the evaluation's from 0.3 on).
-CALIBRATION_FRACTIONS = tuple(f for f in FRACTIONS if f >= 0.3)
+#: Fractions of a walk at which :func:`calibrate_position_density` predicts (all the evaluation's).
+CALIBRATION_FRACTIONS = FRACTIONS
 #: Bounds of the learned density: the scale of the samples' covariance, the floor (m^2), and the
 #: components' degrees of freedom (the upper bound is a Gaussian to three decimals of its 90 % region).
 POSITION_SCALE_BOUNDS = (0.25, 25.0)
@@ -453,11 +484,12 @@ POSITION_FLOOR_BOUNDS_M2 = (COVARIANCE_FLOOR_M2, 1.0)
 POSITION_DOF_BOUNDS = (2.1, 1000.0)
 #: Bounds of the growth of the finished components' variance with the distance from the goal (m^2 per m).
 POSITION_FLOOR_SLOPE_BOUNDS_M2 = (1e-6, 1.0)
+#: Bounds of the exponent of the scale's growth with the distance from the goal (:func:`spread_scale`).
+POSITION_SCALE_EXPONENT_BOUNDS = (-3.0, 3.0)
 
 
 def calibrate_position_density(
-    field,
-    walks_by_goal: dict,
+    folds,
     goal_sets: dict,
     goal_positions: dict,
     free_space=None,
@@ -466,11 +498,13 @@ def calibrate_position_density(
     samples_per_goal: int = 20,
     seed: int = 0,
     horizon: int = 20,
-) -> tuple[float, float, float, float, float] | None:
-    """The (scale, floor, dof, floor_finished, floor_finished_slope) of the density of the position
-    2 s ahead that fits held-out walks best.
+) -> tuple[float, float, float, float, float, float] | None:
+    """The (scale, floor, dof, floor_finished, floor_finished_slope, scale_exponent) of the density of
+    the position 2 s ahead that fits held-out walks best.
 
-    The walks (goal -> list of Trajectory, none of them seen by the motion model) are predicted
+    ``folds`` are (field, walks) pairs: the walks (goal -> list of Trajectory) of each are held out
+    of its field's motion model (the model's validation walks, and the cross-fitted folds of the rest of
+    its training walks, :func:`fallplan.prediction.training.cross_fitted_folds`). They are predicted
     as :func:`evaluate` does, at ``CALIBRATION_FRACTIONS`` of each, with the intent estimated from
     the observed steps. Each goal's Gaussian is the samples' covariance times ``scale`` plus
     ``floor`` (m^2 per axis): the scale is how much wider the patients' positions spread than the
@@ -488,36 +522,44 @@ def calibrate_position_density(
     over-covered) and too narrow at the goal. The finished components are not the finished samples'
     spread at all but isotropic, with the variance :func:`finished_variance` (``floor_finished`` at
     the goal, growing by ``floor_finished_slope`` per metre of the patient's distance from it, within
-    ``POSITION_FLOOR_SLOPE_BOUNDS_M2``): with one floor on top of the samples' spread, the patients
+    ``POSITION_FLOOR_SLOPE_BOUNDS_M2``), and the scale of the other components' spread grows with that
+    distance to the power ``scale_exponent`` (:func:`spread_scale`, within
+    ``POSITION_SCALE_EXPONENT_BOUNDS``): with one floor on top of the samples' spread, the patients
     near the goal stood well inside the finished components (their 50 % region held 0.65-0.73 of
     them at 90 % of the walk, validation and test) and those still far outside them (0.3-0.45 at
     30-60 %, of the few that arrive within 2 s from there). The samples run ``horizon`` steps,
     as :func:`evaluate`'s do, so that a pause is told from an arrival (:func:`walk_state`) alike.
-    Returns (scale, floor, dof, floor_finished, floor_finished_slope), or None with fewer than 20
-    predicted positions.
+    The fit needs walks: with paper9's validation split alone (56 walks, 371 windows) its variance
+    factor moved from 0.66 to 1.0 and the fresh walks' 90 % coverage by up to 0.09 at one fraction
+    between resamplings of those walks; ``folds`` with the cross-fitted rest give it five times as
+    many. Returns (scale, floor, dof, floor_finished, floor_finished_slope, scale_exponent), or
+    None with fewer than 20 predicted positions.
     """
-    cases = _held_out_cases(
-        field,
-        walks_by_goal,
-        goal_sets,
-        goal_positions,
-        free_space,
-        activities,
-        goal_jitter,
-        samples_per_goal,
-        seed,
-        max(horizon, LEAD_STEPS),
-    )
+    cases = []
+    for field, walks_by_goal, fold_seed in zip(*zip(*folds), np.random.SeedSequence(seed).spawn(len(folds))):
+        cases += _held_out_cases(
+            field,
+            walks_by_goal,
+            goal_sets,
+            goal_positions,
+            free_space,
+            activities,
+            goal_jitter,
+            samples_per_goal,
+            np.random.default_rng(fold_seed),
+            max(horizon, LEAD_STEPS),
+        )
     return fit_position_density(cases) if len(cases) >= 20 else None
 
 
-def fit_position_density(cases) -> tuple[float, float, float, float, float]:
-    """The maximum-likelihood (scale, floor, dof, floor_finished, floor_finished_slope) of
-    :func:`calibrate_position_density`.
+def fit_position_density(cases) -> tuple[float, float, float, float, float, float]:
+    """The maximum-likelihood (scale, floor, dof, floor_finished, floor_finished_slope, scale_exponent)
+    of :func:`calibrate_position_density`.
 
     ``cases`` are (positions (S, 2), goal index (S,), weights (S,), state (S,; :func:`walk_state`),
     true position (2,)[, the patient's distance from each goal (G,)]) of predicted positions and the
-    truth; without the distances the patient stands at every goal (the slope is then not learned).
+    truth; without the distances the patient stands at every goal (the slope and the exponent are
+    then not learned).
     """
     from scipy.optimize import minimize
 
@@ -526,13 +568,16 @@ def fit_position_density(cases) -> tuple[float, float, float, float, float]:
         positions, goal_index, weights, state, truth = case[:5]
         weights_, means, covariances, states, goals = _components(positions, goal_index, weights, state)
         distance = np.asarray(case[5], dtype=float)[goals] if len(case) > 5 else np.zeros(len(goals))
-        summaries.append((weights_, means, covariances, states == WALK_STATES.index("finished"), distance, truth))
+        # without the distances, 1 m from every goal for the spread's scale: its exponent has no effect
+        away = distance if len(case) > 5 else np.ones(len(goals))
+        done = states == WALK_STATES.index("finished")
+        summaries.append((weights_, means, covariances, done, distance, away, truth))
 
     def negative_log_likelihood(x):
-        scale, floor, dof, floor_finished, slope = np.exp(x)
+        scale, floor, dof, floor_finished, slope = np.exp(x[:5])
         total = 0.0
-        for weights, means, covariances, done, distance, truth in summaries:
-            spread = np.where(done, 0.0, scale)[:, None, None] * covariances
+        for weights, means, covariances, done, distance, away, truth in summaries:
+            spread = np.where(done, 0.0, spread_scale(away, scale, x[5]))[:, None, None] * covariances
             variance = np.where(done, finished_variance(distance, floor_finished, slope), floor)
             mixture = (weights, means, spread + variance[:, None, None] * np.eye(2), dof)
             total -= mixture_log_pdf(truth[None], mixture)[0]
@@ -545,9 +590,10 @@ def fit_position_density(cases) -> tuple[float, float, float, float, float]:
         POSITION_FLOOR_BOUNDS_M2,
         POSITION_FLOOR_SLOPE_BOUNDS_M2,
     )
-    start = np.log([1.0, 1e-3, 10.0, 1e-3, 1e-3])
-    result = minimize(negative_log_likelihood, start, method="L-BFGS-B", bounds=[tuple(np.log(b)) for b in limits])
-    return tuple(float(v) for v in np.exp(result.x))
+    start = np.append(np.log([1.0, 1e-3, 10.0, 1e-3, 1e-3]), 0.0)
+    bounds = [tuple(np.log(b)) for b in limits] + [POSITION_SCALE_EXPONENT_BOUNDS]
+    result = minimize(negative_log_likelihood, start, method="L-BFGS-B", bounds=bounds)
+    return (*(float(v) for v in np.exp(result.x[:5])), float(result.x[5]))
 
 
 def _held_out_cases(
@@ -559,7 +605,7 @@ def _held_out_cases(
     activities,
     goal_jitter,
     samples_per_goal,
-    seed,
+    rng,
     horizon,
 ):
     """(positions 2 s ahead (S, 2), goal index, weights, state, true position, the patient's distance from
@@ -573,7 +619,6 @@ def _held_out_cases(
         activities=activities,
         goal_jitter=goal_jitter,
     )
-    rng = np.random.default_rng(seed)
     goal_xy = np.array([goal_positions[g] for g in field.goals], dtype=float)
     cases = []
     for goal, walks in walks_by_goal.items():

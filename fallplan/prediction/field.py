@@ -44,6 +44,8 @@ class CachedField:
         self.position_floor_finished = float(getattr(model, "position_floor_finished_m2_", self.position_floor))
         # and its growth with the patient's distance from the goal (None: models from before it)
         self.position_floor_finished_slope = _optional_float(getattr(model, "position_floor_finished_slope_m2_", None))
+        # and the growth of the scale with the patient's distance from the goal (0: one scale)
+        self.position_scale_exponent = float(getattr(model, "position_scale_exponent_", 0.0))
         self.pauses = getattr(model, "pauses_", None)  # where the sampler's walks pause
         self.lower = np.asarray(lower, dtype=float)
         self.resolution = float(resolution)
@@ -79,6 +81,7 @@ class CachedField:
             "position_scale": np.array(self.position_scale),
             "position_dof": np.array(self.position_dof),
             "position_floor_finished": np.array(self.position_floor_finished),
+            "position_scale_exponent": np.array(getattr(self, "position_scale_exponent", 0.0)),
             **(
                 {}
                 if self.position_floor_finished_slope is None
@@ -111,6 +114,7 @@ class CachedField:
             field.position_dof = float(arrays.get("position_dof", np.inf))
             field.position_floor_finished = float(arrays.get("position_floor_finished", field.position_floor))
             field.position_floor_finished_slope = _optional_float(arrays.get("position_floor_finished_slope"))
+            field.position_scale_exponent = float(arrays.get("position_scale_exponent", 0.0))
             field.mean, field.variance = arrays["mean"].astype(float), arrays["variance"].astype(float)
             source = str(arrays["source_sha256"])
             field.pauses = PauseModel.from_arrays(arrays, field.goals)

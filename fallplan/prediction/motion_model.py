@@ -24,9 +24,11 @@ zero step (every walk's last), stop short of the goal and creep into it.
 The predictive density of a position is a Gaussian per goal over the sampled futures whose
 covariance is the samples' times ``position_scale_`` plus ``position_floor_m2_`` (m^2, per axis)
 (a Student t with ``position_dof_`` degrees of freedom, rather than a Gaussian, per goal),
-all learned on the same held-out walks by maximum likelihood of their positions 2 s ahead
-(:func:`fallplan.prediction.evaluation.calibrate_position_density`): the scale is how much wider
-patients spread than the samples, the floor what the samples cannot represent; the samples that
+all learned by maximum likelihood of the positions 2 s ahead of walks the GPs have not seen (the
+held-out walks and the cross-fitted folds of the rest,
+:func:`fallplan.prediction.evaluation.calibrate_position_density`): the scale is how much wider
+patients spread than the samples (times the patient's distance from the goal to the power
+``position_scale_exponent_``), the floor what the samples cannot represent; the samples that
 have finished their walk have a floor of their own, ``position_floor_finished_m2_``, the scatter of
 where patients stop about the goal (the generator's goal jitter), and
 ``position_floor_finished_slope_m2_`` its growth per metre of the patient's distance from the goal
@@ -121,6 +123,11 @@ class MotionModel:
     position_floor_finished_slope_m2_ : float or None
         The growth of the finished samples' variance per metre of the patient's distance from the
         goal (None: the finished components are their spread plus the floor).
+    position_scale_exponent_ : float
+        How the scale of the samples' covariance grows with the patient's distance from the goal:
+        ``position_scale_`` times the distance (m, at least ``POSITION_SCALE_MIN_DISTANCE_M`` of
+        :mod:`fallplan.prediction.evaluation`) to this power (0: the same scale everywhere, as in
+        model folders from before it).
     pauses_ : PauseModel or None
         Where and for how long the training walks (those the GPs learn from) pause mid-walk.
     validation_walks_ : dict goal -> list of Trajectory
@@ -190,6 +197,7 @@ class MotionModel:
         self.variance_distances_, self.variance_scales_ = np.zeros(1), np.ones(1)
         self.position_floor_m2_, self.position_scale_, self.position_dof_ = POSITION_FLOOR_M2, 1.0, np.inf
         self.position_floor_finished_m2_, self.position_floor_finished_slope_m2_ = POSITION_FLOOR_M2, None
+        self.position_scale_exponent_ = 0.0
         self.pauses_ = PauseModel().fit(training, self.goals_)
         self.validation_walks_ = validation
         self.calibrate(validation)
@@ -318,6 +326,7 @@ class MotionModel:
             "position_scale": getattr(self, "position_scale_", 1.0),
             "position_dof": float(getattr(self, "position_dof_", np.inf)),
             "position_floor_finished_slope_m2": getattr(self, "position_floor_finished_slope_m2_", None),
+            "position_scale_exponent": float(getattr(self, "position_scale_exponent_", 0.0)),
             **(extra or {}),
         }
         with atomic_path(directory / f"{name}.npz") as temporary, open(temporary, "wb") as handle:
@@ -372,6 +381,7 @@ class MotionModel:
         model.position_floor_finished_slope_m2_ = None if slope is None else float(slope)
         model.position_scale_ = float(description.get("position_scale", 1.0))
         model.position_dof_ = float(description.get("position_dof", np.inf))  # Gaussians before it
+        model.position_scale_exponent_ = float(description.get("position_scale_exponent", 0.0))  # one scale before it
         model.goals_ = list(description["goals"])
         model.goal_xy_ = {g: np.array(v) for g, v in description["goal_xy"].items()}
         model.mean_step_ = {g: float(v) for g, v in description["mean_step"].items()}
