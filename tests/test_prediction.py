@@ -368,10 +368,15 @@ def test_calibration_on_held_out_walks(dataset, goal_xy, tmp_path):
     # a model saved before the distance groups: one scale everywhere
     description = yaml.safe_load((tmp_path / "m.yaml").read_text())
     del description["variance_distances"], description["variance_scales"], description["step_correlations"]
+    del description["format"]  # a folder from before the format, whose missing keys get defaults
     (tmp_path / "m.yaml").write_text(yaml.safe_dump(description))
     older = MotionModel.load(tmp_path, "m")
     np.testing.assert_allclose(older.predict_step(goal, points)[1], raw * np.sqrt(model.variance_scale_))
     np.testing.assert_allclose(older.step_correlations_, [model.step_correlation_])
+    description["format"] = 2  # the same keys missing in a folder of this format: truncated, refused
+    (tmp_path / "m.yaml").write_text(yaml.safe_dump(description))
+    with pytest.raises(FallplanError, match=r"m\.yaml.*variance_distances"):
+        MotionModel.load(tmp_path, "m")
     field = CachedField(loaded, [4.0, 3.0], [5.0, 4.0], 0.1)
     assert field.step_correlation == model.step_correlation_
     # the persistence by distance from the goal, at the variance scales' distances, kept by a reload

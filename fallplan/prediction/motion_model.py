@@ -55,6 +55,30 @@ from fallplan.prediction.gp import ExactGP
 from fallplan.prediction.pauses import PauseModel
 
 PRIOR_MEANS = ("zero", "goal_directed")
+#: The saved description's format: from 2 on, every key of ``SAVED_KEYS`` is required (a truncated file
+#: is refused rather than read with the defaults that older model folders, without ``format``, get).
+SAVE_FORMAT = 2
+SAVED_KEYS = (
+    "goals",
+    "goal_xy",
+    "mean_step",
+    "max_points",
+    "prior_mean",
+    "n_restarts",
+    "seed",
+    "validation_fraction",
+    "variance_scale",
+    "variance_distances",
+    "variance_scales",
+    "step_correlation",
+    "step_correlations",
+    "position_floor_m2",
+    "position_floor_finished_m2",
+    "position_scale",
+    "position_dof",
+    "position_floor_finished_slope_m2",
+    "position_scale_exponent",
+)
 #: The predictive density's variance floor (m^2 per axis) of an uncalibrated model.
 POSITION_FLOOR_M2 = 1e-4
 #: Consecutive waypoints lie ~0.3 m apart along a path; shorter length scales only memorise them.
@@ -304,6 +328,7 @@ class MotionModel:
         if getattr(self, "pauses_", None) is not None:
             arrays.update(self.pauses_.to_arrays())
         description = {
+            "format": SAVE_FORMAT,
             "goals": self.goals_,
             "goal_xy": {g: self.goal_xy_[g].tolist() for g in self.goals_},
             "mean_step": self.mean_step_,
@@ -344,6 +369,10 @@ class MotionModel:
 
     @staticmethod
     def _from_saved(description: dict, data: dict) -> MotionModel:
+        if description.get("format", 1) >= SAVE_FORMAT:
+            missing = [key for key in SAVED_KEYS if key not in description]
+            if missing:
+                raise KeyError(missing[0])  # a truncated description, read as "cannot read ... (missing ...)"
         model = MotionModel(
             description["max_points"],
             description["prior_mean"],
