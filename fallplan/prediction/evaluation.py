@@ -438,11 +438,10 @@ def _calibration_one(
 
     ``density`` is the (floor, or floor per ``WALK_STATES``, scale) of :func:`goal_mixture`, the
     components' degrees of freedom, the (floor_finished, slope) of :func:`finished_variance` (or
-    None) and the scale's exponent of :func:`spread_scale` (optional, 0 without it), at the patient's
+    None) and the scale's exponent of :func:`spread_scale` (0: one scale), at the patient's
     distances from ``goal_xy`` (the positions of ``prediction.goals``).
     """
-    floor, scale, dof, at_goal = density[:4]
-    exponent = density[4] if len(density) > 4 else 0.0
+    floor, scale, dof, at_goal, exponent = density
     finished = WALK_STATES.index("finished")
     distance = None if goal_xy is None else np.linalg.norm(goal_xy - xy[index], axis=1)
     variance = None if at_goal is None else finished_variance(distance, *at_goal)
@@ -536,7 +535,7 @@ def calibrate_position_density(
     None with fewer than 20 predicted positions.
     """
     cases = []
-    for field, walks_by_goal, fold_seed in zip(*zip(*folds), np.random.SeedSequence(seed).spawn(len(folds))):
+    for (field, walks_by_goal), fold_seed in zip(folds, np.random.SeedSequence(seed).spawn(len(folds))):
         cases += _held_out_cases(
             field,
             walks_by_goal,
